@@ -1,0 +1,328 @@
+"""Commands of the capture stage: protocol, capture, import, info."""
+
+from __future__ import annotations
+
+import json
+import signal as signal_module
+import sys
+import threading
+from pathlib import Path
+
+import click
+
+from ..capture.errors import ReachError
+
+
+def _err(msg: str) -> None:
+    click.echo(msg, err=True)
+
+
+def _parse_grid(value):
+    if value is None:
+        return None
+    try:
+        parts = tuple(int(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter("expected NX,NY,NZ, e.g. 3,2,2") from None
+    if len(parts) != 3 or min(parts) < 1:
+        raise click.BadParameter("expected three positive counts NX,NY,NZ")
+    return parts
+
+
+@click.group()
+def protocol():
+    """Make protocols: CSV files of planned pick and place goals (camera space, metres)."""
+
+
+@protocol.command("make")
+@click.argument("out", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--takes", "n", type=click.IntRange(min=1), required=True, help="Number of goal pairs.")
+@click.option("--grid", default=None, metavar="NX,NY,NZ",
+              help="Draw pick and place cells from a 3-D grid over the workspace, every pair of "
+                   "cells in turn (default: a Latin hypercube over the 6-D space of pairs).")
+@click.option("--seed", default=0, show_default=True, type=int)
+def make_cmd(out, n, grid, seed):
+    """Write a protocol of N planned goal pairs sampling the 2x3-D pick/place space."""
+    from ..capture.protocol import WORKSPACE, make_protocol, write_protocol
+
+    plans = make_protocol(n, seed=seed, grid=_parse_grid(grid))
+    write_protocol(out, plans)
+    ws = ", ".join(f"{a} {lo:+.2f}..{hi:+.2f}" for a, (lo, hi) in WORKSPACE.items())
+    _err(f"Wrote {len(plans)} goal pairs to {out} (workspace, camera space metres: {ws})")
+
+
+def _make_source(kind, seed, from_spec):
+    if kind == "sim":
+        from ..capture.sim import SimSource
+        return SimSource(seed=seed)
+    if kind == "replay":
+        if not from_spec:
+            raise click.UsageError("--source replay needs --from TAKE_OR_SESSION")
+        from ..capture.replay import ReplaySource
+        return ReplaySource(from_spec)
+    if kind == "kinect2":
+        from ..capture.kinect2 import Kinect2Source
+        return Kinect2Source()
+    if kind == "azure":
+        from ..capture.azure import AzureSource
+        return AzureSource()
+    raise click.BadParameter(kind)
+
+
+def _parse_speed(value: str):
+    if value == "max":
+        return None
+    try:
+        speed = float(value)
+    except ValueError:
+        raise click.BadParameter("expected a number or 'max'", param_hint="--speed") from None
+    if speed <= 0:
+        raise click.BadParameter("must be positive", param_hint="--speed")
+    return speed
+
+
+def _fmt_goal(g):
+    return "(" + ", ".join(f"{v:+.2f}" for v in g) + ")" if g is not None else "free"
+
+
+class _ProgressLine:
+    """One status line on stderr: rewritten in place on a terminal, a line per take otherwise."""
+
+    def __init__(self):
+        self.tty = sys.stderr.isatty()
+        self.total_frames = 0
+
+    def frame(self, k, n, take_id, frames, frame):
+        if self.tty and frames % 5 == 0:
+            sys.stderr.write(f"\r  take {k}/{n} ({take_id}): {frames} frames, "
+                             f"{self.total_frames + frames} in session run   ")
+            sys.stderr.flush()
+
+    def done(self, k, n, result):
+        self.total_frames += result.frames
+        if self.tty:
+            sys.stderr.write("\r")
+        _err(f"  take {k}/{n} ({result.take_id}): {result.frames} frames, "
+             f"{result.duration_s:.2f} s, {result.status}; {self.total_frames} frames so far")
+
+
+@click.command()
+@click.argument("session_dir", metavar="SESSION", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--source", "kind", type=click.Choice(["sim", "replay", "kinect2", "azure"]), required=True)
+@click.option("--protocol", "protocol_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Planned goal pairs (reach protocol make).")
+@click.option("--takes", "n_takes", type=click.IntRange(min=1),
+              help="Number of takes (default: the whole protocol or replay, else 10).")
+@click.option("--from", "from_spec", help="Replay source: a take file, a session, or SESSION/TAKE.")
+@click.option("--speed", default="1", show_default=True,
+              help="Playback rate for sim and replay: 1 is real time, 'max' as fast as possible.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the simulated actor.")
+@click.option("--subject", default=None, help="Subject pseudonym (new sessions).")
+@click.option("--operator", default=None, help="Operator name (new sessions).")
+@click.option("--consent/--no-consent", default=None,
+              help="Whether the subject's consent is recorded (new sessions).")
+@click.option("--consent-ref", default=None, help="Reference of the signed consent form.")
+@click.option("--duration", type=click.FloatRange(min=0.1), default=None,
+              help="Stop each take after this many seconds (else Enter stops it; sim and replay end by themselves).")
+@click.option("--yes", is_flag=True, help="No prompts: record every take in turn (sim and replay).")
+def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, subject, operator,
+            consent, consent_ref, duration, yes):
+    """Record takes into SESSION, guided take by take through the planned goals.
+
+    Each take is streamed to disk while it is recorded, so a crash loses at most the last
+    quarter second. Ctrl-C ends the current take cleanly; a second Ctrl-C aborts.
+    """
+    from ..capture.frames import TakePlan
+    from ..capture.protocol import read_protocol
+    from ..capture.recorder import StopSignal, record_take
+    from ..capture.session import Session
+
+    speed_v = _parse_speed(speed)
+    if yes and kind in ("kinect2", "azure") and duration is None:
+        raise click.UsageError("--yes with a live sensor needs --duration to end each take")
+    source = _make_source(kind, seed, from_spec)
+    if protocol_file is not None:
+        plans = read_protocol(protocol_file)
+    elif kind == "replay":
+        plans = source.plans()
+    else:
+        plans = None
+    session = Session.create_or_open(
+        session_dir, subject=subject, operator=operator, consent=bool(consent),
+        consent_reference=consent_ref, sensor_kind=kind, protocol=str(protocol_file) if protocol_file else None)
+    if plans is None:
+        start = int(session.next_take_id())
+        plans = [TakePlan(start + i) for i in range(n_takes or 10)]
+    elif n_takes is not None:
+        plans = plans[:n_takes]
+    if kind == "replay" and protocol_file is not None:
+        raise click.UsageError("--protocol does not apply to replay: the replayed takes carry their goals")
+
+    stop = StopSignal()
+    interrupts = {"n": 0}
+
+    def on_sigint(signum, frame):
+        interrupts["n"] += 1
+        if interrupts["n"] == 1:
+            _err("\nCtrl-C: ending this take cleanly (press again to abort)")
+            stop.stop.set()
+        else:
+            stop.abort.set()
+            raise KeyboardInterrupt
+
+    old = signal_module.signal(signal_module.SIGINT, on_sigint)
+    progress = _ProgressLine()
+    recorded = []
+    n = len(plans)
+    try:
+        k = 0
+        while k < n:
+            plan = plans[k]
+            label = f"Take {k + 1} of {n}: pick {_fmt_goal(plan.pick)}, place {_fmt_goal(plan.place)}"
+            if plan.hands:
+                label += f", {plan.hands} hand(s)"
+            _err(label)
+            if not yes:
+                answer = click.prompt("  Enter to start, s to skip, q to quit", default="",
+                                      show_default=False, err=True).strip().lower()
+                if answer == "q":
+                    break
+                if answer == "s":
+                    k += 1
+                    continue
+                if duration is None and kind in ("kinect2", "azure"):
+                    _watch_enter(stop)
+                    _err("  recording: Enter to stop")
+            stop.reset()
+            tid = session.next_take_id()
+            result = record_take(
+                session, source, plan, speed=speed_v, duration_s=duration, signal=stop,
+                on_frame=lambda f, fr: progress.frame(k + 1, n, tid, f, fr))
+            progress.done(k + 1, n, result)
+            recorded.append(result)
+            if interrupts["n"]:
+                break
+            if not yes:
+                answer = click.prompt("  Enter to keep, r to redo, q to quit", default="",
+                                      show_default=False, err=True).strip().lower()
+                if answer == "r":
+                    session.reject_take(result.take_id, "redone by the operator")
+                    _err(f"  take {result.take_id} marked rejected (file kept); recording again")
+                    continue
+                if answer == "q":
+                    break
+            k += 1
+    except KeyboardInterrupt:
+        _err("Aborted: the current take was kept as recorded so far (it reads back as recovered).")
+        raise click.exceptions.Exit(130)
+    finally:
+        signal_module.signal(signal_module.SIGINT, old)
+    complete = sum(r.status == "complete" for r in recorded)
+    _err(f"Recorded {len(recorded)} take(s) into {session_dir} ({complete} complete).")
+
+
+def _watch_enter(stop):
+    def wait():
+        try:
+            sys.stdin.readline()
+        finally:
+            stop.stop.set()
+    threading.Thread(target=wait, daemon=True).start()
+
+
+@click.command("import")
+@click.argument("session_dir", metavar="SESSION", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["ntu", "kinectreader"]), required=True)
+@click.option("--subject", default=None, help="Subject pseudonym (new sessions).")
+@click.option("--json", "as_json", is_flag=True, help="Print the imported takes as JSON on stdout.")
+def import_cmd(session_dir, files, fmt, subject, as_json):
+    """Import NTU RGB+D .skeleton or KinectReader CSV recordings into SESSION, one take each.
+
+    Every file is checked first: if any is malformed, nothing is imported.
+    """
+    from ..capture.importer import import_files
+    from ..capture.session import Session
+
+    session = Session.create_or_open(session_dir, subject=subject, sensor_kind=f"import:{fmt}")
+    results = import_files(session, [Path(f) for f in files], fmt)
+    if as_json:
+        click.echo(json.dumps(results))
+    else:
+        for r in results:
+            _err(f"  {r['file']} -> take {r['take']}: {r['frames']} frames, {r['bodies']} bodies")
+        _err(f"Imported {len(results)} file(s) into {session_dir}.")
+
+
+def _truth_goals(session, take_id):
+    path = session.truth_path(take_id)
+    if not path.exists():
+        return None
+    import numpy as np
+    with np.load(path) as z:
+        return {"pick": [round(float(v), 5) for v in z["pick"]],
+                "place": [round(float(v), 5) for v in z["place"]]}
+
+
+@click.command()
+@click.argument("session_dir", metavar="SESSION", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output on stdout.")
+@click.option("--quality", is_flag=True, help="Tracking quality of each take and of the session.")
+def info(session_dir, as_json, quality):
+    """List SESSION's takes: frames, duration, bodies, status, source."""
+    from ..capture.session import Session
+
+    session = Session.open(session_dir)
+    entries = session.entries()
+    if quality:
+        return _info_quality(session, entries, as_json)
+    takes = []
+    for e in entries:
+        takes.append({
+            "id": e.take_id, "frames": e.frames, "duration_s": e.duration_s, "bodies": e.bodies,
+            "status": e.status, "source": e.source, "planned": e.metadata.get("planned"),
+            "truth": _truth_goals(session, e.take_id),
+            **({"error": e.error} if e.error else {}),
+        })
+    if as_json:
+        click.echo(json.dumps({"session": session.name, "takes": takes}))
+        return
+    meta = session.info
+    click.echo(f"session {session.name}: subject {meta.get('subject')}, "
+               f"created {meta.get('created')}, {len(takes)} take(s)")
+    for t in takes:
+        line = (f"{t['id']}  {t['frames']:5d} frames  {t['duration_s']:6.2f} s  "
+                f"{t['bodies']} bod{'y' if t['bodies'] == 1 else 'ies'}  {t['status']:<9}  {t['source']}")
+        if t.get("error"):
+            line += f"  ({t['error']})"
+        click.echo(line)
+
+
+def _info_quality(session, entries, as_json):
+    from ..capture.quality import public, session_quality, take_quality
+    from ..capture.takefile import read_take
+
+    per_take = []
+    for e in entries:
+        if e.status == "damaged":
+            continue
+        q = take_quality(read_take(e.path))
+        q["status"] = e.status
+        per_take.append(q)
+    summary = session_quality(per_take)
+    if as_json:
+        click.echo(json.dumps({"session": {"name": session.name, **summary},
+                               "takes": [public(q) for q in per_take]}))
+        return
+    groups = list(summary["jitter_mm"])
+    click.echo("take   frames  " + "  ".join(f"{g:>10}" for g in groups) + "  inferred  gaps>50ms  bodies>1")
+    for q in per_take + [dict(summary, id="session")]:
+        jit = "  ".join(f"{q['jitter_mm'][g]:10.2f}" if q["jitter_mm"][g] is not None else f"{'-':>10}"
+                        for g in groups)
+        click.echo(f"{q['id']:<7}{q['frames']:6d}  {jit}  {q['inferred_fraction']*100:7.2f}%"
+                   f"  {q['gaps_over_50ms']:9d}  {q['multi_body_frames']:8d}")
+    click.echo("jitter in mm (RMS distance from a centred 5-frame moving average, median over each group's joints)")
+    cv = summary["bone_length_cv"]
+    if cv:
+        worst = sorted(cv.items(), key=lambda kv: -kv[1])[:3]
+        click.echo("bone-length variation (CV), largest: " + ", ".join(f"{b} {v*100:.1f}%" for b, v in worst))
