@@ -1,0 +1,124 @@
+"""Live sensor sources, driven by fake runtimes with the SDKs' surfaces."""
+
+from types import SimpleNamespace as NS
+
+import numpy as np
+import pytest
+
+from reach.capture.azure import AZURE_TO_V2, AzureSource, azure_to_v2
+from reach.capture.frames import TakePlan
+from reach.capture.kinect2 import FRAME_TICKS, Kinect2Source
+from reach.capture.recorder import record_take
+from reach.capture.session import Session
+from reach.capture.skeleton import N_JOINTS
+
+
+def _sdk_body(tracking_id, joints, states, tracked=True):
+    return NS(is_tracked=tracked, tracking_id=tracking_id,
+              joints=[NS(Position=NS(x=float(p[0]), y=float(p[1]), z=float(p[2])), TrackingState=int(s))
+                      for p, s in zip(joints, states)],
+              hand_left_state=3, hand_left_confidence=1, hand_right_state=2, hand_right_confidence=0)
+
+
+class FakeKinectRuntime:
+    """pykinect2's PyKinectRuntime surface: only the latest frame is ever available, so a
+    fast poll sees frames twice and a slow one misses some. `schedule` says, per poll, which
+    sensor frame is the latest."""
+
+    def __init__(self, joints, schedule):
+        self.joints, self.schedule, self.i = joints, schedule, 0
+        self.finished = False
+
+    def has_new_body_frame(self):
+        if self.i >= len(self.schedule):
+            self.finished = True
+            return False
+        return True
+
+    def get_last_body_frame(self):
+        k = self.schedule[self.i]
+        self.i += 1
+        bodies = [_sdk_body(0, np.zeros((25, 3)), np.zeros(25), tracked=False)] * 5
+        bodies.append(_sdk_body(72057594037931101, self.joints[k], np.full(25, 2)))
+        return NS(bodies=bodies, relative_time=5_000_000 + k * FRAME_TICKS,
+                  floor_clip_plane=NS(x=0.0, y=0.99, z=0.1, w=0.8))
+
+
+def test_kinect2_detects_missed_and_repeated_frames(tmp_path):
+    rng = np.random.default_rng(0)
+    joints = rng.normal(size=(20, 25, 3)).astype(np.float32)
+    schedule = [0, 1, 1, 2, 4, 5, 5, 5, 6, 9, 10]  # repeats of 1 and 5; 3, 7 and 8 missed
+    source = Kinect2Source(runtime=FakeKinectRuntime(joints, schedule), poll_interval_s=0)
+    session = Session.create_or_open(tmp_path / "S")
+    result = record_take(session, source, TakePlan(1))
+    take = session.read_take(result.take_id)
+    assert take.n_frames == 8 and take.status == "complete"
+    assert take.sidecar["missed_frames"] == 3 and take.sidecar["repeated_frames"] == 3
+    assert take.body_ids() == [72057594037931101]  # untracked slots are not bodies
+    np.testing.assert_array_equal(take.joints[4], joints[5])
+    assert take.floor[0] == pytest.approx([0.0, 0.99, 0.1, 0.8])
+    assert take.metadata["source"] == "kinect2"
+
+
+def test_kinect2_without_runtime_says_what_to_install(monkeypatch):
+    import builtins
+
+    from reach.capture.errors import ReachError
+    real_import = builtins.__import__
+
+    def no_pykinect(name, *a, **k):
+        if name.startswith("pykinect2"):
+            raise ImportError(name)
+        return real_import(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_pykinect)
+    with pytest.raises(ReachError, match="kinect2"):
+        Kinect2Source()
+
+
+class FakeAzure:
+    """pykinect_azure's device and body tracker surface, replaying 32-joint bodies in mm."""
+
+    def __init__(self, frames):
+        self.frames, self.i, self.finished = frames, -1, False
+
+    # device
+    def update(self):
+        self.i += 1
+        if self.i >= len(self.frames):
+            self.finished = True
+            return None
+        return object()
+
+    # tracker
+    def tracker_update(self):
+        usec, bodies = self.frames[self.i]
+        return NS(get_device_timestamp_usec=lambda: usec, get_num_bodies=lambda: len(bodies),
+                  get_body=lambda k: bodies[k])
+
+
+def test_azure_maps_joints_and_space(tmp_path):
+    rng = np.random.default_rng(1)
+    mm = rng.uniform(-800, 2500, size=(4, 32, 3))
+    conf = rng.integers(0, 4, size=(4, 32))
+    frames = []
+    for t in range(4):
+        body = NS(id=7, joints=[NS(position=NS(x=p[0], y=p[1], z=p[2]), confidence_level=c)
+                                for p, c in zip(mm[t], conf[t])])
+        frames.append((1_000_000 + t * 33_333, [body]))
+    fake = FakeAzure(frames)
+    tracker = NS(update=fake.tracker_update)
+    source = AzureSource(device=fake, body_tracker=tracker, tilt_deg=0.0)
+    session = Session.create_or_open(tmp_path / "S")
+    take = session.read_take(record_take(session, source, TakePlan(1)).take_id)
+    assert take.n_frames == 4
+    # Name for name: v2 HandRight is Azure HAND_RIGHT (15); v2 Head is Azure HEAD (26).
+    expect = mm[2][list(AZURE_TO_V2)] / 1000 * np.array([-1, -1, 1])
+    np.testing.assert_allclose(take.joints[2], expect, atol=1e-6)
+    assert list(take.states[2]) == [min(2, c) if c < 3 else 2 for c in conf[2][list(AZURE_TO_V2)]]
+    assert take.timestamps[1] - take.timestamps[0] == 333_330
+    # The tilt correction is a rotation: it keeps bone lengths.
+    tilted = azure_to_v2(mm[0], tilt_deg=6.0)
+    flat = azure_to_v2(mm[0], tilt_deg=0.0)
+    np.testing.assert_allclose(np.linalg.norm(tilted[1] - tilted[0]), np.linalg.norm(flat[1] - flat[0]), rtol=1e-5)
+    assert len(AZURE_TO_V2) == N_JOINTS
