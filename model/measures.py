@@ -28,6 +28,7 @@ CONTACT_HEIGHT_M = 0.05   # a foot closer to the floor than this is in contact
 SKATE_SPEED_M_S = 0.5     # a foot in contact moving faster than this skates
 SKATE_WINDOW = 5          # moving-average size for the skating speed
 FLOOR_PERCENTILE = 5.0    # floor estimate: this low percentile of foot heights
+STD_FLOOR_M = 0.01        # feature whitening: smallest standard deviation used, metres
 
 _BONE_CHILDREN = np.array([j for j, p in enumerate(PARENTS) if p >= 0])
 _BONE_PARENTS = np.array([p for p in PARENTS if p >= 0])
@@ -195,10 +196,9 @@ def apd(samples) -> float:
     k = len(y)
     if k < 2:
         raise ValueError("APD needs at least two samples")
-    sq = (y * y).sum(1)
-    d2 = np.maximum(sq[:, None] + sq[None, :] - 2 * y @ y.T, 0.0)
-    np.fill_diagonal(d2, 0.0)
-    return float(np.sqrt(d2).sum() / (k * (k - 1)))
+    # Differences taken directly (not through a Gram matrix) so that copies give exactly 0.
+    total = sum(np.linalg.norm(y[i + 1:] - y[i], axis=1).sum() for i in range(k - 1))
+    return float(2 * total / (k * (k - 1)))
 
 
 def nearest_goal_groups(query_goals, pool_goals, k: int) -> np.ndarray:
@@ -234,7 +234,9 @@ class FeatureSpace:
             raise ValueError("the feature space has 1 to 16 features")
         x = _batch(train_motions).reshape(len(train_motions), -1)
         mean = x.mean(0)
-        std = np.maximum(x.std(0), 1e-6)
+        # Floored at 1 cm: a dimension the data fixes by construction (the root at frame 0
+        # sits at the origin) must not turn a generator's millimetre into a huge feature.
+        std = np.maximum(x.std(0), STD_FLOOR_M)
         z = (x - mean) / std
         _, _, vt = np.linalg.svd(z, full_matrices=False)
         # A fixed sign per axis, so the same data always gives the same features.
@@ -268,18 +270,34 @@ def frechet_distance(a, b, eps: float = 1e-6) -> float:
         sa, sb = sa + eps * np.eye(d), sb + eps * np.eye(d)
     ra = _sqrt_psd(sa)
     cross = np.sqrt(np.clip(np.linalg.eigvalsh(ra @ sb @ ra), 0, None)).sum()
-    return float(mu @ mu + np.trace(sa) + np.trace(sb) - 2 * cross)
+    return max(float(mu @ mu + np.trace(sa) + np.trace(sb) - 2 * cross), 0.0)
 
 
-def bootstrap_frechet(a, b, n_boot: int = 200, seed: int = 0, level: float = 0.95):
-    """(low, high) percentile bootstrap interval of the Frechet distance, both sets resampled."""
+def bootstrap_frechet(a, b, n_boot: int = 200, seed: int = 0, level: float = 0.95,
+                      paired: bool = True):
+    """(low, high) bootstrap interval of the Frechet distance of feature sets a and b.
+
+    Paired (the default, for equal sizes): one resample of row indices serves both sets, which
+    keeps each generated motion with the held-out take whose goals it was sampled at. Drawing
+    with replacement repeats motions, and repeats alone inflate the distance (its covariance
+    estimates get noisier), so the percentile interval is shifted back by the resamples' mean
+    excess over the estimate: the interval is centred on the estimate with the bootstrap's
+    spread. Clipped at 0.
+    """
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if paired and len(a) != len(b):
+        raise ValueError("a paired bootstrap needs equal sizes")
     rng = np.random.default_rng(seed)
-    values = [frechet_distance(a[rng.integers(0, len(a), len(a))],
-                               b[rng.integers(0, len(b), len(b))]) for _ in range(n_boot)]
+    values = []
+    for _ in range(n_boot):
+        ia = rng.integers(0, len(a), len(a))
+        ib = ia if paired else rng.integers(0, len(b), len(b))
+        values.append(frechet_distance(a[ia], b[ib]))
+    estimate = frechet_distance(a, b)
+    bias = float(np.mean(values)) - estimate
     tail = (1 - level) / 2 * 100
-    low, high = np.percentile(values, [tail, 100 - tail])
-    return float(low), float(high)
+    low, high = np.percentile(values, [tail, 100 - tail]) - bias
+    return max(float(low), 0.0), max(float(high), 0.0)
 
 
 def _pairwise(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -1,0 +1,665 @@
+"""`reach evaluate`: measure a trained model against the held-out takes of its dataset.
+
+The model is sampled at the goals of the held-out (val) takes, each goal pair in turn, and for
+diversity K times at each of M held-out goal pairs. Every figure is computed by
+reach.model.measures; this module gathers the data, runs the measures and writes the report
+(report.json, report.md, PNG charts drawn with OpenCV, a strip of samples beside real takes).
+
+Anything that samples: `model.sample(pick (n, 3), place (n, 3), n, seed) -> (n, T, 25, 3)`
+metres, body frame, plus `.fps` and `.frames`; reach.model.generate.load_model gives one, and
+tests pass fakes with the same interface.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..capture.errors import InputFormatError, ReachError
+from ..capture.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
+from . import measures as M
+
+SAMPLES_PER_GOAL = 4
+
+SIMULATED_NOTE = ("simulated: every figure here is measured against reach's own simulated "
+                  "actor (reach.capture.sim), not against people; it shows the pipeline works "
+                  "on data whose truth is known, not how real motion is modelled")
+REAL_NOTE = "real: the takes were recorded from people by a sensor"
+MIXED_NOTE = "mixed: some takes are simulated by reach's own actor, some were recorded from people"
+UNKNOWN_NOTE = ("unknown: the dataset's input sessions were not found, so it cannot say "
+                "whether its takes were simulated or recorded")
+
+
+@dataclass
+class EvalConfig:
+    samples: int | None = None   # generated motions for the per-sample measures
+                                 # (None: SAMPLES_PER_GOAL per held-out take)
+    seed: int = 0
+    diversity_goals: int = 16    # M: held-out goal pairs sampled K times each
+    diversity_k: int = 10        # K
+    n_features: int = 16         # Frechet / precision-recall feature space size
+    bootstrap: int = 200         # resamples for the Frechet interval
+    floor_draws: int = 10        # training subsets averaged for the Frechet floor
+    pr_k: int = 3                # k of the k-NN manifolds
+    success_m: float = M.SUCCESS_M
+    strip_goals: int = 4         # goal pairs in the samples-beside-real strip
+
+    def validate(self) -> "EvalConfig":
+        if self.samples is not None and self.samples < 2:
+            raise ReachError("evaluate: --samples must be at least 2")
+        if self.diversity_k < 2 or self.diversity_goals < 1:
+            raise ReachError("evaluate: diversity needs K >= 2 samples at M >= 1 goal pairs")
+        return self
+
+
+# --- data ----------------------------------------------------------------------------------
+@dataclass
+class Split:
+    """One split's takes as arrays (retargeted positions, body frame)."""
+
+    take_ids: list[str]
+    sessions: list[str]
+    positions: np.ndarray   # (N, T, 25, 3)
+    pick: np.ndarray        # (N, 3)
+    place: np.ndarray       # (N, 3)
+    fps: np.ndarray         # (N,) the clip's own rate: frames / action duration
+    floor_y: np.ndarray     # (N,)
+    mirrored: np.ndarray    # (N,) bool
+
+    def __len__(self) -> int:
+        return len(self.take_ids)
+
+    @property
+    def goals(self) -> np.ndarray:
+        return np.concatenate([self.pick, self.place], axis=1)
+
+
+@dataclass
+class EvalData:
+    path: Path
+    manifest: dict
+    train: Split
+    val: Split
+    kind: str = "unknown"           # simulated | real | mixed | unknown
+    truth: np.ndarray | None = None  # (n, T, 25, 3) noise-free val takes, resampled alike
+    truth_fps: np.ndarray | None = None
+    truth_ids: list[str] = field(default_factory=list)
+
+    @property
+    def frames(self) -> int:
+        return int(self.manifest["frames"])
+
+    @property
+    def bone_lengths(self) -> np.ndarray:
+        return np.asarray(self.manifest["bone_lengths"], np.float64)
+
+
+_COLUMNS = ("take_id", "session", "split", "mirrored", "pick", "place", "floor_y",
+            "duration_s", "positions")
+
+
+def _flat(column) -> np.ndarray:
+    return np.concatenate([c.flatten().to_numpy(zero_copy_only=False) for c in column.chunks]
+                          or [np.zeros(0)])
+
+
+def read_dataset(path) -> EvalData:
+    """The dataset's manifest and both splits, checked against the format contract."""
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    manifest_path, takes_path = path / "manifest.json", path / "takes.parquet"
+    for p in (manifest_path, takes_path):
+        if not p.exists():
+            raise InputFormatError(p, None, "no such file (not a dataset folder?)")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputFormatError(manifest_path, f"line {exc.lineno}", f"not valid JSON: {exc.msg}") from None
+    for key in ("frames", "bone_lengths", "mean_duration_s"):
+        if key not in manifest:
+            raise InputFormatError(manifest_path, key, "missing")
+    frames = int(manifest["frames"])
+    try:
+        table = pq.read_table(takes_path, columns=list(_COLUMNS))
+    except Exception as exc:  # pyarrow raises several types for missing columns or bad files
+        raise InputFormatError(takes_path, None, f"cannot read the columns {', '.join(_COLUMNS)}: {exc}") from None
+    n = table.num_rows
+    positions = _flat(table.column("positions")).astype(np.float64)
+    if positions.size != n * frames * 75:
+        raise InputFormatError(takes_path, "column positions",
+                               f"expected {frames} x 25 x 3 values per take (manifest frames {frames})")
+    positions = positions.reshape(n, frames, 25, 3)
+    pick = _flat(table.column("pick")).astype(np.float64).reshape(n, 3)
+    place = _flat(table.column("place")).astype(np.float64).reshape(n, 3)
+    duration = table.column("duration_s").to_numpy().astype(np.float64)
+    ids = table.column("take_id").to_pylist()
+    bad = np.flatnonzero(~(duration > 0))
+    if len(bad):
+        raise InputFormatError(takes_path, f"row {bad[0]} (take {ids[bad[0]]})", "duration_s must be positive")
+    split = np.array(table.column("split").to_pylist())
+    sessions = table.column("session").to_pylist()
+    floor_y = table.column("floor_y").to_numpy().astype(np.float64)
+    mirrored = np.asarray(table.column("mirrored").to_pylist(), bool)
+
+    def part(name: str) -> Split:
+        rows = np.flatnonzero(split == name)
+        return Split([ids[i] for i in rows], [sessions[i] for i in rows], positions[rows],
+                     pick[rows], place[rows], frames / duration[rows], floor_y[rows], mirrored[rows])
+
+    train, val = part("train"), part("val")
+    if len(val) < 4 or len(train) < 4:
+        raise InputFormatError(takes_path, "column split",
+                               f"evaluation needs at least 4 train and 4 val takes, found "
+                               f"{len(train)} and {len(val)}")
+    data = EvalData(path, manifest, train, val)
+    data.kind = data_kind(manifest, path)
+    return data
+
+
+def data_kind(manifest: dict, dataset_path: Path) -> str:
+    """simulated | real | mixed | unknown, from the sources of the dataset's input takes."""
+    from ..capture.takefile import read_metadata
+
+    sources = set()
+    for entry in manifest.get("inputs", []):
+        take_path = _input_take_path(entry, dataset_path)
+        if take_path is None:
+            return "unknown"
+        try:
+            sources.add(read_metadata(take_path).get("source", "?"))
+        except Exception:
+            return "unknown"
+    if not sources:
+        return "unknown"
+    if sources == {"sim"}:
+        return "simulated"
+    return "mixed" if "sim" in sources else "real"
+
+
+def _input_take_path(entry: dict, dataset_path: Path) -> Path | None:
+    session = Path(str(entry.get("session", "")))
+    if not session.is_absolute():
+        session = (dataset_path / session) if (dataset_path / session).exists() else session
+    take = str(entry.get("take", ""))
+    path = session / "takes" / f"{int(take):04d}.arrows" if take.isdigit() else None
+    return path if path is not None and path.exists() else None
+
+
+# --- the evaluation ------------------------------------------------------------------------
+@dataclass
+class Evaluation:
+    """The report (plain JSON types) and the arrays the charts and strips are drawn from."""
+
+    report: dict
+    generated: np.ndarray        # (n, T, 25, 3) at the held-out goals, goal pair i % n_val
+    goal_index: np.ndarray       # (n,) the held-out take each generated sample answers
+    errors: M.GoalErrors
+    real_errors: M.GoalErrors
+    features: dict               # name -> (n, d) features: generated, val, train
+
+
+def _goal_pairs_for_diversity(n_val: int, m: int) -> np.ndarray:
+    """M held-out takes spread evenly over the split (its order is the builder's, seeded)."""
+    return np.unique(np.linspace(0, n_val - 1, min(m, n_val)).round().astype(int))
+
+
+def evaluate(model, data: EvalData, config: EvalConfig = EvalConfig()) -> Evaluation:
+    """Every measure of `model` against `data`'s held-out takes. Deterministic for config.seed."""
+    config.validate()
+    val, train = data.val, data.train
+    n_val = len(val)
+    n = config.samples or SAMPLES_PER_GOAL * n_val
+    seeds = {"samples": config.seed, "diversity": config.seed + 1,
+             "bootstrap": config.seed + 2, "floor": config.seed + 3}
+    fps = float(model.fps)
+    if int(model.frames) != data.frames:
+        raise ReachError(f"the model makes {model.frames} frames, the dataset holds {data.frames}")
+
+    goal_index = np.arange(n) % n_val
+    generated = _sample(model, val.pick[goal_index], val.place[goal_index], seeds["samples"])
+    errors = M.goal_errors(generated, val.pick[goal_index], val.place[goal_index])
+    real_errors = M.goal_errors(val.positions, val.pick, val.place)
+    report = M.goal_summary(errors, config.success_m)
+
+    report["bone_length_error"] = M.bone_length_error(generated, data.bone_lengths)
+    floor = M.estimate_floor(val.positions)
+    report["foot_skating_ratio"] = M.foot_skating_ratio(generated, floor, fps)
+    report["jitter"] = {"generated": M.jitter(generated, fps), "real": M.jitter(val.positions, val.fps)}
+    if data.truth is not None:
+        report["jitter"]["truth"] = M.jitter(data.truth, data.truth_fps)
+
+    # Diversity: K samples at each of M held-out goal pairs, against the K real takes (either
+    # split) whose goals lie nearest each pair.
+    pairs = _goal_pairs_for_diversity(n_val, config.diversity_goals)
+    k = config.diversity_k
+    rep = np.repeat(pairs, k)
+    fixed = _sample(model, val.pick[rep], val.place[rep], seeds["diversity"])
+    fixed = fixed.reshape(len(pairs), k, *fixed.shape[1:])
+    pool_goals = np.concatenate([train.goals, val.goals])
+    pool = np.concatenate([train.positions, val.positions])
+    groups = M.nearest_goal_groups(val.goals[pairs], pool_goals, k)
+    report["apd"] = {"generated": float(np.mean([M.apd(s) for s in fixed])),
+                     "real": float(np.mean([M.apd(pool[g]) for g in groups]))}
+
+    # Distributions: one sample per held-out goal pair against the held-out takes, equal sizes.
+    space = M.FeatureSpace.fit(train.positions, min(config.n_features, 16))
+    size = min(n, n_val)
+    f_gen = space.transform(generated[:size])
+    f_val = space.transform(val.positions[:size])
+    f_train = space.transform(train.positions)
+    low, high = M.bootstrap_frechet(f_gen, f_val, config.bootstrap, seeds["bootstrap"])
+    floor_rng = np.random.default_rng(seeds["floor"])
+    if len(train) >= size:
+        floors = [M.frechet_distance(f_train[floor_rng.choice(len(train), size, replace=False)], f_val)
+                  for _ in range(config.floor_draws)]
+    else:  # a training split smaller than the held-out one: the sizes stay equal from below
+        floors = [M.frechet_distance(f_train, f_val[floor_rng.choice(size, len(train), replace=False)])
+                  for _ in range(config.floor_draws)]
+    report["frechet"] = {"value": M.frechet_distance(f_gen, f_val), "low": low, "high": high,
+                         "floor": float(np.mean(floors))}
+    precision, recall = M.precision_recall(f_gen, f_val, config.pr_k)
+    report["precision"], report["recall"] = precision, recall
+
+    report["data"] = {"kind": data.kind, "statement": _data_note(data.kind)}
+    real_summary = M.goal_summary(real_errors, config.success_m)
+    report["extra"] = {
+        "real_takes": {
+            "goal_error_cm": real_summary["goal_error_cm"],
+            "success_10cm": real_summary["success_10cm"],
+            "bone_length_error": M.bone_length_error(val.positions, data.bone_lengths),
+            "foot_skating_ratio": M.foot_skating_ratio(val.positions, floor, val.fps),
+        },
+        "root_drift_m": {"generated": M.root_drift(generated), "real": M.root_drift(val.positions)},
+        "high_frequency_energy": {"generated": M.high_frequency_energy(generated),
+                                  "real": M.high_frequency_energy(val.positions)},
+        "floor_y_m": {"feet_rest": floor, "dataset_floor_y_median": float(np.median(val.floor_y))},
+        "frechet_floor_draws": [float(f) for f in floors],
+        "sizes": {"generated": int(n), "held_out": n_val, "train": len(train),
+                  "distribution_sets": int(size), "diversity_goal_pairs": int(len(pairs)),
+                  "diversity_k": int(k), "truth_takes": len(data.truth_ids)},
+        "generated_fps": fps,
+    }
+    if data.truth is not None:
+        report["extra"]["high_frequency_energy"]["truth"] = M.high_frequency_energy(data.truth)
+    report["config"] = asdict(config) | {"samples": int(n)}
+    report["seeds"] = seeds
+    report["definitions"] = DEFINITIONS
+    return Evaluation(report, generated, goal_index, errors, real_errors,
+                      {"generated": f_gen, "val": f_val, "train": f_train})
+
+
+def _sample(model, pick: np.ndarray, place: np.ndarray, seed: int) -> np.ndarray:
+    out = np.asarray(model.sample(pick, place, n=len(pick), seed=seed), np.float64)
+    if out.shape[0] != len(pick) or out.shape[2:] != (25, 3):
+        raise ReachError(f"the model returned samples shaped {out.shape}, expected ({len(pick)}, T, 25, 3)")
+    if not np.isfinite(out).all():
+        raise ReachError("the model returned non-finite positions")
+    return out
+
+
+def _data_note(kind: str) -> str:
+    return {"simulated": SIMULATED_NOTE, "real": REAL_NOTE, "mixed": MIXED_NOTE}.get(kind, UNKNOWN_NOTE)
+
+
+DEFINITIONS = {
+    "goal_error_cm": "median over generated samples of the smallest distance from HandLeft, "
+                     "HandRight or their midpoint to the pick goal over all frames (place: over "
+                     "the frames after the pick frame), cm",
+    "success_10cm": "fraction of samples within 10 cm of the pick goal, of the place goal, and of both",
+    "bone_length_error": "mean |L - L_ref| / L_ref over the 24 bones and all frames, L_ref the dataset's shape",
+    "foot_skating_ratio": "frames in which a foot under 5 cm above the floor (two consecutive frames) "
+                          "moves faster than 0.5 m/s horizontally, also after a 5-frame moving "
+                          "average, over T - 1; floor: 5th percentile of held-out real foot heights",
+    "jitter": "mean over joints and frames of |third difference of position| x fps^3, m/s^3, "
+              "with each clip's own frame rate (frames / action duration)",
+    "apd": "mean pairwise L2 distance over all joints and frames of K samples at fixed goals, m; "
+           "real: the K takes with the nearest goal pairs",
+    "frechet": "Frechet distance between generated and held-out real motions in a PCA (16 axes, "
+               "fitted on the training split) of per-dimension whitened positions, equal sizes, "
+               "95 % bootstrap interval; floor: training against held-out real takes, same sizes",
+    "precision_recall": "k-NN manifolds (Kynkaanniemi et al. 2019, k = 3) in the same feature space",
+}
+
+
+def evaluate_run(run_dir, dataset=None, out=None, config: EvalConfig = EvalConfig(),
+                 progress=None) -> Evaluation:
+    """Load RUN/model.pt and its dataset, evaluate, and write the report into `out`."""
+    run_dir = Path(run_dir)
+    model_path = run_dir / "model.pt"
+    if not model_path.exists():
+        raise InputFormatError(model_path, None, "no such file (has the run finished training?)")
+    dataset = Path(dataset) if dataset is not None else run_dataset(run_dir)
+    _note(progress, f"reading {dataset}")
+    data = read_dataset(dataset)
+    load_truth(data)
+    from .generate import load_model
+
+    _note(progress, f"loading {model_path}")
+    model = load_model(model_path)
+    _note(progress, f"sampling and measuring ({data.kind} data, {len(data.val)} held-out takes)")
+    result = evaluate(model, data, config)
+    result.report["run"] = str(run_dir)
+    result.report["dataset"] = str(dataset)
+    if out is not None:
+        write_report(result, data, out)
+        _note(progress, f"report written to {out}")
+    return result
+
+
+def _note(progress, message: str) -> None:
+    if progress is not None:
+        progress(message)
+
+
+def run_dataset(run_dir: Path) -> Path:
+    """The dataset a run was trained on, from RUN/config.json's "dataset"."""
+    config_path = run_dir / "config.json"
+    try:
+        config = json.loads(config_path.read_text())
+    except FileNotFoundError:
+        raise InputFormatError(config_path, None, "no such file; pass --dataset") from None
+    except json.JSONDecodeError as exc:
+        raise InputFormatError(config_path, f"line {exc.lineno}", f"not valid JSON: {exc.msg}") from None
+    if not isinstance(config, dict) or not config.get("dataset"):
+        raise InputFormatError(config_path, "dataset", "missing; pass --dataset")
+    path = Path(config["dataset"])
+    if not path.is_absolute() and not path.exists():
+        path = run_dir / path
+    return path
+
+
+# --- simulated truth -----------------------------------------------------------------------
+def load_truth(data: EvalData) -> None:
+    """On simulated data, the noise-free truth of the held-out takes, resampled like the takes."""
+    if data.kind != "simulated":
+        return
+    raise NotImplementedError
+
+
+# --- the report ----------------------------------------------------------------------------
+GENERATED_BGR = (0, 130, 245)   # orange
+REAL_BGR = (180, 110, 30)       # blue
+TRUTH_BGR = (60, 160, 60)       # green
+INK = (40, 40, 40)
+GRID = (225, 225, 225)
+
+
+def write_report(result: Evaluation, data: EvalData, out) -> list[Path]:
+    """report.json, report.md and the PNGs into `out`; each file written whole or not at all."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    charts = draw_charts(result)
+    written = []
+    for name, image in charts.items():
+        written.append(out / f"{name}.png")
+        _write_png(written[-1], image)
+    atomic_write_json(out / "report.json", result.report)
+    atomic_write_text(out / "report.md", report_markdown(result.report, [p.name for p in written]))
+    return [out / "report.json", out / "report.md", *written]
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise ReachError(f"{path}: could not encode the PNG")
+    atomic_write_bytes(path, buf.tobytes())
+
+
+def _fmt(x, digits: int = 3) -> str:
+    if x is None:
+        return "-"
+    x = float(x)
+    if x != 0 and (abs(x) >= 1e4 or abs(x) < 1e-3):
+        return f"{x:.{digits - 1}e}"
+    return f"{x:.{digits}g}" if abs(x) >= 100 else f"{x:.{digits}f}".rstrip("0").rstrip(".") or "0"
+
+
+def report_markdown(r: dict, images: list[str]) -> str:
+    real = r["extra"]["real_takes"]
+    jit, hf = r["jitter"], r["extra"]["high_frequency_energy"]
+    f = r["frechet"]
+    sizes = r["extra"]["sizes"]
+    rows = [
+        ("Goal error at pick, median (cm)", r["goal_error_cm"]["pick"], real["goal_error_cm"]["pick"], None),
+        ("Goal error at place, median (cm)", r["goal_error_cm"]["place"], real["goal_error_cm"]["place"], None),
+        ("Success at 10 cm: pick", r["success_10cm"]["pick"], real["success_10cm"]["pick"], None),
+        ("Success at 10 cm: place", r["success_10cm"]["place"], real["success_10cm"]["place"], None),
+        ("Success at 10 cm: both in one sample", r["success_10cm"]["both"], real["success_10cm"]["both"], None),
+        ("Bone-length error (fraction)", r["bone_length_error"], real["bone_length_error"], None),
+        ("Foot skating ratio", r["foot_skating_ratio"], real["foot_skating_ratio"], None),
+        ("Jitter (m/s^3)", jit["generated"], jit["real"], jit.get("truth")),
+        ("High-frequency energy share", hf["generated"], hf["real"], hf.get("truth")),
+        ("Root drift, horizontal path (m)", r["extra"]["root_drift_m"]["generated"],
+         r["extra"]["root_drift_m"]["real"], None),
+        ("Diversity APD at fixed goals (m)", r["apd"]["generated"], r["apd"]["real"], None),
+    ]
+    lines = [
+        "# Evaluation report", "",
+        f"**Data: {r['data']['statement']}.**", "",
+        f"Run `{r.get('run', '?')}`, dataset `{r.get('dataset', '?')}`: {sizes['generated']} generated "
+        f"motions at the goals of {sizes['held_out']} held-out takes; diversity from "
+        f"{sizes['diversity_k']} samples at each of {sizes['diversity_goal_pairs']} goal pairs; "
+        f"seeds {r['seeds']}.", "",
+        "| Measure | Generated | Held-out real takes | Noise-free truth |",
+        "|---|---|---|---|",
+    ]
+    for name, g, rv, t in rows:
+        lines.append(f"| {name} | {_fmt(g)} | {_fmt(rv)} | {_fmt(t)} |")
+    lines += [
+        f"| Frechet distance (95 % interval) | {_fmt(f['value'])} ({_fmt(f['low'])} to {_fmt(f['high'])}) "
+        f"| floor (train vs held-out): {_fmt(f['floor'])} | |",
+        f"| Precision / recall | {_fmt(r['precision'])} / {_fmt(r['recall'])} | | |",
+        "",
+        "Real takes' own goal error is the check that the dataset's goals are where its "
+        "(retargeted) hands were; it should be near 0. The APD of real takes is over the takes "
+        "with the nearest goal pairs, so it also holds their goals' spread.", "",
+        "## Definitions", "",
+    ]
+    lines += [f"- **{k}**: {v}." for k, v in r["definitions"].items()]
+    if images:
+        lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in images]
+    return "\n".join(lines) + "\n"
+
+
+class _Chart:
+    """A white canvas with a title and a plot area, y axis from 0 (or ymin) to ymax."""
+
+    def __init__(self, title: str, ymax: float, unit: str = "", ymin: float = 0.0,
+                 size: tuple[int, int] = (640, 420)):
+        self.w, self.h = size
+        self.img = np.full((self.h, self.w, 3), 255, np.uint8)
+        self.left, self.right, self.top, self.bottom = 78, self.w - 20, 56, self.h - 64
+        self.ymin, self.ymax = ymin, ymax if ymax > ymin else ymin + 1.0
+        self.text(title, (14, 30), 0.62, INK, 2)
+        step = _nice_step(self.ymax - self.ymin)
+        for i in range(int(np.ceil(self.ymin / step)), int(np.floor(self.ymax / step + 1e-9)) + 1):
+            tick = i * step
+            y = self.y(tick)
+            self._line((self.left, y), (self.right, y), GRID, 1)
+            label = _fmt(tick)
+            self.text(label, (self.left - 10 - 9 * len(label), y + 5), 0.45, INK)
+        self._line((self.left, self.top), (self.left, self.bottom), INK, 1)
+        self._line((self.left, self.bottom), (self.right, self.bottom), INK, 1)
+        if unit:
+            self.text(unit, (8, self.top - 12), 0.45, INK)
+
+    def y(self, v: float) -> int:
+        frac = (min(max(v, self.ymin), self.ymax) - self.ymin) / (self.ymax - self.ymin)
+        return int(round(self.bottom - frac * (self.bottom - self.top)))
+
+    def text(self, s: str, xy, scale: float = 0.5, colour=INK, thickness: int = 1):
+        import cv2
+        cv2.putText(self.img, s, (int(xy[0]), int(xy[1])), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                    colour, thickness, cv2.LINE_AA)
+
+    def centred(self, s: str, x: float, y: float, scale: float = 0.45, colour=INK):
+        import cv2
+        (tw, _), _ = cv2.getTextSize(s, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+        self.text(s, (x - tw / 2, y), scale, colour)
+
+    def _line(self, a, b, colour, thickness=1):
+        import cv2
+        cv2.line(self.img, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), colour, thickness, cv2.LINE_AA)
+
+    def hline(self, v: float, label: str, colour=(90, 90, 90)):
+        y = self.y(v)
+        for x in range(self.left, self.right, 14):
+            self._line((x, y), (min(x + 7, self.right), y), colour, 2)
+        self.text(label, (self.right - 9 * len(label) - 4, y - 6), 0.45, colour)
+
+    def bars(self, labels, values, colours, errors=None):
+        import cv2
+        n = len(values)
+        slot = (self.right - self.left) / n
+        width = min(90, slot * 0.6)
+        for i, (label, v, c) in enumerate(zip(labels, values, colours)):
+            cx = self.left + slot * (i + 0.5)
+            if v is None or not np.isfinite(v):
+                self.centred("n/a", cx, self.bottom - 8)
+            else:
+                cv2.rectangle(self.img, (int(cx - width / 2), self.y(v)), (int(cx + width / 2), self.bottom),
+                              c, -1)
+                top = self.y(v)
+                if errors is not None and errors[i] is not None:
+                    lo, hi = errors[i]
+                    self._line((cx, self.y(lo)), (cx, self.y(hi)), INK, 2)
+                    for e in (lo, hi):
+                        self._line((cx - 10, self.y(e)), (cx + 10, self.y(e)), INK, 2)
+                    top = min(top, self.y(hi))
+                self.centred(_fmt(v), cx, top - 8)
+            for k, part in enumerate(_wrap(label, max(8, int(slot / 9)))):
+                self.centred(part, cx, self.bottom + 22 + 18 * k)
+
+
+def _wrap(s: str, width: int) -> list[str]:
+    words, lines = s.split(), [""]
+    for w in words:
+        if lines[-1] and len(lines[-1]) + 1 + len(w) > width:
+            lines.append(w)
+        else:
+            lines[-1] = f"{lines[-1]} {w}".strip()
+    return lines[:2]
+
+
+def _nice_step(span: float) -> float:
+    raw = span / 5
+    mag = 10 ** np.floor(np.log10(raw))
+    for m in (1, 2, 2.5, 5, 10):
+        if m * mag >= raw:
+            return float(m * mag)
+    return float(10 * mag)
+
+
+def _top(*values) -> float:
+    finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+    return 1.15 * max(finite + [1e-9])
+
+
+def bar_chart(title: str, labels, values, colours, unit: str = "", errors=None, line=None,
+              ymax: float | None = None) -> np.ndarray:
+    extra = [e[1] for e in errors if e is not None] if errors else []
+    top = ymax if ymax is not None else _top(*values, *extra, line[0] if line else None)
+    chart = _Chart(title, top, unit)
+    if line:
+        chart.hline(*line)
+    chart.bars(labels, values, colours, errors)
+    return chart.img
+
+
+def histogram_chart(title: str, values_cm: np.ndarray, threshold_cm: float, max_cm: float = 60.0) -> np.ndarray:
+    """Counts of errors per 2.5 cm bin up to max_cm (the last bin holds everything beyond)."""
+    import cv2
+
+    edges = np.arange(0, max_cm + 2.5, 2.5)
+    counts, _ = np.histogram(np.clip(values_cm, 0, max_cm - 1e-9), edges)
+    share = counts / max(len(values_cm), 1)
+    chart = _Chart(title, _top(*share), "share of samples", size=(520, 380))
+    span = chart.right - chart.left
+    for i, s in enumerate(share):
+        x0 = chart.left + span * edges[i] / max_cm
+        x1 = chart.left + span * edges[i + 1] / max_cm
+        cv2.rectangle(chart.img, (int(x0) + 1, chart.y(s)), (int(x1) - 1, chart.bottom), GENERATED_BGR, -1)
+    for cm in range(0, int(max_cm) + 1, 10):
+        x = chart.left + span * cm / max_cm
+        chart.centred(f"{cm}" + ("+" if cm == max_cm else ""), x, chart.bottom + 20)
+    chart.centred("error (cm)", (chart.left + chart.right) / 2, chart.bottom + 44)
+    x = chart.left + span * threshold_cm / max_cm
+    for y in range(chart.top, chart.bottom, 12):
+        chart._line((x, y), (x, min(y + 6, chart.bottom)), (40, 40, 200), 2)
+    within = float((values_cm <= threshold_cm).mean()) if len(values_cm) else 0.0
+    chart.text(f"{within:.0%} within {threshold_cm:g} cm", (x + 8, chart.top + 18), 0.5, (40, 40, 200))
+    return chart.img
+
+
+def scatter_chart(title: str, generated: np.ndarray, real: np.ndarray) -> np.ndarray:
+    """The first two feature axes: generated (orange) over held-out real (blue)."""
+    import cv2
+
+    both = np.concatenate([generated[:, :2], real[:, :2]])
+    lo, hi = both.min(0), both.max(0)
+    pad = 0.08 * np.maximum(hi - lo, 1e-9)
+    lo, hi = lo - pad, hi + pad
+    chart = _Chart(title, float(hi[1]), "feature 2", ymin=float(lo[1]), size=(560, 460))
+    span = chart.right - chart.left
+
+    def px(p):
+        return (int(chart.left + span * (p[0] - lo[0]) / (hi[0] - lo[0])), chart.y(p[1]))
+
+    for p in real[:, :2]:
+        cv2.circle(chart.img, px(p), 5, REAL_BGR, -1, cv2.LINE_AA)
+    for p in generated[:, :2]:
+        cv2.circle(chart.img, px(p), 4, GENERATED_BGR, 2, cv2.LINE_AA)
+    chart.centred("feature 1", (chart.left + chart.right) / 2, chart.bottom + 40)
+    cv2.circle(chart.img, (chart.left + 10, chart.h - 14), 5, REAL_BGR, -1, cv2.LINE_AA)
+    chart.text("held-out real", (chart.left + 20, chart.h - 9), 0.45)
+    cv2.circle(chart.img, (chart.left + 170, chart.h - 14), 4, GENERATED_BGR, 2, cv2.LINE_AA)
+    chart.text("generated", (chart.left + 180, chart.h - 9), 0.45)
+    return chart.img
+
+
+def draw_charts(result: Evaluation) -> dict[str, np.ndarray]:
+    """One chart per measure, keyed by file stem."""
+    r = result.report
+    real = r["extra"]["real_takes"]
+    g, rc = GENERATED_BGR, REAL_BGR
+    threshold_cm = r["config"]["success_m"] * 100
+    charts = {
+        "goal_error": np.hstack([
+            histogram_chart("Pick error of generated samples", result.errors.pick * 100, threshold_cm),
+            histogram_chart("Place error of generated samples", result.errors.place * 100, threshold_cm),
+        ]),
+        "success": bar_chart(
+            f"Goal success at {threshold_cm:g} cm (generated)", ["pick", "place", "both in one sample"],
+            [r["success_10cm"][k] for k in ("pick", "place", "both")], [g, g, g], "fraction", ymax=1.0),
+        "bone_length_error": bar_chart(
+            "Bone-length error", ["generated", "held-out real"],
+            [r["bone_length_error"], real["bone_length_error"]], [g, rc], "mean |L - Lref| / Lref",
+            ymax=max(0.01, _top(r["bone_length_error"], real["bone_length_error"]))),
+        "foot_skating": bar_chart(
+            "Foot skating ratio", ["generated", "held-out real"],
+            [r["foot_skating_ratio"], real["foot_skating_ratio"]], [g, rc], "fraction of frames",
+            ymax=max(0.05, _top(r["foot_skating_ratio"], real["foot_skating_ratio"]))),
+        "jitter": bar_chart(
+            "Jitter", ["generated", "held-out real", "noise-free truth"],
+            [r["jitter"]["generated"], r["jitter"]["real"], r["jitter"].get("truth")],
+            [g, rc, TRUTH_BGR], "m/s^3"),
+        "apd": bar_chart(
+            "Diversity at fixed goals (APD)", ["generated", "real, nearest goals"],
+            [r["apd"]["generated"], r["apd"]["real"]], [g, rc], "metres"),
+        "frechet": bar_chart(
+            "Frechet distance to held-out takes", ["generated", "floor: train vs held-out"],
+            [r["frechet"]["value"], r["frechet"]["floor"]], [g, rc], "feature units",
+            errors=[(r["frechet"]["low"], r["frechet"]["high"]), None]),
+        "precision_recall": bar_chart(
+            "Precision and recall (k-NN manifolds)", ["precision", "recall"],
+            [r["precision"], r["recall"]], [g, g], "fraction", ymax=1.0),
+        "features": scatter_chart("Feature space: first two axes", result.features["generated"],
+                                  result.features["val"]),
+    }
+    return charts

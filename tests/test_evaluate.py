@@ -1,0 +1,214 @@
+"""The evaluation run on a dataset written to the format contract and on models whose quality
+is known by construction (a model that replays held-out takes, a frozen one, a noisy one)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from reach.capture.errors import InputFormatError
+from reach.capture.skeleton import HAND_RIGHT, JOINT, PARENTS
+from reach.dataset.representation import bone_vectors, reference_rotations, retarget, unit
+from reach.model import evaluate as E
+
+from test_measures import rest_pose
+
+FRAMES = 32
+REQUIRED = {"goal_error_cm", "success_10cm", "bone_length_error", "foot_skating_ratio", "jitter",
+            "apd", "frechet", "precision", "recall", "data"}
+
+
+def _min_jerk(a, b, n):
+    tau = np.linspace(0, 1, n)[:, None]
+    return a + (b - a) * (10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5)
+
+
+def reach_motion(pick, place, rng) -> np.ndarray:
+    """A crude right-arm reach: hand rest -> pick -> place -> rest on minimum-jerk segments,
+    elbow between shoulder and hand, the hand's children riding along; a little sway."""
+    pose = rest_pose()
+    rest = pose[HAND_RIGHT]
+    cut = sorted(rng.integers(6, 13, 2)) + [FRAMES]
+    path = np.concatenate([_min_jerk(rest, pick, 11), _min_jerk(pick, place, 11)[1:],
+                           _min_jerk(place, rest, FRAMES - 20)[1:]])[:FRAMES]
+    m = np.broadcast_to(pose, (FRAMES, 25, 3)).copy()
+    m += rng.normal(0, 0.01) * np.sin(np.linspace(0, np.pi, FRAMES))[:, None, None]
+    shoulder = m[:, JOINT["ShoulderRight"]]
+    hand = path + (m[:, 0] - pose[0])
+    m[:, JOINT["ElbowRight"]] = (shoulder + hand) / 2 + [0.05, -0.1, 0.0]
+    m[:, JOINT["WristRight"]] = hand + 0.3 * (m[:, JOINT["ElbowRight"]] - hand) / np.linalg.norm(
+        m[:, JOINT["ElbowRight"]] - hand, axis=-1, keepdims=True) * 0.25
+    for j in ("HandRight", "HandTipRight", "ThumbRight"):
+        m[:, JOINT[j]] = hand + (pose[JOINT[j]] - pose[HAND_RIGHT])
+    m[:, JOINT["HandRight"]] = hand
+    del cut
+    return m
+
+
+def write_dataset(root, n_train=36, n_val=12, seed=0):
+    """DATASET/takes.parquet and manifest.json per the format contract (dataset_format.md)."""
+    rng = np.random.default_rng(seed)
+    pose = rest_pose()
+    directions = unit(bone_vectors(pose))
+    directions[0] = [0, 0, 1]
+    rot = reference_rotations(directions)
+    lengths = np.linalg.norm(bone_vectors(pose), axis=-1)
+    rows = []
+    for i in range(n_train + n_val):
+        pick = np.array([rng.uniform(-0.3, 0.5), rng.uniform(-0.5, 0.6), rng.uniform(-0.7, -0.3)])
+        place = np.array([rng.uniform(-0.3, 0.5), rng.uniform(-0.5, 0.6), rng.uniform(-0.7, -0.3)])
+        raw = reach_motion(pick, place, rng)
+        pos = retarget(raw, lengths, rot)
+        rows.append(dict(
+            take_id=f"S1/{i:04d}", session="S1", split="train" if i < n_train else "val",
+            mirrored=False, label_source="auto",
+            pick=pos[10, HAND_RIGHT].astype(np.float32).tolist(),
+            place=pos[20, HAND_RIGHT].astype(np.float32).tolist(),
+            pick_raw=pick.astype(np.float32).tolist(), place_raw=place.astype(np.float32).tolist(),
+            pick_frame=10, place_frame=20, hands="right", floor_y=np.float32(-0.97),
+            duration_s=np.float32(rng.uniform(2.5, 4.0)), source_frames=100,
+            inferred_fraction=np.float32(0.0), recovered=False,
+            positions_raw=raw.astype(np.float32).ravel().tolist(),
+            positions=pos.astype(np.float32).ravel().tolist(),
+            relative=np.zeros(FRAMES * 75, np.float32).tolist(),
+        ))
+    root.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.Table.from_pylist(rows), root / "takes.parquet")
+    goals = np.array([r["pick"] + r["place"] for r in rows[:n_train]])
+    manifest = dict(schema_version=1, frames=FRAMES, source_fps=30, bone_lengths=lengths.tolist(),
+                    reference_rotations=rot.tolist(), goal_min=goals.min(0).tolist(),
+                    goal_max=goals.max(0).tolist(), mean_duration_s=3.2,
+                    splits={"train": n_train, "val": n_val}, inputs=[], seed=seed)
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    return root
+
+
+class ReplayModel:
+    """Returns, for each goal pair, the take of the pool with the nearest goals, plus seeded
+    Gaussian noise: as good as the data, up to `noise` metres per joint and frame."""
+
+    def __init__(self, data: E.EvalData, noise: float = 0.0):
+        self.pool = np.concatenate([data.train.positions, data.val.positions])
+        self.goals = np.concatenate([data.train.goals, data.val.goals])
+        self.noise, self.frames, self.fps = noise, data.frames, 10.0
+
+    def sample(self, pick, place, n, seed):
+        rng = np.random.default_rng(seed)
+        goals = np.concatenate([np.broadcast_to(pick, (n, 3)), np.broadcast_to(place, (n, 3))], 1)
+        idx = np.linalg.norm(goals[:, None] - self.goals[None], axis=-1).argmin(1)
+        return self.pool[idx] + rng.normal(0, self.noise, (n, self.frames, 25, 3)) * (self.noise > 0)
+
+
+class FrozenModel:
+    """Collapsed: the rest pose in every frame, whatever the goals and the latent."""
+
+    frames, fps = FRAMES, 10.0
+
+    def sample(self, pick, place, n, seed):
+        return np.broadcast_to(rest_pose(), (n, FRAMES, 25, 3)).copy()
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return E.read_dataset(write_dataset(tmp_path_factory.mktemp("ds") / "DS"))
+
+
+FAST = E.EvalConfig(bootstrap=40, floor_draws=3, diversity_goals=4, diversity_k=5)
+
+
+def test_reads_the_contract(data):
+    assert len(data.train) == 36 and len(data.val) == 12
+    assert data.val.positions.shape == (12, FRAMES, 25, 3)
+    assert np.all((data.val.fps > 8) & (data.val.fps < 13))
+    assert data.kind == "unknown"   # no input sessions listed
+
+
+def test_a_model_that_replays_the_data_scores_like_the_data(data):
+    r = E.evaluate(ReplayModel(data), data, FAST).report
+    assert REQUIRED <= set(r)
+    assert r["success_10cm"] == {"pick": 1.0, "place": 1.0, "both": 1.0}
+    assert r["goal_error_cm"]["pick"] == pytest.approx(0.0, abs=1e-4)
+    assert r["bone_length_error"] < 1e-6
+    assert r["precision"] == 1.0 and r["recall"] == 1.0
+    assert r["frechet"]["value"] < 1e-4 * r["frechet"]["floor"]  # eps I on singular covariances
+    assert r["frechet"]["value"] < r["frechet"]["floor"]
+    assert r["frechet"]["low"] <= r["frechet"]["high"]
+    # The generated set is the held-out set played back at 10 fps instead of each take's own rate.
+    assert r["jitter"]["generated"] > 0 and r["jitter"]["real"] > 0
+    assert r["apd"]["generated"] == 0.0 and r["apd"]["real"] > 0
+    assert r["extra"]["real_takes"]["success_10cm"]["both"] == 1.0
+    assert r["data"]["kind"] == "unknown" and "cannot say" in r["data"]["statement"]
+
+
+def test_noise_shows_as_jitter_and_bone_error_not_as_goal_failure(data):
+    clean = E.evaluate(ReplayModel(data), data, FAST).report
+    noisy = E.evaluate(ReplayModel(data, noise=0.01), data, FAST).report
+    assert noisy["jitter"]["generated"] > 5 * clean["jitter"]["generated"]
+    assert noisy["extra"]["high_frequency_energy"]["generated"] > 2 * clean["extra"]["high_frequency_energy"]["generated"]
+    assert 0.01 < noisy["bone_length_error"] < 0.2
+    assert noisy["success_10cm"]["both"] == 1.0
+    assert noisy["apd"]["generated"] > 0
+
+
+def test_a_collapsed_model_fails_goals_diversity_and_recall(data):
+    r = E.evaluate(FrozenModel(), data, FAST).report
+    assert r["apd"]["generated"] == 0.0
+    assert r["jitter"]["generated"] == 0.0
+    assert r["success_10cm"]["both"] < 0.2
+    assert r["recall"] <= 1 / 12
+    assert r["frechet"]["value"] > 3 * r["frechet"]["floor"]
+    assert r["bone_length_error"] < 1e-9   # a frozen rest pose keeps its bones
+
+
+def test_deterministic_for_a_seed(data):
+    model = ReplayModel(data, noise=0.01)
+    a = E.evaluate(model, data, FAST).report
+    b = E.evaluate(model, data, FAST).report
+    assert json.dumps(a) == json.dumps(b)
+    c = E.evaluate(model, data, E.EvalConfig(**{**FAST.__dict__, "seed": 5})).report
+    assert c["jitter"]["generated"] != a["jitter"]["generated"]
+    assert c["seeds"]["samples"] == 5
+
+
+def test_sample_counts(data):
+    r = E.evaluate(ReplayModel(data), data, E.EvalConfig(**{**FAST.__dict__, "samples": 30})).report
+    assert r["extra"]["sizes"]["generated"] == 30
+    assert r["extra"]["sizes"]["distribution_sets"] == 12
+    assert r["extra"]["sizes"]["diversity_goal_pairs"] == 4
+
+
+def test_report_files(data, tmp_path):
+    import cv2
+
+    result = E.evaluate(ReplayModel(data, noise=0.005), data, FAST)
+    files = E.write_report(result, data, tmp_path / "out")
+    names = {p.name for p in files}
+    assert {"report.json", "report.md", "goal_error.png", "jitter.png", "frechet.png",
+            "apd.png", "precision_recall.png", "foot_skating.png", "bone_length_error.png"} <= names
+    saved = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert saved == json.loads(json.dumps(result.report))
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "| Jitter (m/s^3) |" in md and "Frechet" in md
+    for p in files:
+        if p.suffix == ".png":
+            img = cv2.imread(str(p))
+            assert img is not None and img.shape[0] > 200 and img.std() > 10
+    assert not list((tmp_path / "out").glob(".*"))   # no temporary files left behind
+
+
+def test_bad_datasets_name_the_file(tmp_path, data):
+    with pytest.raises(InputFormatError, match="manifest.json"):
+        E.read_dataset(tmp_path / "nothing")
+    root = write_dataset(tmp_path / "short", n_train=8, n_val=4)
+    manifest = json.loads((root / "manifest.json").read_text())
+    manifest["frames"] = 16
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputFormatError, match=r"takes.parquet: column positions"):
+        E.read_dataset(root)
+    pq.write_table(pq.read_table(root / "takes.parquet").drop(["floor_y"]), root / "takes.parquet")
+    with pytest.raises(InputFormatError, match=r"takes.parquet"):
+        E.read_dataset(root)
