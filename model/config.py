@@ -1,0 +1,177 @@
+"""Training configuration: one dataclass, two presets, TOML files, and command-line overrides.
+
+`paper` is the paper's method as model.md reads it (WGAN-GP, 5 critic steps, Adam 1e-4,
+no additions). `fast` (the default) adds switchable extras that make the model learn in
+minutes on a CPU; each is a field here, and setting it to its paper value turns it off:
+
+- goal_weight > 0: an auxiliary goal-reaching loss, a soft minimum over frames of the hand to
+  goal distance, place after pick (model/goals.py). The adversarial game alone needs thousands
+  of steps to discover that the conditioning goals matter; this tells the generator directly.
+- moment_weight > 0: match the batch mean and spread of generated positions to the real
+  batch's, per channel and frame. No sample is paired with a real take (no reconstruction);
+  it pulls the generator's marginals toward the data early on and pushes against collapse.
+- a larger learning rate and fewer critic steps per generator step: the critic is small and
+  the penalty keeps it Lipschitz, so it keeps up at 2 steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..capture.errors import InputFormatError, ReachError
+
+ABLATIONS = ("none", "no-coord", "absolute-root", "absolute-positions")
+PRESETS = ("fast", "paper")
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass
+class TrainConfig:
+    preset: str = "fast"
+    ablation: str = "none"
+    iterations: int = 3000          # generator steps
+    batch_size: int = 64
+    n_critic: int = 2
+    lr: float = 1e-3                # generator and critic
+    betas: tuple[float, float] = (0.5, 0.9)
+    gp_lambda: float = 10.0
+    latent_dim: int = 200
+    latent_distribution: str = "normal"   # "normal" (mean 0, std latent_std) or "uniform" in [-1, 1]
+    latent_std: float = 1.0
+    goal_weight: float = 1.0        # auxiliary goal loss, per metre of soft goal error
+    goal_temperature: float = 0.02  # metres: softness of the minimum over frames
+    moment_weight: float = 0.5
+    lr_decay: float = 0.1           # final lr as a fraction of lr (linear decay); 1 = constant
+    seed: int = 0
+    device: str = "auto"
+    checkpoint_every: int = 200
+    eval_every: int = 100           # metrics.jsonl line every N iterations (and at the end)
+    eval_samples: int = 64          # generated samples per metrics line
+    threads: int = 0                # torch intra-op threads; 0 = all cores this process may use
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["betas"] = list(self.betas)
+        return d
+
+    def validate(self) -> "TrainConfig":
+        checks = [
+            (self.preset in PRESETS, f"preset must be one of {', '.join(PRESETS)}"),
+            (self.ablation in ABLATIONS, f"ablation must be one of {', '.join(ABLATIONS)}"),
+            (self.device in DEVICES, f"device must be one of {', '.join(DEVICES)}"),
+            (self.iterations >= 1, "iterations must be at least 1"),
+            (self.batch_size >= 2, "batch_size must be at least 2"),
+            (self.n_critic >= 1, "n_critic must be at least 1"),
+            (self.lr > 0, "lr must be positive"),
+            (len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas), "betas must be two numbers in [0, 1)"),
+            (self.latent_dim >= 1, "latent_dim must be at least 1"),
+            (self.latent_distribution in ("normal", "uniform"), "latent_distribution must be normal or uniform"),
+            (self.goal_temperature > 0, "goal_temperature must be positive"),
+            (self.goal_weight >= 0 and self.moment_weight >= 0, "loss weights must not be negative"),
+            (0 < self.lr_decay <= 1, "lr_decay must be in (0, 1]"),
+            (self.checkpoint_every >= 1 and self.eval_every >= 1, "checkpoint_every and eval_every must be at least 1"),
+            (self.eval_samples >= 2, "eval_samples must be at least 2"),
+            (self.threads >= 0, "threads must not be negative"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ReachError(f"configuration: {message}")
+        return self
+
+
+# The paper's method: WGAN-GP as Gulrajani et al. give it (their Algorithm 1: lambda 10,
+# 5 critic steps, Adam lr 1e-4, betas (0, 0.9)), batch 64, no additions.
+PAPER = dict(preset="paper", n_critic=5, lr=1e-4, betas=(0.0, 0.9), goal_weight=0.0,
+             moment_weight=0.0, lr_decay=1.0, latent_distribution="normal", latent_std=1.0,
+             batch_size=64, gp_lambda=10.0)
+FAST = dict(preset="fast")
+
+_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
+
+
+def preset(name: str) -> dict:
+    if name not in PRESETS:
+        raise ReachError(f"configuration: unknown preset {name!r} (choose {', '.join(PRESETS)})")
+    return dict(PAPER if name == "paper" else FAST)
+
+
+def _coerce(name: str, value, source: str):
+    """A value from TOML or JSON as the field's type, or an error naming the key."""
+    kind = type(getattr(TrainConfig(), name))
+    try:
+        if kind is tuple:
+            out = tuple(float(v) for v in value)
+        elif kind is bool:
+            if not isinstance(value, bool):
+                raise TypeError
+            out = value
+        elif kind is int:
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise TypeError
+            out = int(value)
+        elif kind is float:
+            if isinstance(value, bool):
+                raise TypeError
+            out = float(value)
+        else:
+            if not isinstance(value, str):
+                raise TypeError
+            out = value
+    except (TypeError, ValueError):
+        raise InputFormatError(source, name, f"expected {kind.__name__}, got {value!r}") from None
+    return out
+
+
+def load_toml(path) -> dict:
+    """Settings from a TOML file: top-level keys, or a [train] table. Unknown keys are errors."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise InputFormatError(path, None, "no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFormatError(path, None, f"not valid TOML: {exc}") from None
+    if isinstance(data.get("train"), dict):
+        data = data["train"]
+    return from_mapping(data, str(path))
+
+
+def from_mapping(data: dict, source: str) -> dict:
+    out = {}
+    for key, value in data.items():
+        name = key.replace("-", "_")
+        if name not in _FIELDS:
+            raise InputFormatError(source, key, f"unknown setting (known: {', '.join(sorted(_FIELDS))})")
+        out[name] = _coerce(name, value, source)
+    return out
+
+
+def resolve(file_settings: dict | None = None, overrides: dict | None = None) -> TrainConfig:
+    """Preset, then the file's settings, then command-line overrides (None means not given).
+
+    The preset comes from the overrides if given there, else from the file, else `fast`.
+    """
+    file_settings = dict(file_settings or {})
+    overrides = {k: v for k, v in (overrides or {}).items() if v is not None}
+    name = overrides.get("preset", file_settings.get("preset", "fast"))
+    merged = preset(name)
+    merged.update(file_settings)
+    merged.update(overrides)
+    merged["preset"] = name
+    if "betas" in merged:
+        merged["betas"] = tuple(float(b) for b in merged["betas"])
+    return TrainConfig(**merged).validate()
+
+
+def from_dict(d: dict, source: str = "config") -> TrainConfig:
+    """The configuration saved in a run (config.json or a checkpoint), exactly as saved."""
+    return TrainConfig(**from_mapping(d, source)).validate()
+
+
+__all__ = ["TrainConfig", "ABLATIONS", "PRESETS", "DEVICES", "PAPER", "preset", "load_toml",
+           "from_mapping", "resolve", "from_dict"]

@@ -1,0 +1,140 @@
+"""Sampling from a trained model file: the Python API behind `reach sample`.
+
+    from reach.model.generate import load_model
+    m = load_model("RUN/model.pt")
+    motions = m.sample(pick=[0.3, -0.4, -0.4], place=[-0.2, 0.5, -0.5], n=8, seed=0)
+    motions.shape  # (8, m.frames, 25, 3): metres, body frame, root at the origin at frame 0
+
+Needs only the model file: the dataset's shape, reference pose, whitening statistics and goal
+range travel inside it. Sample i of a seed is the same whatever n is, so
+m.sample(..., n=8, seed=0)[:4] equals m.sample(..., n=4, seed=0).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..capture.errors import GoalError, InputFormatError
+from . import checkpoint as ckpt
+from .networks import REPRESENTATIONS, Generator, MotionSpace
+
+SAMPLE_BATCH = 2048  # motions per forward pass: big enough to keep the matrix units busy
+
+
+class ReachModel:
+    """A generator with the dataset quantities it was trained with."""
+
+    def __init__(self, payload: dict, device="cpu", source: str = "model"):
+        self.payload = payload
+        self.device = torch.device(device)
+        self.frames = int(payload["frames"])
+        self.fps = float(payload["fps"])
+        self.mean_duration_s = float(payload["mean_duration_s"])
+        self.latent_dim = int(payload["latent_dim"])
+        self.ablation = str(payload["ablation"])
+        self.latent_distribution = payload["latent"]["distribution"]
+        self.latent_std = float(payload["latent"]["std"])
+        self.joint_names = list(payload["skeleton"]["joint_names"])
+        self.parents = list(payload["skeleton"]["parents"])
+        self.bone_lengths = payload["bone_lengths"].numpy().astype(np.float64)
+        self.reference_rotations = payload["reference_rotations"].numpy().astype(np.float64)
+        self.goal_min = payload["goal_min"].numpy().astype(np.float64)
+        self.goal_max = payload["goal_max"].numpy().astype(np.float64)
+        n = payload["normalisation"]
+        space = MotionSpace(REPRESENTATIONS[self.ablation], payload["bone_lengths"], payload["reference_rotations"],
+                            n["relative"]["mean"], n["relative"]["std"], n["positions"]["mean"],
+                            n["positions"]["std"], payload["goal_min"], payload["goal_max"])
+        self.generator = Generator(self.frames, space, self.latent_dim, coord=self.ablation != "no-coord")
+        try:
+            self.generator.load_state_dict(payload["generator"])
+        except RuntimeError as exc:
+            raise InputFormatError(source, "generator", f"weights do not fit the network: {exc}") from None
+        self.generator.to(self.device).eval()
+
+    # --- latent codes --------------------------------------------------------------------
+    def latents(self, n: int, seed: int) -> torch.Tensor:
+        """n latent codes for a seed; code i does not depend on n."""
+        g = torch.Generator().manual_seed(int(seed))
+        if self.latent_distribution == "uniform":
+            return torch.rand(n, self.latent_dim, generator=g) * 2 - 1
+        return torch.randn(n, self.latent_dim, generator=g) * self.latent_std
+
+    # --- goals ---------------------------------------------------------------------------
+    def goals(self, pick, place, n: int) -> np.ndarray:
+        """(n, 6) goals in metres from (3,) or (n, 3) pick and place."""
+        out = []
+        for name, g in (("pick", pick), ("place", place)):
+            a = np.asarray(g, dtype=np.float64)
+            if a.shape == (3,):
+                a = np.repeat(a[None], n, 0)
+            if a.shape != (n, 3):
+                raise GoalError(f"{name} must have shape (3,) or ({n}, 3), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise GoalError(f"{name} holds a non-finite coordinate")
+            out.append(a)
+        return np.concatenate(out, 1)
+
+    def out_of_range(self, goals: np.ndarray, margin: float = 0.0) -> list[str]:
+        """One message per goal coordinate outside the training range (with the range)."""
+        goals = np.atleast_2d(goals)
+        messages = []
+        for c, name in enumerate(("pick x", "pick y", "pick z", "place x", "place y", "place z")):
+            lo, hi = self.goal_min[c] - margin, self.goal_max[c] + margin
+            bad = (goals[:, c] < lo) | (goals[:, c] > hi)
+            if bad.any():
+                worst = goals[bad, c][np.argmax(np.abs(goals[bad, c] - (lo + hi) / 2))]
+                messages.append(f"{name} {worst:+.3f} m is outside the training range "
+                                f"[{self.goal_min[c]:+.3f}, {self.goal_max[c]:+.3f}] m"
+                                + (f" ({int(bad.sum())} goal pairs)" if len(goals) > 1 else ""))
+        return messages
+
+    # --- generation ----------------------------------------------------------------------
+    def generate(self, z: torch.Tensor, goals_m: np.ndarray, batch_size: int = SAMPLE_BATCH) -> np.ndarray:
+        """Positions (n, frames, 25, 3) float32 for latent codes (n, latent) and goals (n, 6) m."""
+        n = z.shape[0]
+        goals = torch.as_tensor(np.asarray(goals_m, np.float32), device=self.device)
+        out = np.empty((n, self.frames, len(self.joint_names), 3), np.float32)
+        space = self.generator.space
+        with torch.inference_mode():
+            for s in range(0, n, batch_size):
+                zz = z[s:s + batch_size].to(self.device)
+                out[s:s + batch_size] = self.generator(zz, space.scale_goals(goals[s:s + batch_size])).cpu().numpy()
+        return out
+
+    def sample(self, pick, place, n: int = 8, seed: int = 0) -> np.ndarray:
+        """n motions (n, frames, 25, 3) in metres for one goal pair or n pairs ((n, 3) each)."""
+        if n < 1:
+            raise GoalError("n must be at least 1")
+        return self.generate(self.latents(n, seed), self.goals(pick, place, n))
+
+    def interpolate(self, pick, place, seed_a: int = 0, seed_b: int = 1, n: int = 8) -> np.ndarray:
+        """n motions walking the latent space from seed_a's first code to seed_b's.
+
+        Spherical interpolation (White 2016, "Sampling Generative Networks"): a linear path
+        between two Gaussian codes passes through norms the training never drew.
+        """
+        if n < 2:
+            raise GoalError("interpolation needs n of at least 2")
+        a, b = self.latents(1, seed_a)[0].double(), self.latents(1, seed_b)[0].double()
+        t = torch.linspace(0, 1, n, dtype=torch.float64)[:, None]
+        omega = torch.arccos(torch.clamp(torch.dot(a / a.norm(), b / b.norm()), -1, 1))
+        if omega < 1e-6:
+            z = (1 - t) * a + t * b
+        else:
+            z = (torch.sin((1 - t) * omega) * a + torch.sin(t * omega) * b) / torch.sin(omega)
+        return self.generate(z.float(), self.goals(pick, place, n))
+
+
+def load_model(path, device="cpu") -> ReachModel:
+    """A model file (RUN/model.pt, or the run folder holding it) ready to sample."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "model.pt"
+    payload = ckpt.load(path, ckpt.MODEL_FORMAT)
+    return ReachModel(payload, device=device, source=str(path))
+
+
+__all__ = ["ReachModel", "load_model", "SAMPLE_BATCH"]

@@ -1,0 +1,319 @@
+"""The training loop: WGAN-GP on the dataset's takes, with checkpoints, resume and Ctrl-C.
+
+A run folder holds config.json (the resolved configuration), metrics.jsonl (one JSON object
+per evaluation), checkpoint.pt (everything needed to continue) and, once finished, model.pt
+(everything needed to sample).
+
+Determinism: every random draw of a step (batch indices, latent codes, penalty epsilons)
+comes from one torch.Generator whose state is checkpointed with the models, the optimisers
+and the global torch, NumPy and Python states; evaluation uses its own fixed latents. So a run
+interrupted and resumed on CPU ends with the weights of one left alone.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..capture.errors import ReachError
+from ..capture.fileio import atomic_path, atomic_write_json
+from . import checkpoint as ckpt
+from . import distributed
+from .config import TrainConfig, from_dict
+from .data import MotionData, load
+from .goals import goal_summary, soft_goal_loss
+from .losses import critic_loss, generator_adversarial_loss, moment_loss
+from .networks import build
+
+CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, MODEL_FILE = "config.json", "metrics.jsonl", "checkpoint.pt", "model.pt"
+EVAL_SEED_OFFSET = 7919  # evaluation latents never share a stream with training draws
+
+
+@dataclass
+class TrainResult:
+    run: Path
+    iteration: int
+    interrupted: bool
+    seconds: float
+    last_metrics: dict | None
+
+    @property
+    def model_path(self) -> Path:
+        return self.run / MODEL_FILE
+
+
+class _StopFlag:
+    """First Ctrl-C asks for a checkpoint at the end of the step; a second one stops at once."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def __enter__(self):
+        try:
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        except ValueError:  # not the main thread: leave signals alone
+            self._previous = None
+        return self
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
+def sample_latent(n: int, config: TrainConfig, generator: torch.Generator) -> torch.Tensor:
+    if config.latent_distribution == "uniform":
+        return torch.rand(n, config.latent_dim, generator=generator) * 2 - 1
+    return torch.randn(n, config.latent_dim, generator=generator) * config.latent_std
+
+
+class _Tensors:
+    """One split on the device: whitened positions for the critic, scaled goals, goals in metres."""
+
+    def __init__(self, data: MotionData, split: str, space, device):
+        positions = torch.as_tensor(data.positions[split], device=device)
+        self.n = positions.shape[0]
+        self.goals_m = torch.as_tensor(data.goals[split], device=device)
+        with torch.no_grad():
+            self.motion = space.whiten_positions(positions).contiguous()
+            self.goals = space.scale_goals(self.goals_m).contiguous()
+
+
+def _truncate_metrics(path: Path, iteration: int) -> None:
+    """Keep the lines up to the checkpoint's iteration (a kill can leave later ones)."""
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line).get("iteration", 0) <= iteration:
+                kept.append(line)
+        except json.JSONDecodeError:
+            break  # a line cut by a kill: everything from here on is after the checkpoint
+    with atomic_path(path) as tmp:
+        tmp.write_text("".join(k + "\n" for k in kept))
+
+
+def _append_line(path: Path, record: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(record) + "\n")
+        f.flush()
+
+
+def _unwrap(module):
+    return getattr(module, "module", module)
+
+
+def train(dataset, out, config: TrainConfig | None = None, resume: bool = False,
+          on_step: Callable[[int, int, dict], None] | None = None,
+          on_metrics: Callable[[dict], None] | None = None,
+          log: Callable[[str], None] | None = None) -> TrainResult:
+    """Train (or, with resume, continue) a run in `out` on the dataset folder `dataset`.
+
+    on_step(iteration, total, losses) is called after every generator step, on_metrics(record)
+    after every evaluation, log(message) for notices; all on the main rank only.
+    """
+    out = Path(out)
+    log = log or (lambda message: None)
+    started = time.perf_counter()
+    saved = None
+    if resume:
+        saved = ckpt.load(out / CHECKPOINT_FILE, ckpt.CHECKPOINT_FORMAT)
+        config = from_dict(saved["config"], str(out / CHECKPOINT_FILE))
+    else:
+        config = (config or TrainConfig()).validate()
+        if (out / CHECKPOINT_FILE).exists() or (out / MODEL_FILE).exists():
+            raise ReachError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
+
+    ranks, device = distributed.setup(config.device)
+    try:
+        return _train(dataset, out, config, saved, ranks, device, started, on_step, on_metrics, log)
+    finally:
+        distributed.teardown(ranks)
+
+
+def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metrics, log) -> TrainResult:
+    main = ranks.main
+    torch.set_num_threads(config.threads or distributed.cpu_threads(ranks))
+    torch.set_flush_denormal(True)  # denormal floats slow CPU arithmetic by orders of magnitude
+    data = load(dataset)
+    if saved is not None and saved["dataset"]["takes_sha256"] != data.sha256:
+        raise ReachError(f"{dataset}: not the dataset this run was trained on (takes.parquet differs); "
+                         "resume with the original dataset")
+    if ranks.world > 1 and config.batch_size % ranks.world:
+        raise ReachError(f"batch size {config.batch_size} does not split evenly over {ranks.world} processes")
+    local_batch = config.batch_size // ranks.world
+
+    torch.manual_seed(config.seed)  # the same initial weights on every rank (DDP also broadcasts)
+    np.random.seed(config.seed)
+    random.seed(config.seed)
+    generator, critic = build(data.frames, config.ablation, config.latent_dim, data.space_arrays())
+    generator.to(device)
+    critic.to(device)
+    opt_g = torch.optim.Adam(generator.parameters(), lr=config.lr, betas=tuple(config.betas))
+    opt_d = torch.optim.Adam(critic.parameters(), lr=config.lr, betas=tuple(config.betas))
+    draws = torch.Generator().manual_seed(config.seed * 1_000_003 + ranks.rank)
+    start = 0
+    if saved is not None:
+        generator.load_state_dict(saved["generator"])
+        critic.load_state_dict(saved["critic"])
+        opt_g.load_state_dict(saved["opt_g"])
+        opt_d.load_state_dict(saved["opt_d"])
+        states = saved["rng"]
+        if len(states) == ranks.world:
+            ckpt.set_rng_state(states[ranks.rank], draws)
+        else:
+            log(f"resuming on {ranks.world} processes a run checkpointed on {len(states)}: "
+                "random streams restart, so the result will differ from an uninterrupted run")
+        start = int(saved["iteration"])
+        if main:
+            _truncate_metrics(out / METRICS_FILE, start)
+    elif main:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / CONFIG_FILE, {**config.to_dict(), "dataset": str(dataset),
+                                              "dataset_takes_sha256": data.sha256,
+                                              "world_size": ranks.world})
+        (out / METRICS_FILE).unlink(missing_ok=True)
+
+    g_train, d_train = generator, critic
+    if ranks.distributed:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+        ids = [device.index] if device.type == "cuda" else None
+        g_train, d_train = DDP(generator, device_ids=ids), DDP(critic, device_ids=ids)
+
+    space = generator.space
+    train_set = _Tensors(data, "train", space, device)
+    val_set = _Tensors(data, "val", space, device) if len(data.take_ids["val"]) else None
+    eval_draws = torch.Generator().manual_seed(config.seed + EVAL_SEED_OFFSET)
+    z_eval = sample_latent(config.eval_samples, config, eval_draws).to(device)
+    goal_source = val_set if val_set is not None else train_set
+    eval_index = torch.arange(config.eval_samples) % goal_source.n
+
+    def batch():
+        idx = torch.randint(train_set.n, (local_batch,), generator=draws).to(device)
+        z = sample_latent(local_batch, config, draws).to(device)
+        return train_set.motion[idx], train_set.goals[idx], train_set.goals_m[idx], z
+
+    def evaluate(iteration: int, losses: dict) -> dict:
+        generator.eval()
+        critic.eval()
+        with torch.inference_mode():
+            record = {"iteration": iteration, "time_s": round(time.perf_counter() - started, 3)}
+            record.update({k: round(v, 6) for k, v in losses.items()})
+            n_ref = min(train_set.n, 512)
+            record["critic_train"] = float(critic(train_set.motion[:n_ref], train_set.goals[:n_ref]).mean())
+            if val_set is not None:
+                record["critic_val"] = float(critic(val_set.motion, val_set.goals).mean())
+                record["critic_gap"] = record["critic_train"] - record["critic_val"]
+            goals = goal_source.goals[eval_index.to(device)]
+            goals_m = goal_source.goals_m[eval_index.to(device)].cpu().numpy()
+            positions = generator(z_eval, goals).cpu().numpy()
+            record.update(goal_summary(positions, goals_m[:, :3], goals_m[:, 3:]))
+            record["goal_split"] = "val" if val_set is not None else "train"
+        generator.train()
+        critic.train()
+        return record
+
+    def write_checkpoint(iteration: int) -> None:
+        states = distributed.gather(ckpt.rng_state(draws), ranks)
+        if not main:
+            return
+        ckpt.save(out / CHECKPOINT_FILE, {
+            "format": ckpt.CHECKPOINT_FORMAT, "version": ckpt.VERSION, "iteration": iteration,
+            "config": config.to_dict(), "generator": generator.state_dict(), "critic": critic.state_dict(),
+            "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(), "rng": states,
+            "world_size": ranks.world,
+            "dataset": {"path": str(dataset), "takes_sha256": data.sha256},
+        })
+
+    losses: dict = {}
+    last_metrics = None
+    iteration = start
+    interrupted = False
+    critic_params = list(critic.parameters())
+    with _StopFlag() as stop:
+        while iteration < config.iterations:
+            lr = config.lr * (1 - (1 - config.lr_decay) * iteration / config.iterations)
+            for opt in (opt_g, opt_d):
+                for group in opt.param_groups:
+                    group["lr"] = lr
+
+            # Critic steps: the generator only supplies samples (no graph through it).
+            for _ in range(config.n_critic):
+                real, goals, _, z = batch()
+                eps = torch.rand(local_batch, generator=draws).to(device)
+                with torch.no_grad():
+                    fake = space.whiten_positions(generator(z, goals))
+                loss_d, parts = critic_loss(d_train, real, fake, goals, eps, config.gp_lambda)
+                opt_d.zero_grad(set_to_none=True)
+                loss_d.backward()
+                opt_d.step()
+
+            # Generator step: the critic is frozen, so no weight gradients are computed for it.
+            real, goals, goals_m, z = batch()
+            for p in critic_params:
+                p.requires_grad_(False)
+            positions = g_train(z, goals)
+            fake = space.whiten_positions(positions)
+            loss_adv = generator_adversarial_loss(critic, fake, goals)
+            loss_g = loss_adv
+            goal_term = moment_term = None
+            if config.goal_weight > 0:
+                goal_term = soft_goal_loss(positions, goals_m, config.goal_temperature).mean()
+                loss_g = loss_g + config.goal_weight * goal_term
+            if config.moment_weight > 0:
+                moment_term = moment_loss(fake, real)
+                loss_g = loss_g + config.moment_weight * moment_term
+            opt_g.zero_grad(set_to_none=True)
+            loss_g.backward()
+            opt_g.step()
+            for p in critic_params:
+                p.requires_grad_(True)
+            iteration += 1
+
+            losses = {"loss_d": float(parts["loss_d"]), "loss_g": float(loss_g.detach()),
+                      "wasserstein": float(parts["wasserstein"]), "gp": float(parts["gp"]),
+                      "loss_adv": float(loss_adv.detach())}
+            if goal_term is not None:
+                losses["goal_loss_m"] = float(goal_term.detach())
+            if moment_term is not None:
+                losses["moment_loss"] = float(moment_term.detach())
+            losses["lr"] = lr
+            if main and on_step:
+                on_step(iteration, config.iterations, losses)
+            if main and (iteration % config.eval_every == 0 or iteration == config.iterations):
+                last_metrics = evaluate(iteration, losses)
+                _append_line(out / METRICS_FILE, last_metrics)
+                if on_metrics:
+                    on_metrics(last_metrics)
+            stopping = distributed.any_rank(stop.requested, ranks, device)
+            if stopping or iteration % config.checkpoint_every == 0 or iteration == config.iterations:
+                write_checkpoint(iteration)
+            if stopping and iteration < config.iterations:
+                interrupted = True
+                log(f"interrupted: checkpoint at iteration {iteration} in {out / CHECKPOINT_FILE}; "
+                    f"continue with --resume")
+                break
+
+    if not interrupted and main:
+        if saved is not None and start >= config.iterations:
+            log(f"the run had already finished {config.iterations} iterations; model.pt rewritten")
+        ckpt.save(out / MODEL_FILE, ckpt.model_payload(generator.state_dict(), config.to_dict(), data, iteration))
+    return TrainResult(out, iteration, interrupted, time.perf_counter() - started, last_metrics)
+
+
+__all__ = ["train", "TrainResult", "sample_latent", "CONFIG_FILE", "METRICS_FILE", "CHECKPOINT_FILE", "MODEL_FILE"]
