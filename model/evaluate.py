@@ -68,6 +68,9 @@ class Split:
     fps: np.ndarray         # (N,) the clip's own rate: frames / action duration
     floor_y: np.ndarray     # (N,)
     mirrored: np.ndarray    # (N,) bool
+    duration_s: np.ndarray  # (N,)
+    pick_frame: np.ndarray  # (N,) labelled frames, resampled
+    place_frame: np.ndarray
 
     def __len__(self) -> int:
         return len(self.take_ids)
@@ -98,7 +101,7 @@ class EvalData:
 
 
 _COLUMNS = ("take_id", "session", "split", "mirrored", "pick", "place", "floor_y",
-            "duration_s", "positions")
+            "duration_s", "pick_frame", "place_frame", "positions")
 
 
 def _flat(column) -> np.ndarray:
@@ -106,8 +109,10 @@ def _flat(column) -> np.ndarray:
                           or [np.zeros(0)])
 
 
-def read_dataset(path) -> EvalData:
-    """The dataset's manifest and both splits, checked against the format contract."""
+def read_dataset(path, search=()) -> EvalData:
+    """The dataset's manifest and both splits, checked against the format contract.
+
+    `search`: folders where the input sessions may be (see find_sessions)."""
     import pyarrow.parquet as pq
 
     path = Path(path)
@@ -144,11 +149,14 @@ def read_dataset(path) -> EvalData:
     sessions = table.column("session").to_pylist()
     floor_y = table.column("floor_y").to_numpy().astype(np.float64)
     mirrored = np.asarray(table.column("mirrored").to_pylist(), bool)
+    pick_frame = table.column("pick_frame").to_numpy().astype(int)
+    place_frame = table.column("place_frame").to_numpy().astype(int)
 
     def part(name: str) -> Split:
         rows = np.flatnonzero(split == name)
         return Split([ids[i] for i in rows], [sessions[i] for i in rows], positions[rows],
-                     pick[rows], place[rows], frames / duration[rows], floor_y[rows], mirrored[rows])
+                     pick[rows], place[rows], frames / duration[rows], floor_y[rows],
+                     mirrored[rows], duration[rows], pick_frame[rows], place_frame[rows])
 
     train, val = part("train"), part("val")
     if len(val) < 4 or len(train) < 4:
@@ -156,37 +164,68 @@ def read_dataset(path) -> EvalData:
                                f"evaluation needs at least 4 train and 4 val takes, found "
                                f"{len(train)} and {len(val)}")
     data = EvalData(path, manifest, train, val)
-    data.kind = data_kind(manifest, path)
+    data.kind = data_kind(manifest, find_sessions(manifest, path, search))
     return data
 
 
-def data_kind(manifest: dict, dataset_path: Path) -> str:
-    """simulated | real | mixed | unknown, from the sources of the dataset's input takes."""
+def find_sessions(manifest: dict, dataset_path: Path, search=()) -> dict[str, Path]:
+    """The dataset's input sessions that can be found, by name -> folder.
+
+    The manifest names sessions by folder name only, so they are looked for in `search` (a
+    session folder or a folder holding sessions), beside the dataset and in the working
+    directory; a candidate counts only if its take files hash as the manifest recorded.
+    """
+    from ..capture.fileio import sha256_file
+
+    wanted: dict[str, list[dict]] = {}
+    for entry in manifest.get("inputs", []):
+        wanted.setdefault(str(entry.get("session", "")), []).append(entry)
+    places = [Path(p) for p in search] + [dataset_path.parent, Path.cwd()]
+    found = {}
+    for name, entries in wanted.items():
+        for place in places:
+            for candidate in (place, place / name):
+                if candidate.name != name or not (candidate / "session.json").exists():
+                    continue
+                probe = entries[0]
+                take = candidate / "takes" / f"{probe.get('take')}.arrows"
+                if take.exists() and sha256_file(take) == probe.get("sha256"):
+                    found[name] = candidate
+                    break
+            if name in found:
+                break
+    return found
+
+
+def data_kind(manifest: dict, sessions: dict[str, Path]) -> str:
+    """simulated | real | mixed | unknown, from the sources of the dataset's input takes.
+
+    A take's own metadata decides (a replayed take counts as what it replays); a session that
+    cannot be found falls back on the sensor kind its summary in the manifest records.
+    """
     from ..capture.takefile import read_metadata
 
+    sensor = {s.get("name"): ((s.get("sensor") or {}).get("kind")) for s in manifest.get("sessions", [])}
     sources = set()
     for entry in manifest.get("inputs", []):
-        take_path = _input_take_path(entry, dataset_path)
-        if take_path is None:
-            return "unknown"
-        try:
-            sources.add(read_metadata(take_path).get("source", "?"))
-        except Exception:
-            return "unknown"
-    if not sources:
+        if not entry.get("used", True):
+            continue
+        name = str(entry.get("session", ""))
+        source = None
+        if name in sessions:
+            try:
+                meta = read_metadata(sessions[name] / "takes" / f"{entry.get('take')}.arrows")
+                source = meta.get("original_source") if meta.get("source") == "replay" else meta.get("source")
+            except Exception:
+                source = None
+        if source is None:
+            source = {"sim": "sim", "replay": None, None: None}.get(sensor.get(name), "sensor")
+        sources.add(source)
+    if not sources or None in sources:
         return "unknown"
     if sources == {"sim"}:
         return "simulated"
     return "mixed" if "sim" in sources else "real"
-
-
-def _input_take_path(entry: dict, dataset_path: Path) -> Path | None:
-    session = Path(str(entry.get("session", "")))
-    if not session.is_absolute():
-        session = (dataset_path / session) if (dataset_path / session).exists() else session
-    take = str(entry.get("take", ""))
-    path = session / "takes" / f"{int(take):04d}.arrows" if take.isdigit() else None
-    return path if path is not None and path.exists() else None
 
 
 # --- the evaluation ------------------------------------------------------------------------
@@ -326,7 +365,7 @@ DEFINITIONS = {
 
 
 def evaluate_run(run_dir, dataset=None, out=None, config: EvalConfig = EvalConfig(),
-                 progress=None) -> Evaluation:
+                 progress=None, search=()) -> Evaluation:
     """Load RUN/model.pt and its dataset, evaluate, and write the report into `out`."""
     run_dir = Path(run_dir)
     model_path = run_dir / "model.pt"
@@ -334,8 +373,8 @@ def evaluate_run(run_dir, dataset=None, out=None, config: EvalConfig = EvalConfi
         raise InputFormatError(model_path, None, "no such file (has the run finished training?)")
     dataset = Path(dataset) if dataset is not None else run_dataset(run_dir)
     _note(progress, f"reading {dataset}")
-    data = read_dataset(dataset)
-    load_truth(data)
+    data = read_dataset(dataset, search)
+    load_truth(data, search)
     from .generate import load_model
 
     _note(progress, f"loading {model_path}")
@@ -373,11 +412,56 @@ def run_dataset(run_dir: Path) -> Path:
 
 
 # --- simulated truth -----------------------------------------------------------------------
-def load_truth(data: EvalData) -> None:
-    """On simulated data, the noise-free truth of the held-out takes, resampled like the takes."""
+def load_truth(data: EvalData, search=()) -> None:
+    """On simulated data: the held-out takes' noise-free truth, resampled as the builder
+    resampled the takes (reach.dataset.build.prepare_take: the labelled segment, widened to
+    hold the pick and place frames, linearly interpolated on the timestamps) and set to the
+    dataset's shape as its positions are. Mirror images are left out (they repeat a take).
+
+    A take whose truth file is missing, or whose label no longer gives the duration the
+    dataset recorded (relabelled since the build), is skipped; report.json counts the takes
+    used.
+    """
     if data.kind != "simulated":
         return
-    raise NotImplementedError
+    from ..dataset.build import resample
+    from ..dataset.labels import LabelStore
+    from ..dataset.representation import retarget
+
+    sessions = find_sessions(data.manifest, data.path, search)
+    rotations = np.asarray(data.manifest["reference_rotations"], np.float64)
+    labels: dict[str, dict] = {}
+    motions, fps, ids = [], [], []
+    val = data.val
+    for i, take_id in enumerate(val.take_ids):
+        name = val.sessions[i]
+        if val.mirrored[i] or name not in sessions:
+            continue
+        take = take_id.split("/", 1)[1]
+        truth_path = sessions[name] / "takes" / f"{take}.truth.npz"
+        if not truth_path.exists():
+            continue
+        if name not in labels:
+            labels[name] = LabelStore(sessions[name]).load()
+        label = labels[name].get(take)
+        if label is None or label.pick_frame is None or label.place_frame is None:
+            continue
+        with np.load(truth_path) as z:
+            positions = z["positions"].astype(np.float64)
+            times = (z["timestamps"] - z["timestamps"][0]) / 1e7
+        n = len(times)
+        pf, qf = label.pick_frame, label.place_frame
+        start, end = label.segment if label.segment else (0, n - 1)
+        start, end = max(0, min(start, pf)), min(n - 1, max(end, qf))
+        span = times[end] - times[start]
+        if abs(span - val.duration_s[i]) > 1e-3:
+            continue
+        resampled = resample(times, positions, np.linspace(times[start], times[end], data.frames))
+        motions.append(retarget(resampled - resampled[0, 0], data.bone_lengths, rotations))
+        fps.append(data.frames / span)
+        ids.append(take_id)
+    if motions:
+        data.truth, data.truth_fps, data.truth_ids = np.stack(motions), np.array(fps), ids
 
 
 # --- the report ----------------------------------------------------------------------------
@@ -397,6 +481,8 @@ def write_report(result: Evaluation, data: EvalData, out) -> list[Path]:
     for name, image in charts.items():
         written.append(out / f"{name}.png")
         _write_png(written[-1], image)
+    written.append(out / "samples.png")
+    draw_strip(result, data, written[-1], result.report["config"]["strip_goals"])
     atomic_write_json(out / "report.json", result.report)
     atomic_write_text(out / "report.md", report_markdown(result.report, [p.name for p in written]))
     return [out / "report.json", out / "report.md", *written]
@@ -663,3 +749,26 @@ def draw_charts(result: Evaluation) -> dict[str, np.ndarray]:
                                   result.features["val"]),
     }
     return charts
+
+
+def draw_strip(result: Evaluation, data: EvalData, out_png: Path, n_goals: int = 4) -> np.ndarray:
+    """Held-out takes, each above a generated sample at the same goals (reach.dataset.render)."""
+    from ..dataset.render import render_strip
+
+    val = data.val
+    rows = _goal_pairs_for_diversity(len(val), n_goals)
+    motions, goals, highlight, titles, floors = [], [], [], [], []
+    for i in rows:
+        sample = int(np.flatnonzero(result.goal_index == i)[0])
+        pick_err, place_err = result.errors.pick[sample], result.errors.place[sample]
+        for motion, hl, title in (
+            (val.positions[i], (val.pick_frame[i], val.place_frame[i]), f"held-out {val.take_ids[i]}"),
+            (result.generated[sample], (result.errors.pick_frame[sample], result.errors.place_frame[sample]),
+             f"generated at its goals: pick {pick_err * 100:.1f} cm, place {place_err * 100:.1f} cm off"),
+        ):
+            motions.append(motion)
+            goals.append((val.pick[i], val.place[i]))
+            highlight.append(tuple(int(f) for f in hl))
+            titles.append(title)
+            floors.append(float(val.floor_y[i]))
+    return render_strip(motions, goals, highlight, out_png, titles=titles, floor_y=floors)

@@ -56,6 +56,7 @@ class GoalErrors:
     pick: np.ndarray        # (N,) metres: closest any hand point comes to the pick goal
     place: np.ndarray       # (N,) metres: closest it comes to the place goal after the pick
     pick_frame: np.ndarray  # (N,) the frame of the closest approach to the pick goal
+    place_frame: np.ndarray | None = None  # (N,) the same for the place goal, after the pick
 
 
 def goal_errors(motions, pick, place) -> GoalErrors:
@@ -74,8 +75,8 @@ def goal_errors(motions, pick, place) -> GoalErrors:
     d_place = np.linalg.norm(pts - place[:, None, None, :], axis=-1).min(axis=2)  # (N, T)
     pick_frame = d_pick.argmin(axis=1)
     after = np.arange(t)[None, :] > np.minimum(pick_frame, t - 2)[:, None]
-    place_err = np.where(after, d_place, np.inf).min(axis=1)
-    return GoalErrors(d_pick.min(axis=1), place_err, pick_frame)
+    d_after = np.where(after, d_place, np.inf)
+    return GoalErrors(d_pick.min(axis=1), d_after.min(axis=1), pick_frame, d_after.argmin(axis=1))
 
 
 def goal_summary(errors: GoalErrors, threshold_m: float = SUCCESS_M) -> dict:
@@ -173,12 +174,14 @@ def high_frequency_energy(motions, fraction: float = 0.5) -> float:
 
     A low-passed ("underwater") motion puts less of its energy in the upper band. Velocities
     (first differences) are used so that the large, slow displacement of a reach does not
-    swamp the spectrum; each channel's mean velocity is removed first. Frame-rate free: the
-    band is relative to each clip's own Nyquist frequency.
+    swamp the spectrum; each channel's mean velocity is removed and a Hann window applied
+    first, so that a clip's two ends, which differ, do not leak into the upper band as if
+    they were a jump. Frame-rate free: the band is relative to each clip's own Nyquist
+    frequency.
     """
     m = _batch(motions)
     vel = np.diff(m, axis=1)
-    vel = vel - vel.mean(axis=1, keepdims=True)
+    vel = (vel - vel.mean(axis=1, keepdims=True)) * np.hanning(vel.shape[1])[None, :, None, None]
     power = np.abs(np.fft.rfft(vel, axis=1)) ** 2                  # (N, F, 25, 3)
     freqs = np.fft.rfftfreq(vel.shape[1])                          # cycles per frame, 0..0.5
     high = freqs > fraction * 0.5

@@ -212,3 +212,87 @@ def test_bad_datasets_name_the_file(tmp_path, data):
     pq.write_table(pq.read_table(root / "takes.parquet").drop(["floor_y"]), root / "takes.parquet")
     with pytest.raises(InputFormatError, match=r"takes.parquet"):
         E.read_dataset(root)
+
+
+# --- the ablation study, on fake training -------------------------------------------------
+class SmoothedModel(ReplayModel):
+    """Replays the data through a 9-frame moving average: a low-passed ('underwater') model."""
+
+    def sample(self, pick, place, n, seed):
+        m = super().sample(pick, place, n, seed)
+        pad = np.concatenate([m[:, :1].repeat(4, 1), m, m[:, -1:].repeat(4, 1)], axis=1)
+        return np.stack([pad[:, t:t + 9].mean(1) for t in range(m.shape[1])], axis=1)
+
+
+class DriftingModel(ReplayModel):
+    """Replays the data while the whole skeleton slides 1 m sideways over the clip."""
+
+    def sample(self, pick, place, n, seed):
+        m = super().sample(pick, place, n, seed)
+        return m + np.linspace(0, 1, m.shape[1])[None, :, None, None] * np.array([1.0, 0, 0])
+
+
+def _fake_study(data):
+    from reach.model import ablate as A
+
+    models = {"default": ReplayModel(data), "paper": FrozenModel(), "no-coord": SmoothedModel(data),
+              "absolute-root": DriftingModel(data), "absolute-positions": ReplayModel(data, noise=0.01)}
+    trained = []
+
+    def train_fn(dataset, run_dir, variant, iterations, seed, on_step):
+        run_dir.mkdir(parents=True)
+        (run_dir / "config.json").write_text(json.dumps(
+            {"preset": variant.preset, "ablation": variant.ablation, "seed": seed, "iterations": iterations}))
+        (run_dir / "model.pt").write_bytes(b"fake")
+        trained.append(variant.name)
+        return 1.5
+
+    return A, models, trained, train_fn
+
+
+def test_ablation_study_measures_each_claim(data, tmp_path):
+    A, models, trained, train_fn = _fake_study(data)
+    out = tmp_path / "study"
+    result = A.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
+                            load_fn=lambda run_dir: models[run_dir.name])
+    assert trained == ["default", "paper", "no-coord", "absolute-root", "absolute-positions"]
+    verdicts = {(c["variant"], c["measure"]): c["verdict"] for c in result.claims}
+    assert verdicts == {
+        ("no-coord", "jitter.generated"): "bears out",
+        ("no-coord", "extra.high_frequency_energy.generated"): "bears out",
+        ("no-coord", "foot_skating_ratio"): "no clear difference",   # these feet never move
+        ("absolute-root", "extra.root_drift_m.generated"): "bears out",
+        ("absolute-positions", "bone_length_error"): "bears out",
+    }
+    table = json.loads((out / "table.json").read_text())
+    assert set(table["variants"]) == {"default", "paper", "no-coord", "absolute-root", "absolute-positions"}
+    assert table["variants"]["default"]["success 10 cm both"] == 1.0
+    assert table["variants"]["absolute-root"]["root drift (m)"] == pytest.approx(1.0, abs=0.05)
+    assert table["variants"]["paper"]["APD generated (m)"] == 0.0
+    report = (out / "report.md").read_text()
+    assert "the entire skeleton drifts" in report and "**no clear difference**" in report
+    assert "| measure | default | paper | no-coord | absolute-root | absolute-positions |" in (out / "table.md").read_text()
+    for name in table["variants"]:
+        assert (out / "strips" / f"{name}.png").stat().st_size > 1000
+        assert (out / "runs" / name / "evaluation" / "report.json").exists()
+    # Run again: finished variants are evaluated, not retrained.
+    A.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
+                   load_fn=lambda run_dir: models[run_dir.name])
+    assert len(trained) == 5
+    # Other settings in the same folder are refused rather than mixed in.
+    with pytest.raises(Exception, match="other settings"):
+        A.run_ablation(data.path, out, iterations=4, seed=0, eval_config=FAST, train_fn=train_fn,
+                       load_fn=lambda run_dir: models[run_dir.name])
+
+
+def test_verdicts_say_plainly_when_the_measure_disagrees():
+    from reach.model.ablate import CLAIMS, verdict
+
+    jitter = next(c for c in CLAIMS if c.measure == "jitter.generated")
+    assert verdict(jitter, 10.0, 5.0)[0] == "bears out"
+    word, sentence = verdict(jitter, 10.0, 15.0)
+    assert word == "does not bear out" and "opposite" in sentence
+    assert verdict(jitter, 10.0, 10.5)[0] == "no clear difference"
+    bones = next(c for c in CLAIMS if c.measure == "bone_length_error")
+    assert verdict(bones, 0.0, 0.04)[0] == "bears out"
+    assert verdict(bones, None, 0.04)[0] == "not measured"

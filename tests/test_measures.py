@@ -45,7 +45,7 @@ def test_goal_error_zero_when_hand_passes_through_goals():
     err = M.goal_errors(m, pick, place)
     assert err.pick[0] == pytest.approx(0.0, abs=1e-12)
     assert err.place[0] == pytest.approx(0.0, abs=1e-12)
-    assert err.pick_frame[0] == 5
+    assert err.pick_frame[0] == 5 and err.place_frame[0] == 15
     s = M.goal_summary(err)
     assert s["success_10cm"] == {"pick": 1.0, "place": 1.0, "both": 1.0}
     assert s["goal_error_cm"]["pick"] == pytest.approx(0.0, abs=1e-9)

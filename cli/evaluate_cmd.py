@@ -1,0 +1,104 @@
+"""Commands that measure models: evaluate, ablate. The work is in reach.model.evaluate/ablate."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+_SESSIONS_HELP = ("A folder holding the dataset's input sessions (or a session itself); needed "
+                  "only when they lie neither beside the dataset nor in the current folder. Repeatable.")
+
+
+def _err(message: str) -> None:
+    click.echo(message, err=True)
+
+
+def _headline(r: dict) -> list[str]:
+    from ..model.evaluate import _fmt
+
+    f = r["frechet"]
+    jit = r["jitter"]
+    return [
+        f"data: {r['data']['kind']}",
+        f"goal error (median): pick {_fmt(r['goal_error_cm']['pick'])} cm, place {_fmt(r['goal_error_cm']['place'])} cm",
+        f"success at 10 cm: pick {r['success_10cm']['pick']:.0%}, place {r['success_10cm']['place']:.0%}, "
+        f"both {r['success_10cm']['both']:.0%}",
+        f"bone-length error {_fmt(r['bone_length_error'])}, foot skating ratio {_fmt(r['foot_skating_ratio'])}",
+        "jitter (m/s^3): generated " + _fmt(jit["generated"]) + ", real " + _fmt(jit["real"])
+        + (f", truth {_fmt(jit['truth'])}" if "truth" in jit else ""),
+        f"APD (m): generated {_fmt(r['apd']['generated'])}, real {_fmt(r['apd']['real'])}",
+        f"Frechet {_fmt(f['value'])} ({_fmt(f['low'])} to {_fmt(f['high'])}), floor {_fmt(f['floor'])}",
+        f"precision {_fmt(r['precision'])}, recall {_fmt(r['recall'])}",
+    ]
+
+
+@click.command()
+@click.argument("run", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--dataset", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Dataset to measure against (default: the one RUN was trained on, from RUN/config.json).")
+@click.option("--samples", type=click.IntRange(min=2), default=None,
+              help="Generated motions for the per-sample measures, cycling over the held-out "
+                   "goal pairs (default: 4 per held-out take).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON alone on stdout.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder for report.json, report.md and the PNG plots (default: RUN/evaluation).")
+@click.option("--sessions", "search", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+              help=_SESSIONS_HELP)
+def evaluate(run, dataset, samples, seed, as_json, out, search):
+    """Measure RUN's model against the held-out takes of its dataset.
+
+    Samples the model at the goals of the held-out takes (and K times at each of M of them for
+    diversity) and reports goal error and success, bone-length error, foot skating, jitter
+    (against the real takes, and their noise-free truth on simulated data), diversity,
+    Frechet distance with its floor, and precision/recall. Deterministic for a seed.
+    """
+    from ..model.evaluate import EvalConfig, evaluate_run
+
+    out = out or run / "evaluation"
+    result = evaluate_run(run, dataset, out, EvalConfig(samples=samples, seed=seed), progress=_err,
+                          search=search)
+    if as_json:
+        click.echo(json.dumps(result.report, indent=2))
+    else:
+        for line in _headline(result.report):
+            click.echo(line)
+        click.echo(f"report: {out / 'report.md'}")
+
+
+@click.command()
+@click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Study folder: runs/NAME per variant, table.md, table.json, strips/, report.md.")
+@click.option("--iterations", type=click.IntRange(min=1), default=None,
+              help="Generator steps for every variant (default: the training default).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every variant's training and evaluation.")
+@click.option("--base-preset", type=click.Choice(["fast", "paper"]), default="fast", show_default=True,
+              help="Preset the three ablations are trained with.")
+@click.option("--sessions", "search", multiple=True, type=click.Path(file_okay=False, path_type=Path),
+              help=_SESSIONS_HELP)
+def ablate(dataset, out, iterations, seed, base_preset, search):
+    """Train the full model (default and --preset paper) and the paper's three ablations with
+    the same budget and seed, evaluate each, and say measure by measure whether the paper's
+    by-eye observations hold."""
+    from ..model.ablate import run_ablation
+
+    last = {}
+
+    def on_step(variant, i, n, losses):
+        # A line every 10 % keeps logs readable without a terminal progress bar per variant.
+        step = max(1, n // 10)
+        if i == n or i % step == 0 and last.get(variant) != i:
+            last[variant] = i
+            _err(f"  {variant}: iteration {i}/{n}")
+
+    result = run_ablation(dataset, out, iterations, seed, base_preset, progress=_err,
+                          on_step=on_step, search=search)
+    click.echo((out / "table.md").read_text(), nl=False)
+    for c in result.claims:
+        click.echo(f"{c['variant']}: {c['verdict']} - {c['sentence']}")
+    click.echo(f"report: {out / 'report.md'}")
+    sys.stdout.flush()
