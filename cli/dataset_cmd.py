@@ -1,0 +1,55 @@
+"""`reach build-dataset`: labelled sessions -> a dataset folder."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+
+@click.command("build-dataset")
+@click.argument("sessions", nargs=-1, required=True, type=click.Path(file_okay=False))
+@click.option("--out", required=True, type=click.Path(file_okay=False),
+              help="Dataset folder. Replaced only if it is a previous build.")
+@click.option("--frames", default=32, show_default=True, type=int,
+              help="Frames per take after resampling (a multiple of 8).")
+@click.option("--val-fraction", default=0.1, show_default=True, type=float,
+              help="Fraction of takes held out for validation (split by take).")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the split.")
+@click.option("--strict", is_flag=True, help="Write nothing (exit 1) if any take is left out.")
+@click.option("--mirror", is_flag=True, help="Add each take's left-right mirror image.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@click.pass_context
+def build_dataset(ctx, sessions, out, frames, val_fraction, seed, strict, mirror, as_json):
+    """Clean, trim, resample and convert the labelled takes of SESSION... into a dataset.
+
+    Exit 0 when every take was used, 3 when some were left out (listed on stderr), 1 when
+    nothing usable remains or --strict is given and any take was left out (nothing written).
+    """
+    from ..capture.session import Session
+    from ..dataset.build import BuildOptions, build_dataset as build
+
+    options = BuildOptions(frames=frames, val_fraction=val_fraction, seed=seed, strict=strict,
+                           mirror=mirror)
+    options.check()
+    total = sum(len(Session.open(p).take_paths()) for p in sessions)
+    with click.progressbar(length=total, label="Building", file=sys.stderr) as bar:
+        result = build(sessions, out, options, progress=bar.update)
+    for lo in result.left_out:
+        click.echo(f"left out: {lo['session']}/{lo['take']}: {lo['reason']}", err=True)
+    summary = {"out": str(result.out) if result.out else None, "exit_code": result.exit_code,
+               "used": len(result.used), "left_out": result.left_out}
+    if result.manifest:
+        summary["splits"] = result.manifest["splits"]
+        summary["sha256"] = result.manifest["outputs"]
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    elif result.out is None:
+        click.echo(f"Error: {result.message}", err=True)
+    else:
+        m = result.manifest
+        click.echo(f"wrote {result.out}: {len(result.used)} takes used "
+                   f"(train {m['splits']['train']}, val {m['splits']['val']}"
+                   f"{', with mirror images' if mirror else ''}), {len(result.left_out)} left out")
+    ctx.exit(result.exit_code)

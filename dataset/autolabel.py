@@ -1,0 +1,479 @@
+"""Proposing labels from the motion itself: grasp and release, carrying hand(s), goals, segment.
+
+A reach-and-place take moves the carrying hand out to the pick goal, where it slows to a stop
+and closes (grasp), carries to the place goal, stops and opens (release), and returns. So:
+- the carrying hand is the one whose HandState closes for a stretch (where the sensor reports
+  hand states), else the arm that extends most relative to its shoulder; both hands when both
+  do (two-handed carries);
+- the grasp and release are the hand-speed minima at the extremes of the reach (far from where
+  the hand rested), taken next to the start and end of the closed stretch when there is one;
+- each goal is the hand position there (the midpoint for two hands), the median over the still
+  frames around the moment, which beats the sensor's hand jitter (tens of mm);
+- the action segment runs from motion onset (any of head, hands, trunk starting to move) to
+  settle (all of them still again).
+A proposal whose evidence is weak or contradictory gets a low confidence and the review flag.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..capture.skeleton import HAND_CLOSED, JOINT
+from ..capture.takefile import Take
+from .clean import CleanConfig, CleanTrack, UnusableTake, clean_track
+from .labels import Label
+
+HL, HR = JOINT["HandLeft"], JOINT["HandRight"]
+SL, SR = JOINT["ShoulderLeft"], JOINT["ShoulderRight"]
+MOTION_JOINTS = tuple(JOINT[n] for n in ("Head", "SpineShoulder", "SpineBase", "HandLeft", "HandRight"))
+
+
+@dataclass(frozen=True)
+class AutoConfig:
+    smooth_s: float = 0.05  # Gaussian smoothing of positions before differentiating
+    goal_half_window: int = 4  # frames either side of a moment that may join the goal median
+    still_fraction: float = 0.25  # "still": speed under this fraction of the carry's peak
+    onset_fraction: float = 0.12  # motion onset/settle: speed crosses this fraction of the peak
+    onset_floor_m_s: float = 0.06  # ... and never below this (sensor jitter after smoothing)
+    state_match_s: float = 0.35  # how near a speed minimum must be to a hand-state change
+    review_below: float = 0.6
+    clean: CleanConfig = field(default_factory=CleanConfig)
+
+
+@dataclass
+class Proposal:
+    take: str
+    pick_frame: int | None = None
+    place_frame: int | None = None
+    pick: np.ndarray | None = None
+    place: np.ndarray | None = None
+    segment: tuple[int, int] | None = None
+    hands: str | None = None
+    confidence: float = 0.0
+    reasons: list[str] = field(default_factory=list)
+    review_below: float = AutoConfig.review_below
+
+    @property
+    def review(self) -> bool:
+        return self.confidence < self.review_below
+
+    def to_label(self, by: str = "auto", at: str = "", notes: str = "") -> Label:
+        ok = self.pick_frame is not None
+        return Label(
+            take=self.take, status="auto" if ok else "unlabeled",
+            pick_frame=self.pick_frame, place_frame=self.place_frame,
+            pick=tuple(float(v) for v in self.pick) if ok else None,
+            place=tuple(float(v) for v in self.place) if ok else None,
+            segment=self.segment, hands=self.hands, labelled_by=by, labelled_at=at,
+            review=self.review or not ok, confidence=round(float(self.confidence), 3),
+            reason="; ".join(self.reasons), notes=notes,
+        )
+
+
+# --- signal helpers ------------------------------------------------------------------------
+def smooth(times: np.ndarray, x: np.ndarray, sigma_s: float) -> np.ndarray:
+    """Gaussian smoothing over time of x (F, ...) on its own (uneven) timestamps."""
+    if sigma_s <= 0 or len(times) < 3:
+        return x.copy()
+    dt = float(np.median(np.diff(times)))
+    k = max(1, int(np.ceil(4 * sigma_s / max(dt, 1e-6))))
+    n = len(times)
+    acc = np.zeros_like(x, dtype=np.float64)
+    wsum = np.zeros(n)
+    idx = np.arange(n)
+    for off in range(-k, k + 1):
+        j = np.clip(idx + off, 0, n - 1)
+        valid = (idx + off >= 0) & (idx + off < n)
+        w = np.exp(-0.5 * ((times[j] - times) / sigma_s) ** 2) * valid
+        acc += w.reshape(-1, *([1] * (x.ndim - 1))) * x[j]
+        wsum += w
+    return acc / wsum.reshape(-1, *([1] * (x.ndim - 1)))
+
+
+def speed(times: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """|dx/dt| (F,) of positions (F, 3) on their timestamps."""
+    if len(times) < 2:
+        return np.zeros(len(times))
+    return np.linalg.norm(np.gradient(x, times, axis=0), axis=-1)
+
+
+def local_minima(s: np.ndarray) -> np.ndarray:
+    """Indices of local minima of s (the middle of a flat bottom)."""
+    if len(s) < 3:
+        return np.zeros(0, int)
+    d = np.sign(np.diff(s))
+    # Carry the last non-zero slope across flats so a plateau counts once.
+    idx = np.flatnonzero(d)
+    if not len(idx):
+        return np.zeros(0, int)
+    filled = d[idx][np.maximum(np.searchsorted(idx, np.arange(len(d)), side="right") - 1, 0)]
+    filled[: idx[0]] = d[idx[0]]
+    turns = np.flatnonzero((filled[:-1] < 0) & (filled[1:] > 0)) + 1
+    out = []
+    for t in turns:
+        # The flat bottom ending at t: walk back over equal values.
+        a = t
+        while a > 0 and s[a - 1] == s[t]:
+            a -= 1
+        out.append((a + t) // 2)
+    return np.array(out, int)
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, end) inclusive of each run of True."""
+    m = np.concatenate([[False], mask.astype(bool), [False]])
+    d = np.diff(m.astype(int))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1))
+
+
+def median_filter_bool(mask: np.ndarray, half: int = 2) -> np.ndarray:
+    if len(mask) == 0:
+        return mask.astype(bool)
+    padded = np.pad(mask.astype(float), half, mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
+    return win.mean(axis=1) > 0.5
+
+
+def hand_point(positions: np.ndarray, hands: str) -> np.ndarray:
+    if hands == "left":
+        return positions[..., HL, :]
+    if hands == "right":
+        return positions[..., HR, :]
+    return 0.5 * (positions[..., HL, :] + positions[..., HR, :])
+
+
+# --- the steps -----------------------------------------------------------------------------
+def closed_runs(track: CleanTrack) -> list[tuple[int, int] | None]:
+    """Per hand (left, right) the longest stretch the sensor reported it closed, or None."""
+    out = []
+    for h in range(2):
+        closed = median_filter_bool(track.hand_states[:, h] == HAND_CLOSED)
+        r = runs(closed)
+        out.append(max(r, key=lambda ab: ab[1] - ab[0]) if r else None)
+    return out
+
+
+def arm_extension(track: CleanTrack, times: np.ndarray, sigma_s: float) -> np.ndarray:
+    """Per hand, how far it moved away from its rest place relative to its shoulder (m)."""
+    out = []
+    for hand, shoulder in ((HL, SL), (HR, SR)):
+        rel = smooth(times, track.positions[:, hand] - track.positions[:, shoulder], sigma_s)
+        rest = np.median(rel[: max(3, len(rel) // 10)], axis=0)
+        out.append(float(np.linalg.norm(rel - rest, axis=1).max()))
+    return np.array(out)
+
+
+def choose_hands(track: CleanTrack, times: np.ndarray, config: AutoConfig) -> tuple[str, list[str]]:
+    ext = arm_extension(track, times, config.smooth_s)
+    runs_ = closed_runs(track)
+    long_enough = [r is not None and r[1] - r[0] >= 3 for r in runs_]
+    moved = ext >= 0.4 * ext.max()
+    carrying = [long_enough[h] and moved[h] for h in range(2)]
+    notes = []
+    if any(carrying):
+        if all(carrying):
+            (a0, a1), (b0, b1) = runs_
+            overlap = min(a1, b1) - max(a0, b0)
+            if overlap >= 0.5 * min(a1 - a0, b1 - b0):
+                return "both", notes
+            notes.append("both hands closed at different times")
+            h = int(np.argmax(ext))
+            return ("left", "right")[h], notes
+        return ("left", "right")[int(carrying[1])], notes
+    notes.append("no closed hand state seen; hands chosen from arm extension")
+    if ext.min() >= 0.6 * ext.max():
+        return "both", notes
+    return ("left", "right")[int(np.argmax(ext))], notes
+
+
+def goal_at(positions: np.ndarray, frame: int, hands: str, still: np.ndarray | None = None,
+            half_window: int = 2, trusted: np.ndarray | None = None) -> np.ndarray:
+    """The hand position (midpoint for two hands) at `frame`, as the median over the still,
+    trusted frames within `half_window` of it (the frame itself always counts)."""
+    n = len(positions)
+    lo, hi = max(0, frame - half_window), min(n, frame + half_window + 1)
+    keep = np.ones(hi - lo, bool)
+    if still is not None:
+        keep &= still[lo:hi]
+    if trusted is not None and (keep & trusted[lo:hi]).sum() >= 3:
+        keep &= trusted[lo:hi]
+    keep[frame - lo] = True
+    return np.median(hand_point(positions[lo:hi][keep], hands), axis=0)
+
+
+def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
+    """A label proposal for one take (no frames, review flag set, when it cannot find one)."""
+    p = Proposal(take.take_id, review_below=config.review_below)
+    try:
+        track = clean_track(take, config=config.clean)
+    except UnusableTake as exc:
+        p.reasons.append(f"cannot clean the take: {exc}")
+        return p
+    times = take.times_s
+    n = len(times)
+    if n < 10:
+        p.reasons.append(f"only {n} frames")
+        return p
+    hands, notes = choose_hands(track, times, config)
+    p.hands = hands
+    p.reasons += notes
+    smoothed = smooth(times, track.positions, config.smooth_s)
+    h = hand_point(smoothed, hands)
+    s = speed(times, h)
+    peak = float(s.max())
+    if peak < 0.1:
+        p.reasons.append(f"the hand hardly moves (peak speed {peak:.2f} m/s)")
+        return p
+    rest = np.median(h[: max(3, n // 10)], axis=0)
+    far = np.linalg.norm(h - rest, axis=1)
+    far_n = far / max(far.max(), 1e-6)
+
+    minima = local_minima(s)
+    minima = minima[(far_n[minima] > 0.3) & (s[minima] < 0.6 * peak)]
+    closed = closed_runs(track)
+    runs_ = [r for r, side in zip(closed, ("left", "right")) if hands in (side, "both") and r]
+    state_run = None
+    if runs_:
+        state_run = (min(r[0] for r in runs_), max(r[1] for r in runs_))
+
+    def score(i):
+        return (1 - s[i] / peak) * far_n[i]
+
+    pick = place = None
+    if state_run is not None:
+        pick = _nearest_minimum(minima, s, times, state_run[0], config.state_match_s)
+        place = _nearest_minimum(minima, s, times, state_run[1], config.state_match_s)
+        if pick is None or place is None or place <= pick:
+            p.reasons.append("hand-state changes have no matching speed minima")
+            pick = place = None
+    if pick is None:
+        best = None
+        for a in range(len(minima)):
+            for b in range(a + 1, len(minima)):
+                i, j = minima[a], minima[b]
+                if times[j] - times[i] < 0.2:
+                    continue
+                # Between the two the hand must travel (the carry).
+                if np.linalg.norm(h[j] - h[i]) < 0.05 and s[i:j].max() < 0.3 * peak:
+                    continue
+                sc = score(i) + score(j)
+                if best is None or sc > best[0]:
+                    best = (sc, i, j)
+        if best is None:
+            p.reasons.append("no pair of speed minima at the extremes of the reach")
+            return p
+        _, pick, place = best
+
+    still = s <= config.still_fraction * peak
+    trusted = ~(track.inferred | track.repaired)
+    trusted_hand = trusted[:, HL] & trusted[:, HR] if hands == "both" else trusted[:, HL if hands == "left" else HR]
+    p.pick_frame, p.place_frame = int(pick), int(place)
+    p.pick = goal_at(track.positions, pick, hands, still, config.goal_half_window, trusted_hand)
+    p.place = goal_at(track.positions, place, hands, still, config.goal_half_window, trusted_hand)
+    p.segment = segment(times, smoothed, pick, place, config)
+
+    # Confidence: each weak piece of evidence lowers it and says why.
+    conf = 1.0
+    if state_run is None:
+        conf *= 0.75
+    else:
+        gap = max(abs(times[pick] - times[state_run[0]]), abs(times[place] - times[state_run[1]]))
+        if gap > config.state_match_s:
+            conf *= 0.5
+            p.reasons.append(f"grasp/release {gap:.2f} s from the hand-state change")
+    slow = max(s[pick], s[place]) / peak
+    if slow > 0.2:
+        conf *= max(0.3, 1 - 1.5 * (slow - 0.2))
+        p.reasons.append(f"hand not still at a goal ({slow:.0%} of peak speed)")
+    lo = lambda f: slice(max(0, f - config.goal_half_window), f + config.goal_half_window + 1)  # noqa: E731
+    tracked = min(trusted_hand[lo(pick)].mean(), trusted_hand[lo(place)].mean())
+    if tracked < 0.6:
+        conf *= 0.5 + 0.5 * tracked
+        p.reasons.append(f"hand inferred or repaired in {1 - tracked:.0%} of frames at a goal")
+    if min(far[pick], far[place]) < 0.1:
+        conf *= 0.6
+        p.reasons.append("a goal lies within 10 cm of where the hand rested")
+    if np.linalg.norm(p.pick - p.place) < 0.05:
+        conf *= 0.6
+        p.reasons.append("pick and place less than 5 cm apart")
+    p.confidence = float(conf)
+    return p
+
+
+def _nearest_minimum(minima, s, times, frame: int, within_s: float) -> int | None:
+    """The lowest speed minimum within `within_s` of `frame`, else None."""
+    near = [m for m in minima if abs(times[m] - times[frame]) <= within_s]
+    if not near:
+        return None
+    return int(min(near, key=lambda m: s[m]))
+
+
+def segment(times, smoothed, pick: int, place: int, config: AutoConfig) -> tuple[int, int]:
+    """Motion onset to settle: where the fastest of head, trunk and hands rises above (before
+    the reach) and falls back under (after the return) a fraction of its peak speed."""
+    motion = np.max([speed(times, smoothed[:, j]) for j in MOTION_JOINTS], axis=0)
+    thr = max(config.onset_floor_m_s, config.onset_fraction * float(motion.max()))
+    n = len(times)
+    before = motion[: pick + 1]
+    peak_a = int(np.argmax(before))
+    quiet = np.flatnonzero(before[: peak_a + 1] < thr)
+    start = int(quiet[-1]) if len(quiet) else 0
+    after = motion[place:]
+    peak_b = place + int(np.argmax(after))
+    quiet = np.flatnonzero(motion[peak_b:] < thr)
+    end = int(peak_b + quiet[0]) if len(quiet) else n - 1
+    return min(start, pick), max(end, place)
+
+
+# --- labels from a person's frames or goals -----------------------------------------------
+def label_from_frames(take: Take, pick_frame: int, place_frame: int, hands: str | None = None,
+                      segment_: tuple[int, int] | None = None,
+                      config: AutoConfig = AutoConfig()) -> Proposal:
+    """Goals (and, unless given, hands and segment) for frames a person chose."""
+    track = clean_track(take, config=config.clean)
+    times = take.times_s
+    if hands is None:
+        hands, _ = choose_hands(track, times, config)
+    smoothed = smooth(times, track.positions, config.smooth_s)
+    s = speed(times, hand_point(smoothed, hands))
+    still = s <= config.still_fraction * max(float(s.max()), 1e-6)
+    p = Proposal(take.take_id, int(pick_frame), int(place_frame), hands=hands, confidence=1.0)
+    p.pick = goal_at(track.positions, p.pick_frame, hands, still, config.goal_half_window)
+    p.place = goal_at(track.positions, p.place_frame, hands, still, config.goal_half_window)
+    p.segment = segment_ or segment(times, smoothed, p.pick_frame, p.place_frame, config)
+    return p
+
+
+def frames_from_goals(take: Take, pick, place, hands: str | None = None,
+                      config: AutoConfig = AutoConfig()) -> tuple[int, int, str]:
+    """The frames where the hand(s) came nearest the given goals, the place after the pick."""
+    track = clean_track(take, config=config.clean)
+    times = take.times_s
+    if hands is None:
+        hands, _ = choose_hands(track, times, config)
+    h = hand_point(smooth(times, track.positions, config.smooth_s), hands)
+    d_pick = np.linalg.norm(h - np.asarray(pick, float), axis=1)
+    d_place = np.linalg.norm(h - np.asarray(place, float), axis=1)
+    n = len(h)
+    # Best pair i < j minimising the summed distances (a running minimum of d_pick).
+    best_before = np.minimum.accumulate(d_pick)
+    arg_before = np.maximum.accumulate(np.where(d_pick == best_before, np.arange(n), 0))
+    total = best_before[:-1] + d_place[1:]
+    j = int(np.argmin(total)) + 1
+    return int(arg_before[j - 1]), j, hands
+
+
+def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool = False,
+                  progress=None, by: str = "auto") -> dict:
+    """Propose labels for a session's unlabeled takes (and, with redo, re-propose automatic
+    ones). Confirmed and rejected labels are never touched. Returns counts."""
+    from ..capture.errors import TakeDamagedError
+    from ..capture.session import now_iso
+    from ..capture.takefile import read_take
+
+    current = store.load()
+    rejected_at_capture = session.info.get("takes_rejected", {})
+    summary = {"takes": 0, "proposed": 0, "review": 0, "no_proposal": 0, "kept": 0,
+               "damaged": 0, "rejected_at_capture": 0}
+    proposals = []
+    at = now_iso()
+    for path in session.take_paths():
+        summary["takes"] += 1
+        tid = path.stem
+        old = current.get(tid, Label(tid))
+        if progress:
+            progress(1)
+        if old.status in ("confirmed", "rejected") or (old.status == "auto" and not redo):
+            summary["kept"] += 1
+            continue
+        if tid in rejected_at_capture:
+            summary["rejected_at_capture"] += 1
+            continue
+        try:
+            take = read_take(path)
+        except TakeDamagedError:
+            summary["damaged"] += 1
+            continue
+        p = propose(take, config)
+        label = p.to_label(by=by, at=at, notes=old.notes)
+        proposals.append(label)
+        if label.status == "auto":
+            summary["proposed"] += 1
+            summary["review"] += int(label.review)
+        else:
+            summary["no_proposal"] += 1
+    store.propose(proposals, by=by)
+    return summary
+
+
+def session_truth_errors(session, store) -> dict:
+    """truth_errors over a session's takes that carry simulated truth (takes/NNNN.truth.npz)."""
+    truths = {}
+    for path in session.take_paths():
+        tp = session.truth_path(path.stem)
+        if tp.exists():
+            truths[path.stem] = load_truth(tp)
+    return truth_errors(store.load(), truths)
+
+
+# --- checking against simulated truth ------------------------------------------------------
+def truth_errors(labels: dict[str, Label], truths: dict[str, dict]) -> dict:
+    """Goal errors of labels against sim truth (takes with both), pooled and per goal."""
+    rows = []
+    for tid, truth in sorted(truths.items()):
+        label = labels.get(tid)
+        if label is None or label.pick is None or label.place is None:
+            continue
+        e_pick = float(np.linalg.norm(np.subtract(label.pick, truth["pick"])))
+        e_place = float(np.linalg.norm(np.subtract(label.place, truth["place"])))
+        rows.append({
+            "take": tid, "pick_error_m": e_pick, "place_error_m": e_place,
+            "pick_frame_error": (None if label.pick_frame is None
+                                 else int(label.pick_frame) - int(truth["pick_frame"])),
+            "place_frame_error": (None if label.place_frame is None
+                                  else int(label.place_frame) - int(truth["place_frame"])),
+            "hands_right": label.hands == str(truth["hands"]),
+            "segment_error": (None if label.segment is None or truth.get("segment") is None
+                              else [int(label.segment[0]) - int(truth["segment"][0]),
+                                    int(label.segment[1]) - int(truth["segment"][1])]),
+            "review": label.review,
+        })
+    if not rows:
+        return {"takes": 0}
+    goal = np.array([[r["pick_error_m"], r["place_error_m"]] for r in rows])
+    pooled = goal.ravel()
+    frames = np.array([[abs(r["pick_frame_error"] or 0), abs(r["place_frame_error"] or 0)] for r in rows])
+
+    def cm(x):
+        return round(float(x) * 100, 2)
+
+    out = {
+        "takes": len(rows),
+        "truth_takes": len(truths),
+        "median_goal_error_cm": cm(np.median(pooled)),
+        "p95_goal_error_cm": cm(np.percentile(pooled, 95)),
+        "max_goal_error_cm": cm(pooled.max()),
+        "median_pick_error_cm": cm(np.median(goal[:, 0])),
+        "median_place_error_cm": cm(np.median(goal[:, 1])),
+        "median_frame_error": float(np.median(frames)),
+        "hands_correct": round(float(np.mean([r["hands_right"] for r in rows])), 4),
+        "flagged_for_review": int(sum(r["review"] for r in rows)),
+        "worst": sorted(rows, key=lambda r: -max(r["pick_error_m"], r["place_error_m"]))[:5],
+    }
+    seg = [r["segment_error"] for r in rows if r["segment_error"] is not None]
+    if seg:
+        seg = np.abs(np.array(seg))
+        out["median_segment_error_frames"] = [float(np.median(seg[:, 0])), float(np.median(seg[:, 1]))]
+    confident = goal[[not r["review"] for r in rows]].ravel()
+    if len(confident):
+        out["confident_median_goal_error_cm"] = cm(np.median(confident))
+        out["confident_p95_goal_error_cm"] = cm(np.percentile(confident, 95))
+    out["passes"] = out["median_goal_error_cm"] <= 3.0 and out["p95_goal_error_cm"] <= 8.0
+    return out
+
+
+def load_truth(path) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}

@@ -1,0 +1,189 @@
+"""Choosing a take's actor and cleaning their joints: gaps, swapped limbs and gross jumps.
+
+Kinect v2 output has three kinds of damage that matter for a dataset (kinect.md): joints the
+sensor did not track (NotTracked; positions meaningless), left and right limbs exchanged for a
+stretch of frames, and limbs recorded in a wrong place for a few frames. Inferred joints carry a
+usable, noisier position and are kept (and counted). Everything here is vectorised over frames:
+the dataset builder runs it on 60,000 frames in well under a second.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from ..capture.errors import ReachError
+from ..capture.protocol import STAND_SPOT
+from ..capture.skeleton import INFERRED, JOINT, JOINT_NAMES, LEFT_RIGHT, N_JOINTS, NOT_TRACKED
+from ..capture.takefile import Take
+
+
+class UnusableTake(ReachError):
+    """A take that cleaning cannot repair; the message is the reason it is left out."""
+
+
+@dataclass(frozen=True)
+class CleanConfig:
+    # A joint further than this from the median of its neighbours in time (a 9-frame window,
+    # 0.3 s) has jumped faster than a body moves: a reach's hand peaks near 2 m/s, so smooth
+    # motion departs from that median by a few centimetres at most.
+    jump_threshold_m: float = 0.12
+    jump_window: int = 9
+    # A left/right exchange is a frame where both joints of a pair land near where the other
+    # was: the crossed distance must be under this fraction of the straight one, and the
+    # straight jump must exceed `swap_min_jump_m` (sensor jitter alone never does).
+    swap_ratio: float = 0.5
+    swap_min_jump_m: float = 0.10
+    # Beyond these the take is left out rather than repaired.
+    max_missing_fraction: float = 0.5  # of one joint's samples NotTracked or absent
+    max_jump_fraction: float = 0.2  # of one joint's samples repaired as jumps
+    max_swapped_fraction: float = 0.35  # of frames with a pair exchanged
+
+
+@dataclass
+class CleanTrack:
+    """One actor's joints after cleaning, on the take's own recorded frames."""
+
+    tracking_id: int
+    positions: np.ndarray  # (F, 25, 3) float64, camera space, metres
+    inferred: np.ndarray  # (F, 25) bool: positions the sensor inferred (kept)
+    repaired: np.ndarray  # (F, 25) bool: positions filled or repaired here
+    hand_states: np.ndarray  # (F, 2) int8: left, right HandState (0 where absent)
+    hand_confidence: np.ndarray  # (F, 2) int8
+    present: np.ndarray  # (F,) bool: the body was in the frame
+    counts: dict = field(default_factory=dict)
+
+
+def select_actor(take: Take) -> int:
+    """The actor's tracking id: the body tracked longest, the one nearest the centre of the
+    view among those tracked nearly as long (a bystander crossing the whole take)."""
+    counts = take.body_frames_count()
+    if not counts:
+        raise UnusableTake("no body tracked in any frame")
+    longest = max(counts.values())
+    candidates = sorted(tid for tid, c in counts.items() if c >= 0.8 * longest)
+    if len(candidates) == 1:
+        return candidates[0]
+
+    def off_centre(tid: int) -> float:
+        root = take.joints[take.tracking_id == tid, JOINT["SpineBase"]]
+        x, z = np.median(root[:, 0]), np.median(root[:, 2])
+        # Angle off the sensor's axis, then distance from the nominal standing spot.
+        return abs(np.arctan2(x - STAND_SPOT[0], max(z, 0.1))) + 0.1 * abs(z - STAND_SPOT[1])
+
+    return min(candidates, key=lambda tid: (off_centre(tid), -counts[tid], tid))
+
+
+def fill_gaps(times: np.ndarray, positions: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """Positions (F, J, 3) with `bad` samples (F, J) replaced by linear interpolation in time
+    between the nearest good ones (held constant beyond the first and last good sample)."""
+    out = positions.copy()
+    for j in np.flatnonzero(bad.any(axis=0)):
+        good = ~bad[:, j]
+        if not good.any():
+            continue
+        for c in range(positions.shape[2]):
+            out[bad[:, j], j, c] = np.interp(times[bad[:, j]], times[good], positions[good, j, c])
+    return out
+
+
+def find_swaps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
+    """(F, P) bool: frames in which left/right pair p of skeleton.LEFT_RIGHT is exchanged.
+
+    An exchange starts or ends where both joints jump onto each other's previous place; the
+    parity of those events over time marks the exchanged stretches, and the labelling held in
+    most frames is taken to be the right one.
+    """
+    left = positions[:, [l for l, _ in LEFT_RIGHT]]
+    right = positions[:, [r for _, r in LEFT_RIGHT]]
+    straight = (np.linalg.norm(left[1:] - left[:-1], axis=-1)
+                + np.linalg.norm(right[1:] - right[:-1], axis=-1))
+    crossed = (np.linalg.norm(left[1:] - right[:-1], axis=-1)
+               + np.linalg.norm(right[1:] - left[:-1], axis=-1))
+    event = (straight > config.swap_min_jump_m) & (crossed < config.swap_ratio * straight)
+    parity = np.zeros(positions.shape[:1] + event.shape[1:], bool)
+    parity[1:] = np.cumsum(event, axis=0) % 2 == 1
+    minority = parity.mean(axis=0) > 0.5
+    return parity ^ minority
+
+
+def apply_swaps(positions: np.ndarray, swapped: np.ndarray) -> np.ndarray:
+    out = positions.copy()
+    for p, (l, r) in enumerate(LEFT_RIGHT):
+        rows = swapped[:, p]
+        out[rows, l], out[rows, r] = positions[rows, r], positions[rows, l]
+    return out
+
+
+def find_jumps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
+    """(F, 25) bool: samples further than the threshold from their running temporal median."""
+    k = config.jump_window // 2
+    if positions.shape[0] < 3:
+        return np.zeros(positions.shape[:2], bool)
+    padded = np.pad(positions, ((k, k), (0, 0), (0, 0)), mode="edge")
+    median = np.median(sliding_window_view(padded, 2 * k + 1, axis=0), axis=-1)
+    return np.linalg.norm(positions - median, axis=-1) > config.jump_threshold_m
+
+
+def clean_track(take: Take, tracking_id: int | None = None,
+                config: CleanConfig = CleanConfig()) -> CleanTrack:
+    """The actor's joints with gaps filled, exchanged limbs put back and jumps repaired.
+
+    Raises UnusableTake (the message says why) when the damage is beyond repair.
+    """
+    tid = select_actor(take) if tracking_id is None else tracking_id
+    joints, states, hands, present = take.track(tid)
+    times = take.times_s
+    joints = joints.astype(np.float64)
+    missing = (states == NOT_TRACKED) | ~present[:, None] | ~np.isfinite(joints).all(axis=-1)
+    missing_fraction = missing.mean(axis=0)
+    worst = int(np.argmax(missing_fraction))
+    if missing_fraction[worst] > config.max_missing_fraction:
+        raise UnusableTake(f"{JOINT_NAMES[worst]} not tracked in "
+                           f"{missing_fraction[worst]:.0%} of frames")
+    filled = fill_gaps(times, np.where(missing[..., None], 0.0, joints), missing)
+
+    swapped = find_swaps(filled, config)
+    swapped_frames = swapped.any(axis=1)
+    if swapped_frames.mean() > config.max_swapped_fraction:
+        raise UnusableTake(f"left and right limbs exchanged in {swapped_frames.mean():.0%} "
+                           "of frames, cannot tell which side is which")
+    unswapped = apply_swaps(filled, swapped)
+    # The tracking states and hand states travel with the joints they describe.
+    inferred = states == INFERRED
+    was_missing = missing.copy()
+    hand_states = np.stack([hands[:, 0], hands[:, 2]], axis=1)
+    hand_conf = np.stack([hands[:, 1], hands[:, 3]], axis=1)
+    for p, (l, r) in enumerate(LEFT_RIGHT):
+        rows = swapped[:, p]
+        inferred[rows, l], inferred[rows, r] = inferred[rows, r], inferred[rows, l]
+        was_missing[rows, l], was_missing[rows, r] = was_missing[rows, r], was_missing[rows, l]
+        if (l, r) == (JOINT["HandLeft"], JOINT["HandRight"]):
+            hand_states[rows] = hand_states[rows][:, ::-1]
+            hand_conf[rows] = hand_conf[rows][:, ::-1]
+
+    jumps = find_jumps(unswapped, config) & ~was_missing
+    jump_fraction = jumps.mean(axis=0)
+    worst = int(np.argmax(jump_fraction))
+    if jump_fraction[worst] > config.max_jump_fraction:
+        raise UnusableTake(f"{JOINT_NAMES[worst]} jumps implausibly in "
+                           f"{jump_fraction[worst]:.0%} of frames")
+    bad = was_missing | jumps
+    positions = fill_gaps(times, np.where(bad[..., None], 0.0, unswapped), bad)
+
+    counts = {
+        "frames": int(len(times)),
+        "absent_frames": int((~present).sum()),
+        "not_tracked_filled": int(((states == NOT_TRACKED) & present[:, None]).sum()),
+        "inferred_kept": int((inferred & ~bad).sum()),
+        "swapped_frames_repaired": int(swapped_frames.sum()),
+        "jumps_repaired": int(jumps.sum()),
+    }
+    repaired = bad.copy()
+    for p, (l, r) in enumerate(LEFT_RIGHT):
+        repaired[:, l] |= swapped[:, p]
+        repaired[:, r] |= swapped[:, p]
+    return CleanTrack(tid, positions, inferred & ~bad, repaired, hand_states, hand_conf,
+                      present, counts)
