@@ -757,7 +757,8 @@ def draw_strip(result: Evaluation, data: EvalData, out_png: Path, n_goals: int =
 
     val = data.val
     rows = _goal_pairs_for_diversity(len(val), n_goals)
-    motions, goals, highlight, titles, floors = [], [], [], [], []
+    motions, goals, highlight, titles, floors, frames = [], [], [], [], [], []
+    even = set(np.linspace(0, data.frames - 1, 8).round().astype(int).tolist())
     for i in rows:
         sample = int(np.flatnonzero(result.goal_index == i)[0])
         pick_err, place_err = result.errors.pick[sample], result.errors.place[sample]
@@ -771,4 +772,7 @@ def draw_strip(result: Evaluation, data: EvalData, out_png: Path, n_goals: int =
             highlight.append(tuple(int(f) for f in hl))
             titles.append(title)
             floors.append(float(val.floor_y[i]))
-    return render_strip(motions, goals, highlight, out_png, titles=titles, floor_y=floors)
+        # The same frames in both rows of a pair, so they line up column by column.
+        shown = sorted(even | set(highlight[-1]) | set(highlight[-2]))
+        frames += [shown, shown]
+    return render_strip(motions, goals, highlight, out_png, titles=titles, floor_y=floors, frames=frames)

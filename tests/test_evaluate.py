@@ -296,3 +296,52 @@ def test_verdicts_say_plainly_when_the_measure_disagrees():
     bones = next(c for c in CLAIMS if c.measure == "bone_length_error")
     assert verdict(bones, 0.0, 0.04)[0] == "bears out"
     assert verdict(bones, None, 0.04)[0] == "not measured"
+
+
+# --- end to end: a real (tiny) trained run through the command line -------------------------
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    import model_fixtures
+    from reach.model.config import resolve
+    from reach.model.train import train
+
+    root = tmp_path_factory.mktemp("e2e")
+    dataset = model_fixtures.write_dataset(root / "DS", n_takes=40)
+    train(dataset, root / "RUN", resolve(overrides={
+        "iterations": 4, "batch_size": 16, "eval_every": 4, "checkpoint_every": 4, "eval_samples": 8}))
+    return root
+
+
+def test_evaluate_command_on_a_trained_run(tiny_run):
+    from cli_helpers import reach
+
+    run, out = tiny_run / "RUN", tiny_run / "EVAL"
+    proc = reach("evaluate", run, "--json", "--out", out, "--seed", "3")
+    report = json.loads(proc.stdout)            # the JSON alone on stdout
+    assert REQUIRED <= set(report)
+    numbers = [report["goal_error_cm"][k] for k in ("pick", "place")]
+    numbers += [report["success_10cm"][k] for k in ("pick", "place", "both")]
+    numbers += [report["bone_length_error"], report["foot_skating_ratio"], report["precision"], report["recall"]]
+    numbers += list(report["jitter"].values()) + list(report["apd"].values()) + list(report["frechet"].values())
+    assert all(isinstance(v, float) and np.isfinite(v) for v in numbers)
+    assert all(0 <= report["success_10cm"][k] <= 1 for k in ("pick", "place", "both"))
+    # The relative representation keeps the dataset's bones whatever the weights.
+    assert report["bone_length_error"] < 1e-5
+    assert report["frechet"]["floor"] > 0 and report["frechet"]["low"] <= report["frechet"]["high"]
+    assert report["seeds"]["samples"] == 3 and report["dataset"].endswith("DS")
+    assert json.loads((out / "report.json").read_text()) == report
+    assert {"report.md", "samples.png", "jitter.png", "goal_error.png"} <= {p.name for p in out.iterdir()}
+    # Deterministic for a seed: the library gives the same report again.
+    again = E.evaluate_run(run, None, None, E.EvalConfig(seed=3)).report
+    assert json.dumps(again, sort_keys=True) == json.dumps(
+        {**report, "run": again["run"], "dataset": again["dataset"]}, sort_keys=True)
+
+
+def test_evaluate_command_errors_are_one_line(tiny_run, tmp_path):
+    from cli_helpers import reach
+
+    proc = reach("evaluate", tmp_path / "missing", check=False)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().count("\n") == 0 and "model.pt" in proc.stderr
+    proc = reach("evaluate", tiny_run / "RUN", "--dataset", tmp_path, check=False)
+    assert proc.returncode == 1 and "manifest.json" in proc.stderr and proc.stdout == ""
