@@ -184,7 +184,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
             _truncate_metrics(out / METRICS_FILE, start)
     elif main:
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / CONFIG_FILE, {**config.to_dict(), "dataset": str(dataset),
+        atomic_write_json(out / CONFIG_FILE, {**config.to_dict(), "dataset": str(Path(dataset).resolve()),
                                               "dataset_takes_sha256": data.sha256,
                                               "world_size": ranks.world})
         (out / METRICS_FILE).unlink(missing_ok=True)

@@ -83,7 +83,7 @@ def simulate_take(rng: np.random.Generator, frames: int, pick, place, hands: str
     target = target + (place - pick) * s2 + np.array([0, lift, 0]) * np.sin(np.pi * s2)
     target = target + (0.4 * (rest_hand - place)) * s3
     # Spine: bend toward low and far targets, turn toward sideways ones, per-take style.
-    low = np.clip(0.35 - target[:, 1], 0, None)
+    low = np.clip(-0.12 - target[:, 1], 0, None)
     lean_gain = rng.uniform(0.8, 1.4)
     lean = np.clip(lean_gain * (low * 1.1 + np.clip(-target[:, 2] - 0.35, 0, None) * 0.8), 0, 1.2)
     turn = np.arctan2(-target[:, 0], 0.6) * rng.uniform(0.3, 0.6)

@@ -1,0 +1,226 @@
+"""Commands that make and use models: train, sample. The work is in reach.model.*."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from ..model.config import ABLATIONS, DEVICES, PRESETS
+
+GOAL_COLUMNS = ("pick_x", "pick_y", "pick_z", "place_x", "place_y", "place_z")
+
+
+def _err(message: str) -> None:
+    click.echo(message, err=True)
+
+
+def _fmt_losses(losses: dict) -> str:
+    keys = [("loss_d", "D"), ("loss_g", "G"), ("wasserstein", "W"), ("goal_loss_m", "goal")]
+    return " ".join(f"{label} {losses[k]:+.3f}" for k, label in keys if k in losses)
+
+
+def _metrics_line(m: dict) -> str:
+    parts = [f"it {m['iteration']}", f"D {m['loss_d']:+.3f}", f"G {m['loss_g']:+.3f}",
+             f"critic train {m['critic_train']:+.2f}"]
+    if "critic_val" in m:
+        parts.append(f"held-out {m['critic_val']:+.2f}")
+    parts.append(f"goal error pick {m['goal_error_pick_cm']:.1f} cm, place {m['goal_error_place_cm']:.1f} cm, "
+                 f"both within 10 cm {m['goal_success_both']:.0%}")
+    return "  ".join(parts)
+
+
+@click.command()
+@click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Run folder: config.json, metrics.jsonl, checkpoint.pt, model.pt.")
+@click.option("--preset", type=click.Choice(PRESETS), default=None,
+              help="fast (default): the paper's networks plus switchable additions that learn in minutes "
+                   "on a CPU; paper: the paper's method exactly.")
+@click.option("--ablation", type=click.Choice(ABLATIONS), default=None, help="The paper's ablations (default none).")
+@click.option("--iterations", type=click.IntRange(min=1), default=None, help="Generator steps.")
+@click.option("--batch-size", type=click.IntRange(min=2), default=None)
+@click.option("--n-critic", type=click.IntRange(min=1), default=None, help="Critic steps per generator step.")
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=None, help="Adam learning rate.")
+@click.option("--goal-weight", type=click.FloatRange(min=0), default=None,
+              help="Weight of the auxiliary goal-reaching loss (0 turns it off).")
+@click.option("--seed", type=int, default=None)
+@click.option("--device", type=click.Choice(DEVICES), default=None, help="auto: CUDA when there is one.")
+@click.option("--checkpoint-every", type=click.IntRange(min=1), default=None)
+@click.option("--eval-every", type=click.IntRange(min=1), default=None, help="Iterations between metrics lines.")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="TOML file of settings (top level or a [train] table); command-line options win.")
+@click.option("--resume", is_flag=True, help="Continue RUN from its checkpoint with its saved configuration.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary alone on stdout.")
+def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, goal_weight, seed, device,
+          checkpoint_every, eval_every, config_file, resume, as_json):
+    """Train the goal-conditioned WGAN on DATASET (a folder from `reach build-dataset`).
+
+    Progress goes to stderr, a metrics line per --eval-every iterations to RUN/metrics.jsonl
+    (losses, the critic's score on held-out takes, goal error of generated samples at held-out
+    goals). Ctrl-C writes RUN/checkpoint.pt and stops (exit 130); --resume continues it and ends
+    with the weights an uninterrupted run would have. Works under torchrun (DDP).
+    """
+    from ..model.config import load_toml, resolve
+    from ..model.train import train as run_training
+
+    overrides = dict(preset=preset, ablation=ablation, iterations=iterations, batch_size=batch_size,
+                     n_critic=n_critic, lr=lr, goal_weight=goal_weight, seed=seed, device=device,
+                     checkpoint_every=checkpoint_every, eval_every=eval_every)
+    config = None
+    if resume:
+        given = [k.replace("_", "-") for k, v in overrides.items() if v is not None]
+        if given or config_file:
+            _err(f"warning: --resume continues with the run's saved configuration; ignoring "
+                 f"{', '.join('--' + g for g in given + (['config'] if config_file else []))}")
+    else:
+        config = resolve(load_toml(config_file) if config_file else {}, overrides)
+
+    interactive = sys.stderr.isatty()
+    state = {"bar": None, "t0": None, "i0": None}
+
+    def on_step(i, total, losses):
+        if state["bar"] is None:
+            state["bar"] = click.progressbar(length=total, label="training", file=sys.stderr, show_eta=True,
+                                             show_pos=True, item_show_func=lambda s: s)
+            state["bar"].__enter__()
+            state["bar"].update(i - 1)
+            state["t0"], state["i0"] = time.perf_counter(), i - 1
+        rate = (i - state["i0"]) / max(time.perf_counter() - state["t0"], 1e-9)
+        state["bar"].update(1, f"{rate:.2f} it/s  {_fmt_losses(losses)}")
+
+    def on_metrics(m):
+        if not interactive:
+            _err(_metrics_line(m))
+
+    try:
+        result = run_training(dataset, out, config, resume=resume, on_step=on_step, on_metrics=on_metrics, log=_err)
+    finally:
+        if state["bar"] is not None:
+            state["bar"].__exit__(None, None, None)
+    summary = {"run": str(result.run), "iteration": result.iteration, "interrupted": result.interrupted,
+               "seconds": round(result.seconds, 3), "model": None if result.interrupted else str(result.model_path),
+               "checkpoint": str(result.run / "checkpoint.pt"), "metrics": result.last_metrics}
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    elif not result.interrupted:
+        if result.last_metrics and interactive:
+            _err(_metrics_line(result.last_metrics))
+        click.echo(f"model: {result.model_path}")
+    if result.interrupted:
+        raise click.exceptions.Exit(130)
+
+
+def _xyz(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        parts = [float(v) for v in value.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 3:
+        raise click.BadParameter(f"expected X,Y,Z in metres, got {value!r}")
+    return parts
+
+
+def read_goals_csv(path: Path):
+    """(m, 6) goals in metres from a CSV with columns pick_x ... place_z (others ignored)."""
+    import numpy as np
+
+    from ..capture.errors import InputFormatError
+
+    try:
+        f = open(path, newline="")
+    except FileNotFoundError:
+        raise InputFormatError(path, None, "no such file") from None
+    with f:
+        reader = csv.DictReader(f)
+        missing = [c for c in GOAL_COLUMNS if c not in (reader.fieldnames or [])]
+        if missing:
+            raise InputFormatError(path, "line 1", f"missing column(s) {', '.join(missing)} "
+                                                   f"(need {', '.join(GOAL_COLUMNS)}, metres in the body frame)")
+        rows = []
+        for row in reader:
+            try:
+                values = [float(row[c]) for c in GOAL_COLUMNS]
+            except (TypeError, ValueError):
+                raise InputFormatError(path, f"line {reader.line_num}", "a goal coordinate is not a number") from None
+            if not all(np.isfinite(values)):
+                raise InputFormatError(path, f"line {reader.line_num}", "a goal coordinate is not finite")
+            rows.append(values)
+    if not rows:
+        raise InputFormatError(path, None, "no goal rows")
+    return np.array(rows)
+
+
+@click.command()
+@click.argument("run", type=click.Path(path_type=Path))
+@click.option("--pick", callback=_xyz, default=None, metavar="X,Y,Z", help="Pick goal, metres, body frame.")
+@click.option("--place", callback=_xyz, default=None, metavar="X,Y,Z", help="Place goal, metres, body frame.")
+@click.option("--goals", "goals_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="CSV of goal pairs (columns pick_x,pick_y,pick_z,place_x,place_y,place_z) instead of --pick/--place.")
+@click.option("--n", type=click.IntRange(min=1), default=None,
+              help="Samples per goal pair (default 8 for one pair, 1 per pair with --goals; steps with --interpolate).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--interpolate", is_flag=True, help="Walk the latent space from --seed to --seed-b in --n steps.")
+@click.option("--seed-b", type=int, default=None, help="The other end of --interpolate (default seed + 1).")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Output file; the format follows the extension: .npz .csv .parquet .bvh .mp4 .gif .webm .png")
+@click.option("--device", type=click.Choice(DEVICES), default="cpu", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary alone on stdout.")
+def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, device, as_json):
+    """Generate motions from RUN (a run folder or its model.pt) for goal pairs and export them.
+
+    Goals are in metres in the dataset's body frame (root at the origin at frame 0, Y up,
+    facing -Z). BVH: one file per sample, numbered when there are several; the six children
+    of joints with several children (hips, shoulders, thumbs) carry position channels.
+    """
+    import numpy as np
+
+    from ..model.bvh import rest_offsets
+    from ..model.distributed import resolve_device
+    from ..model.export import FORMATS, MAX_PICTURED, export
+    from ..model.generate import load_model
+
+    if out.suffix.lower() not in FORMATS:
+        raise click.BadParameter(f"unknown format {out.suffix or '(none)'!r}; use one of {', '.join(FORMATS)}",
+                                 param_hint="--out")
+    if goals_file is not None and (pick is not None or place is not None):
+        raise click.UsageError("give either --goals or --pick and --place, not both")
+    if goals_file is None and (pick is None or place is None):
+        raise click.UsageError("give --pick and --place (or --goals FILE.csv)")
+    if interpolate and goals_file is not None:
+        raise click.UsageError("--interpolate walks between two seeds for one goal pair: use --pick and --place")
+    model = load_model(run, device=resolve_device(device))
+    if goals_file is not None:
+        pairs = read_goals_csv(goals_file)
+        per_pair = n or 1
+        goals = np.repeat(pairs, per_pair, 0)
+    else:
+        per_pair = n or 8
+        goals = np.repeat(np.array([pick + place]), per_pair, 0)
+    for message in model.out_of_range(goals[::per_pair]):
+        _err(f"warning: {message}")
+    if interpolate:
+        seed_b = seed + 1 if seed_b is None else seed_b
+        positions = model.interpolate(goals[0, :3], goals[0, 3:], seed, seed_b, max(per_pair, 2))
+        goals = np.repeat(goals[:1], len(positions), 0)
+    else:
+        positions = model.generate(model.latents(len(goals), seed), goals)
+    if out.suffix.lower() in (".mp4", ".gif", ".webm", ".png") and len(positions) > MAX_PICTURED:
+        _err(f"warning: drawing the first {MAX_PICTURED} of {len(positions)} samples")
+    goal_index = np.zeros(len(goals), np.int64) if interpolate else np.arange(len(goals)) // per_pair
+    files = export(out, positions, goals[:, :3], goals[:, 3:], model.fps,
+                   offsets=rest_offsets(model.bone_lengths, model.reference_rotations),
+                   extra={"seed": np.int64(seed), "goal_index": goal_index})
+    summary = {"files": [str(f) for f in files], "samples": int(len(positions)), "frames": model.frames,
+               "fps": model.fps}
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        for f in files:
+            click.echo(str(f))
