@@ -119,7 +119,7 @@ def verdict(claim: Claim, full: float | None, ablated: float | None) -> tuple[st
         return "no clear difference", (f"{figures} ({change:+.0%}): within {MARGIN:.0%}, so the "
                                        f"measure does not show the ablation {said}")
     if np.sign(ablated - full) == claim.direction:
-        rel = "" if full == 0 else f" ({change:+.0%})"
+        rel = " (the full model's is zero to float precision)" if abs(full) < 1e-6 else f" ({change:+.0%})"
         return "bears out", f"{figures}{rel}: {said}, as the paper saw"
     return "does not bear out", (f"{figures} ({change:+.0%}): the ablation is "
                                  f"{'lower' if said == 'higher' else 'higher'}, the opposite of "
@@ -135,13 +135,14 @@ class AblationResult:
 
 
 def _train_default(dataset, run_dir: Path, variant: Variant, iterations: int | None, seed: int,
-                   on_step) -> float:
-    """Train one variant with the model engineer's training library; seconds spent."""
+                   on_step, settings: dict | None = None) -> float:
+    """Train one variant with reach.model.train; seconds spent. `settings` are training
+    settings shared by every variant (e.g. a smaller batch); the variant's own win."""
     from .config import resolve
     from .train import train
 
-    overrides = {"preset": variant.preset, "ablation": variant.ablation, "seed": seed,
-                 "iterations": iterations}
+    overrides = {**(settings or {}), "preset": variant.preset, "ablation": variant.ablation,
+                 "seed": seed, "iterations": iterations}
     started = time.perf_counter()
     train(dataset, run_dir, resolve(overrides=overrides), on_step=on_step)
     return time.perf_counter() - started
@@ -166,7 +167,8 @@ def _finished(run_dir: Path, variant: Variant, iterations: int | None, seed: int
 def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
                  base_preset: str = "fast", eval_config: E.EvalConfig | None = None,
                  progress: Callable[[str], None] | None = None, on_step=None,
-                 train_fn=_train_default, load_fn=_load_default, search=()) -> AblationResult:
+                 train_fn=_train_default, load_fn=_load_default, search=(),
+                 settings: dict | None = None) -> AblationResult:
     """Train, evaluate and compare every variant; write table.md/json, strips and report.md.
 
     A variant whose run already lies finished in OUT/runs/NAME with the same settings is
@@ -190,8 +192,9 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
                 raise ReachError(f"{run_dir} holds a run with other settings (or an unfinished one); "
                                  "remove it or choose another --out")
             say(f"[{k}/5] {variant.name}: training (preset {variant.preset}, ablation {variant.ablation})")
-            seconds = train_fn(dataset, run_dir, variant, iterations, seed,
-                               (lambda i, n, losses, v=variant.name: on_step(v, i, n, losses)) if on_step else None)
+            step = (lambda i, n, losses, v=variant.name: on_step(v, i, n, losses)) if on_step else None
+            seconds = (train_fn(dataset, run_dir, variant, iterations, seed, step, settings) if settings
+                       else train_fn(dataset, run_dir, variant, iterations, seed, step))
             timings[variant.name] = seconds
             atomic_write_json(run_dir / "ablate.json", {"training_s": seconds})
         say(f"[{k}/5] {variant.name}: evaluating")

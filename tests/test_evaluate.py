@@ -345,3 +345,24 @@ def test_evaluate_command_errors_are_one_line(tiny_run, tmp_path):
     assert proc.stderr.strip().count("\n") == 0 and "model.pt" in proc.stderr
     proc = reach("evaluate", tiny_run / "RUN", "--dataset", tmp_path, check=False)
     assert proc.returncode == 1 and "manifest.json" in proc.stderr and proc.stdout == ""
+
+
+def test_ablate_command_trains_and_compares_every_variant(tiny_run):
+    from cli_helpers import reach
+
+    out = tiny_run / "STUDY"
+    proc = reach("ablate", tiny_run / "DS", "--out", out, "--iterations", "1", "--seed", "2")
+    table = json.loads((out / "table.json").read_text())
+    assert list(table["variants"]) == ["default", "paper", "no-coord", "absolute-root", "absolute-positions"]
+    for name, row in table["variants"].items():
+        config = json.loads((out / "runs" / name / "config.json").read_text())
+        assert config["iterations"] == 1 and config["seed"] == 2
+        assert (out / "strips" / f"{name}.png").exists()
+        assert 0 <= row["success 10 cm both"] <= 1
+    assert json.loads((out / "runs" / "paper" / "config.json").read_text())["preset"] == "paper"
+    # Only the absolute-positions generator can stretch bones; the others keep the shape.
+    bones = {n: r["bone-length error"] for n, r in table["variants"].items()}
+    assert bones["absolute-positions"] > 100 * max(v for n, v in bones.items() if n != "absolute-positions")
+    assert {c["verdict"] for c in table["claims"]} <= {"bears out", "does not bear out", "no clear difference"}
+    assert "absolute-positions: bears out" in proc.stdout and "report:" in proc.stdout
+    assert "What the paper saw" in (out / "report.md").read_text()
