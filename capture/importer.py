@@ -1,0 +1,309 @@
+"""Bring recordings made elsewhere (NTU RGB+D .skeleton, KinectReader CSV) into a session.
+
+An import is all or nothing: every file is parsed and checked before the first take is
+written, and if writing fails part way the takes this import created are removed again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor, wait
+from pathlib import Path
+from typing import Callable, Iterator, Protocol
+
+import numpy as np
+
+from .errors import InputFormatError, ReachError
+from .session import Session, now_iso
+from .takefile import TakeWriter, sidecar_path
+
+FORMATS = ("ntu", "kinectreader")
+WRITE_THREADS = 2
+
+
+class Recording(Protocol):
+    n_frames: int
+
+    def frames(self) -> Iterator: ...
+
+    def distinct_body_ids(self) -> list[int]: ...
+
+
+def parse_file(path, fmt: str) -> tuple[Recording, str]:
+    """Read and parse one file; returns the recording and the file's sha256."""
+    path = Path(path)
+    parser = _parser(fmt)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputFormatError(path, None, f"cannot read file ({exc.strerror or exc})") from None
+    return parser(data, path), hashlib.sha256(data).hexdigest()
+
+
+def _parser(fmt: str) -> Callable:
+    if fmt == "ntu":
+        from .ntu import parse_ntu_skeleton
+        return parse_ntu_skeleton
+    if fmt == "kinectreader":
+        from .kinectreader import parse_kinectreader_csv
+        return parse_kinectreader_csv
+    raise ReachError(f"unknown import format {fmt!r}: use one of {', '.join(FORMATS)}")
+
+
+def take_metadata(session: Session, take_id: str, path: Path, fmt: str, sha256: str) -> dict:
+    meta = {
+        "take_id": take_id,
+        "session": session.name,
+        "source": f"import:{fmt}",
+        "source_file": path.name,
+        "source_sha256": sha256,
+        "planned": None,
+        "imported": now_iso(),
+        # The host clock of the original recording is unknown; wall_time_ns is 0 throughout.
+        "wall_time": None,
+    }
+    if fmt == "ntu":
+        from .ntu import ntu_file_code
+        meta["timestamps"] = "nominal 30 Hz (the format has none)"
+        meta["ntu"] = ntu_file_code(path.name)
+    else:
+        meta["timestamps"] = "sensor RelativeTime"
+    return meta
+
+
+def import_files(session: Session, files: list, fmt: str, progress=None) -> list[dict]:
+    """Import each file as one take. Returns [{"take", "file", "frames", "bodies"}, ...].
+
+    Every file is parsed first; a bad one raises InputFormatError (naming the file and the
+    line or frame) before anything is written. `progress`, if given, is called with 1 after
+    each file is parsed and again after each take is written: 2 * len(files) steps in all,
+    which suits `click.progressbar(length=2 * len(files))` and its `update`.
+    """
+    _parser(fmt)  # an unknown format fails before any file is read
+    parsed = []
+    for path in map(Path, files):
+        recording, sha256 = parse_file(path, fmt)
+        parsed.append((path, recording, sha256))
+        if progress:
+            progress(1)
+
+    return _write_takes(session, parsed, fmt, progress)
+
+
+def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dict]:
+    """Write the parsed files as takes, ids in file order; on any failure remove them all.
+
+    Most of a take's cost is waiting for the disk (TakeWriter syncs the stream when it opens
+    and closes it, and syncs its sidecar), so while the main thread claims the next id and
+    opens its stream, a few threads fill and close the takes already open.
+    """
+    created: list[Path] = []
+    results: list[dict] = []
+    pending: deque = deque()
+
+    def finish_oldest():
+        future, _, path, recording = pending.popleft()
+        take_id = future.result()
+        results.append({"take": take_id, "file": str(path), "frames": recording.n_frames,
+                        "bodies": len(recording.distinct_body_ids())})
+        if progress:
+            progress(1)
+
+    with ThreadPoolExecutor(max_workers=WRITE_THREADS) as pool:
+        try:
+            for path, recording, sha256 in parsed:
+                take_id, writer = _open_take(session, path, fmt, sha256)
+                created.append(writer.path)
+                pending.append((pool.submit(_fill_take, writer, recording, take_id), writer,
+                                path, recording))
+                while len(pending) > 2 * WRITE_THREADS or (pending and pending[0][0].done()):
+                    finish_oldest()
+            while pending:
+                finish_oldest()
+        except BaseException:
+            for future, writer, _, _ in pending:
+                if future.cancel():
+                    writer.abandon()
+            wait([future for future, *_ in pending])
+            for p in created:
+                for q in (p, sidecar_path(p)):
+                    try:
+                        q.unlink()
+                    except FileNotFoundError:
+                        pass
+            raise
+    return results
+
+
+def _open_take(session: Session, path: Path, fmt: str, sha256: str) -> tuple[str, TakeWriter]:
+    while True:
+        take_id, take_path = session.new_take_path()
+        try:
+            return take_id, TakeWriter(take_path,
+                                       take_metadata(session, take_id, path, fmt, sha256))
+        except FileExistsError:  # another recorder claimed this id first
+            continue
+
+
+def _fill_take(writer: TakeWriter, recording: Recording, take_id: str) -> str:
+    try:
+        for frame in recording.frames():
+            writer.write(frame, wall_time_ns=0)
+        writer.close()
+    except BaseException:
+        writer.abandon()
+        raise
+    return take_id
+
+
+# --- benchmark ------------------------------------------------------------------------------
+
+# A standing person seen from the front, metres relative to SpineBase (x to the sensor's
+# left, mirror-like as the sensor reports it: the person's left side has the smaller x).
+_STANDING = np.array([
+    (0.00, 0.00, 0), (0.00, 0.30, 0), (0.00, 0.62, 0), (0.00, 0.75, 0),
+    (-0.18, 0.52, 0), (-0.25, 0.27, 0.02), (-0.26, 0.05, 0.04), (-0.26, -0.03, 0.05),
+    (0.18, 0.52, 0), (0.25, 0.27, 0.02), (0.26, 0.05, 0.04), (0.26, -0.03, 0.05),
+    (-0.08, -0.02, 0), (-0.09, -0.45, 0.01), (-0.09, -0.85, 0.02), (-0.09, -0.90, -0.08),
+    (0.08, -0.02, 0), (0.09, -0.45, 0.01), (0.09, -0.85, 0.02), (0.09, -0.90, -0.08),
+    (0.00, 0.55, 0), (-0.26, -0.10, 0.06), (-0.22, -0.02, 0.06), (0.26, -0.10, 0.06),
+    (0.22, -0.02, 0.06),
+])
+_BASE_ID = 72057594037927936  # 0x0100000000000000: Kinect v2 tracking ids sit just above it
+
+
+def synthetic_ntu_recording(rng: np.random.Generator, n_frames: int, n_bodies: int):
+    """A plausible NTU take: people standing 2.5-3.5 m away, one arm reaching, with jitter,
+    a few inferred joints and changing hand states. Returns the recording and the extra
+    fields (pixels, orientations, lean) its file holds."""
+    from .ntu import NtuRecording
+
+    t = np.arange(n_frames) / 30.0
+    body_frame = np.repeat(np.arange(n_frames), n_bodies)
+    ids = _BASE_ID + rng.integers(1000, 9000) + np.arange(n_bodies)
+    joints = np.empty((n_frames, n_bodies, 25, 3))
+    for b in range(n_bodies):
+        base = np.array([rng.uniform(-0.8, 0.8), rng.uniform(-0.5, -0.2), rng.uniform(2.5, 3.5)])
+        pose = _STANDING + base
+        reach = 0.25 * np.sin(2 * np.pi * t / rng.uniform(2, 4))[:, None]
+        joints[:, b] = pose
+        joints[:, b, [6, 7, 21, 22], 2] -= reach  # the left hand reaches toward the sensor
+        joints[:, b, [6, 7, 21, 22], 1] += 0.5 * reach
+    joints += rng.normal(0, 0.004, joints.shape)
+    n_rows = n_frames * n_bodies
+    joints = joints.reshape(n_rows, 25, 3)
+    states = np.where(rng.random((n_rows, 25)) < 0.08, 1, 2)
+    hands = np.stack([rng.integers(0, 5, n_rows), rng.integers(0, 2, n_rows),
+                      rng.integers(0, 5, n_rows), rng.integers(0, 2, n_rows)], axis=1)
+    quats = rng.normal(0, 1, (n_rows, 25, 4))
+    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
+    quats[:, [3, 15, 19, 21, 22, 23, 24]] = 0  # end joints carry no orientation
+    quats[rng.random((n_rows, 25)) < 0.01, 1] = 3.1e-5  # the odd tiny value, written 3.1E-05
+    recording = NtuRecording(
+        path=Path("synthetic"), n_frames=n_frames, body_frame=body_frame.astype(np.int32),
+        body_ids=np.tile(ids, n_frames).astype(np.int64), joints=joints.astype(np.float32),
+        states=states.astype(np.int8), hands=hands.astype(np.int8))
+    return recording, {"orientations": quats, "lean": rng.normal(0, 0.1, (n_rows, 2))}
+
+
+def write_synthetic_ntu_files(folder, n_files: int = 300, seed: int = 0) -> list[Path]:
+    """NTU-like .skeleton files of 80-120 frames with 1 or 2 bodies, named as NTU names them."""
+    from .ntu import format_ntu_skeleton
+
+    rng = np.random.default_rng(seed)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i in range(n_files):
+        recording, extras = synthetic_ntu_recording(rng, int(rng.integers(80, 121)),
+                                                    int(rng.integers(1, 3)))
+        # Setup 099 does not exist in NTU RGB+D: these names cannot be mistaken for its files.
+        path = folder / f"S099C{1 + i % 3:03d}P{1 + i // 3 % 999:03d}R{1 + i // 2997:03d}A006.skeleton"
+        path.write_bytes(format_ntu_skeleton(recording, **extras))
+        paths.append(path)
+    return paths
+
+
+def _load_baseline():
+    """benchmarks/ntu_baseline.py, present in a source checkout only."""
+    import importlib.util
+
+    file = Path(__file__).resolve().parents[1] / "benchmarks" / "ntu_baseline.py"
+    if not file.exists():
+        return None
+    spec = importlib.util.spec_from_file_location("reach_ntu_baseline", file)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def bench_ntu_import(tmpdir, n_files: int = 300, cli: bool = True, log=print) -> dict:
+    """NTU import throughput, take files written included, against a re-implementation of
+    the official reader's algorithm (benchmarks/ntu_baseline.py) on the same files.
+
+    Returns {"ntu_import_mb_per_s", "files", "mb"} and, where measured,
+    "baseline_mb_per_s", "speedup", and "cli_import_mb_per_s" / "cli_speedup" for the whole
+    `reach import` command in a fresh interpreter, start-up included.
+    """
+    tmpdir = Path(tmpdir)
+    paths = write_synthetic_ntu_files(tmpdir / "ntu", n_files)
+    mb = sum(p.stat().st_size for p in paths) / 1e6
+    # Read every file once so that both readers find them in the page cache.
+    for p in paths:
+        p.read_bytes()
+
+    session = Session.create_or_open(tmpdir / "session")
+    t0 = time.perf_counter()
+    results = import_files(session, paths, "ntu")
+    seconds = time.perf_counter() - t0
+    out = {"ntu_import_mb_per_s": round(mb / seconds, 1), "files": len(paths), "mb": round(mb, 1),
+           "frames": sum(r["frames"] for r in results), "seconds": round(seconds, 3)}
+
+    baseline = _load_baseline()
+    if baseline is not None:
+        t0 = time.perf_counter()
+        for p in paths:
+            baseline.read_skeleton(p)
+        base_s = time.perf_counter() - t0
+        out["baseline_mb_per_s"] = round(mb / base_s, 1)
+        out["speedup"] = round(base_s / seconds, 2)
+
+    if cli:
+        cli_s = _time_cli_import(tmpdir / "cli-session", paths)
+        if cli_s is not None:
+            out["cli_import_mb_per_s"] = round(mb / cli_s, 1)
+            if "baseline_mb_per_s" in out:
+                out["cli_speedup"] = round(base_s / cli_s, 2)
+    if log:
+        log(" ".join(f"{k}={v}" for k, v in out.items()))
+    return out
+
+
+def _time_cli_import(session_dir: Path, paths: list[Path]) -> float | None:
+    """Seconds `reach import` takes in a new interpreter, or None where the command is absent."""
+    import importlib.util
+
+    if importlib.util.find_spec("reach.cli.capture_cmd") is None:
+        return None
+    Session.create_or_open(session_dir)
+    cmd = [sys.executable, "-m", "reach.cli.main", "import", str(session_dir),
+           *map(str, paths), "--format", "ntu"]
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    if done.returncode != 0:
+        tail = done.stderr.strip().splitlines()[-1:] or ["no message"]
+        print(f"reach import failed ({done.returncode}): {tail[0]}", file=sys.stderr)
+        return None
+    return seconds
+
+
+if __name__ == "__main__":
+    with tempfile.TemporaryDirectory() as tmp:
+        bench_ntu_import(tmp, int(os.environ.get("REACH_BENCH_FILES", "300")))
