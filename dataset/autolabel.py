@@ -35,8 +35,13 @@ class AutoConfig:
     smooth_s: float = 0.05  # Gaussian smoothing of positions before differentiating
     goal_half_window: int = 4  # frames either side of a moment that may join the goal median
     still_fraction: float = 0.25  # "still": speed under this fraction of the carry's peak
-    onset_fraction: float = 0.12  # motion onset/settle: speed crosses this fraction of the peak
-    onset_floor_m_s: float = 0.06  # ... and never below this (sensor jitter after smoothing)
+    # Motion onset/settle: head or trunk `onset_body_m` from the rest pose (the median of the
+    # take's first or last `rest_s`), or a hand `onset_hand_m` (hands jitter more and hang
+    # loose); tuned on simulated takes against their truth (median error about 2 frames).
+    rest_s: float = 0.2
+    segment_smooth_s: float = 0.1
+    onset_body_m: float = 0.02
+    onset_hand_m: float = 0.05
     state_match_s: float = 0.35  # how near a speed minimum must be to a hand-state change
     review_below: float = 0.6
     clean: CleanConfig = field(default_factory=CleanConfig)
@@ -145,13 +150,19 @@ def hand_point(positions: np.ndarray, hands: str) -> np.ndarray:
 
 
 # --- the steps -----------------------------------------------------------------------------
-def closed_runs(track: CleanTrack) -> list[tuple[int, int] | None]:
+def closed_runs(track: CleanTrack, max_gap: int = 8) -> list[tuple[int, int] | None]:
     """Per hand (left, right) the longest stretch the sensor reported it closed, or None."""
     out = []
     for h in range(2):
         closed = median_filter_bool(track.hand_states[:, h] == HAND_CLOSED)
-        r = runs(closed)
-        out.append(max(r, key=lambda ab: ab[1] - ab[0]) if r else None)
+        merged: list[list[int]] = []
+        for a, b in runs(closed):
+            # A hand state that drops out for a few frames mid-carry is the sensor, not a release.
+            if merged and a - merged[-1][1] <= max_gap:
+                merged[-1][1] = b
+            else:
+                merged.append([a, b])
+        out.append(tuple(max(merged, key=lambda ab: ab[1] - ab[0])) if merged else None)
     return out
 
 
@@ -168,7 +179,7 @@ def arm_extension(track: CleanTrack, times: np.ndarray, sigma_s: float) -> np.nd
 def choose_hands(track: CleanTrack, times: np.ndarray, config: AutoConfig) -> tuple[str, list[str]]:
     ext = arm_extension(track, times, config.smooth_s)
     runs_ = closed_runs(track)
-    long_enough = [r is not None and r[1] - r[0] >= 3 for r in runs_]
+    long_enough = [r is not None and r[1] - r[0] >= 5 for r in runs_]
     moved = ext >= 0.4 * ext.max()
     carrying = [long_enough[h] and moved[h] for h in range(2)]
     notes = []
@@ -231,7 +242,9 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
     far_n = far / max(far.max(), 1e-6)
 
     minima = local_minima(s)
-    minima = minima[(far_n[minima] > 0.3) & (s[minima] < 0.6 * peak)]
+    minima = minima[s[minima] < 0.6 * peak]
+    # Without hand states, the grasp and release are told from pauses at rest by distance.
+    far_minima = minima[far_n[minima] > 0.25]
     closed = closed_runs(track)
     runs_ = [r for r, side in zip(closed, ("left", "right")) if hands in (side, "both") and r]
     state_run = None
@@ -243,16 +256,19 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
 
     pick = place = None
     if state_run is not None:
-        pick = _nearest_minimum(minima, s, times, state_run[0], config.state_match_s)
-        place = _nearest_minimum(minima, s, times, state_run[1], config.state_match_s)
+        still_speed = config.still_fraction * peak
+        pick = _nearest_minimum(minima, s, times, state_run[0], config.state_match_s, still_speed)
+        # The hand opens on the frame after the release: the closed stretch ends just before.
+        place = _nearest_minimum(minima, s, times, min(state_run[1] + 1, n - 1),
+                                 config.state_match_s, still_speed)
         if pick is None or place is None or place <= pick:
             p.reasons.append("hand-state changes have no matching speed minima")
             pick = place = None
     if pick is None:
         best = None
-        for a in range(len(minima)):
-            for b in range(a + 1, len(minima)):
-                i, j = minima[a], minima[b]
+        for a in range(len(far_minima)):
+            for b in range(a + 1, len(far_minima)):
+                i, j = far_minima[a], far_minima[b]
                 if times[j] - times[i] < 0.2:
                     continue
                 # Between the two the hand must travel (the carry).
@@ -272,7 +288,7 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
     p.pick_frame, p.place_frame = int(pick), int(place)
     p.pick = goal_at(track.positions, pick, hands, still, config.goal_half_window, trusted_hand)
     p.place = goal_at(track.positions, place, hands, still, config.goal_half_window, trusted_hand)
-    p.segment = segment(times, smoothed, pick, place, config)
+    p.segment = segment(times, track.positions, pick, place, config)
 
     # Confidence: each weak piece of evidence lowers it and says why.
     conf = 1.0
@@ -302,28 +318,49 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
     return p
 
 
-def _nearest_minimum(minima, s, times, frame: int, within_s: float) -> int | None:
-    """The lowest speed minimum within `within_s` of `frame`, else None."""
+def _nearest_minimum(minima, s, times, frame: int, within_s: float, still: float) -> int | None:
+    """The speed minimum nearest `frame` (within `within_s`) among those slower than `still`,
+    else the slowest one within reach, else None. The hand dwells at a goal, so several
+    minima can lie in the dwell; the grasp is the one by the hand-state change."""
     near = [m for m in minima if abs(times[m] - times[frame]) <= within_s]
     if not near:
         return None
+    slow = [m for m in near if s[m] <= still]
+    if slow:
+        return int(min(slow, key=lambda m: (abs(times[m] - times[frame]), m)))
     return int(min(near, key=lambda m: s[m]))
 
 
-def segment(times, smoothed, pick: int, place: int, config: AutoConfig) -> tuple[int, int]:
-    """Motion onset to settle: where the fastest of head, trunk and hands rises above (before
-    the reach) and falls back under (after the return) a fraction of its peak speed."""
-    motion = np.max([speed(times, smoothed[:, j]) for j in MOTION_JOINTS], axis=0)
-    thr = max(config.onset_floor_m_s, config.onset_fraction * float(motion.max()))
+def segment(times, positions, pick: int, place: int, config: AutoConfig) -> tuple[int, int]:
+    """Motion onset to settle: the first frame where head, trunk or a hand leaves its rest
+    place at the start, and the last where one is still away from its rest place at the end.
+
+    Displacement is measured from the median pose of the take's first (last) `rest_s`
+    seconds; a crossing of the threshold is walked back to where the joint was still within
+    a third of it, since a minimum-jerk start creeps before it speeds up.
+    """
     n = len(times)
-    before = motion[: pick + 1]
-    peak_a = int(np.argmax(before))
-    quiet = np.flatnonzero(before[: peak_a + 1] < thr)
-    start = int(quiet[-1]) if len(quiet) else 0
-    after = motion[place:]
-    peak_b = place + int(np.argmax(after))
-    quiet = np.flatnonzero(motion[peak_b:] < thr)
-    end = int(peak_b + quiet[0]) if len(quiet) else n - 1
+    joints = list(MOTION_JOINTS)
+    smoothed = smooth(times, positions[:, joints], config.segment_smooth_s)
+    thr = np.array([config.onset_hand_m if j in (HL, HR) else config.onset_body_m for j in joints])
+
+    def first_departure(pos: np.ndarray, limit: int) -> int:
+        k = max(2, int(np.searchsorted(pos_times, pos_times[0] + config.rest_s)))
+        rest = np.median(pos[:k], axis=0)
+        d = np.linalg.norm(pos - rest, axis=-1)  # (F, J)
+        out = limit
+        for c in range(d.shape[1]):
+            over = np.flatnonzero(d[: limit + 1, c] > thr[c])
+            if not len(over):
+                continue
+            below = np.flatnonzero(d[: over[0], c] < thr[c] / 3)
+            out = min(out, int(below[-1]) if len(below) else 0)
+        return out
+
+    pos_times = times
+    start = first_departure(smoothed, pick)
+    pos_times = times[-1] - times[::-1]
+    end = n - 1 - first_departure(smoothed[::-1], n - 1 - place)
     return min(start, pick), max(end, place)
 
 
@@ -342,7 +379,7 @@ def label_from_frames(take: Take, pick_frame: int, place_frame: int, hands: str 
     p = Proposal(take.take_id, int(pick_frame), int(place_frame), hands=hands, confidence=1.0)
     p.pick = goal_at(track.positions, p.pick_frame, hands, still, config.goal_half_window)
     p.place = goal_at(track.positions, p.place_frame, hands, still, config.goal_half_window)
-    p.segment = segment_ or segment(times, smoothed, p.pick_frame, p.place_frame, config)
+    p.segment = segment_ or segment(times, track.positions, p.pick_frame, p.place_frame, config)
     return p
 
 
@@ -362,7 +399,21 @@ def frames_from_goals(take: Take, pick, place, hands: str | None = None,
     arg_before = np.maximum.accumulate(np.where(d_pick == best_before, np.arange(n), 0))
     total = best_before[:-1] + d_place[1:]
     j = int(np.argmin(total)) + 1
-    return int(arg_before[j - 1]), j, hands
+    i = int(arg_before[j - 1])
+
+    # The hand dwells at a goal: the grasp (release) is the start of the dwell, the first of
+    # the frames that stay within 1.5 cm of the closest approach.
+    i = _dwell_start(d_pick, i, 0)
+    j = _dwell_start(d_place, j, i + 1)
+    return i, j, hands
+
+
+def _dwell_start(d: np.ndarray, k: int, first: int, tolerance_m: float = 0.015) -> int:
+    """The first frame of the run ending at k in which d stays within tolerance of d[k]."""
+    limit = d[k] + tolerance_m
+    while k - 1 >= first and d[k - 1] <= limit:
+        k -= 1
+    return k
 
 
 def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool = False,

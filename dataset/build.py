@@ -486,6 +486,9 @@ def _write(out: Path, table, manifest: dict, takes) -> None:
         manifest["outputs"] = {"takes.parquet": sha256_file(parquet),
                                "README.md": sha256_file(tmp / "README.md")}
         atomic_write_json(tmp / "manifest.json", manifest)
+        # The temporary files are private (mkstemp); a dataset is for sharing.
+        for f in tmp.iterdir():
+            os.chmod(f, 0o644)
         os.chmod(tmp, 0o755)
         _replace_dir(tmp, out)
     except BaseException:

@@ -26,11 +26,12 @@ class UnusableTake(ReachError):
 
 @dataclass(frozen=True)
 class CleanConfig:
-    # A joint further than this from the median of its neighbours in time (a 9-frame window,
-    # 0.3 s) has jumped faster than a body moves: a reach's hand peaks near 2 m/s, so smooth
-    # motion departs from that median by a few centimetres at most.
+    # A joint further than this from the median of its neighbours in time (a 13-frame window,
+    # 0.43 s, so a glitch of up to 6 frames is outvoted) has jumped faster than a body moves:
+    # the median of a monotonic path is its middle sample, and where a reaching hand turns
+    # back it is slow, so smooth motion departs from that median by a few centimetres at most.
     jump_threshold_m: float = 0.12
-    jump_window: int = 9
+    jump_window: int = 13
     # A left/right exchange is a frame where both joints of a pair land near where the other
     # was: the crossed distance must be under this fraction of the straight one, and the
     # straight jump must exceed `swap_min_jump_m` (sensor jitter alone never does).
@@ -89,12 +90,22 @@ def fill_gaps(times: np.ndarray, positions: np.ndarray, bad: np.ndarray) -> np.n
     return out
 
 
+# Left/right exchanges happen to whole limbs (the tracker fits each limb as one chain), so
+# they are detected per chain: the summed jumps of a chain's joints are far more telling than
+# any one joint's, whose crossing can hide in its jitter.
+SWAP_CHAINS: tuple[tuple[str, ...], ...] = (
+    ("Shoulder",), ("Elbow", "Wrist", "Hand", "HandTip", "Thumb"), ("Hip",), ("Knee", "Ankle", "Foot"),
+)
+_PAIR_OF = {l: p for p, (l, _) in enumerate(LEFT_RIGHT)}
+_CHAIN_PAIRS = [[_PAIR_OF[JOINT[b + "Left"]] for b in chain] for chain in SWAP_CHAINS]
+
+
 def find_swaps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
     """(F, P) bool: frames in which left/right pair p of skeleton.LEFT_RIGHT is exchanged.
 
-    An exchange starts or ends where both joints jump onto each other's previous place; the
-    parity of those events over time marks the exchanged stretches, and the labelling held in
-    most frames is taken to be the right one.
+    An exchange starts or ends where a limb's left and right joints all jump onto each
+    other's previous places; the parity of those events over time marks the exchanged
+    stretches, and the labelling held in most frames is taken to be the right one.
     """
     left = positions[:, [l for l, _ in LEFT_RIGHT]]
     right = positions[:, [r for _, r in LEFT_RIGHT]]
@@ -102,11 +113,16 @@ def find_swaps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
                 + np.linalg.norm(right[1:] - right[:-1], axis=-1))
     crossed = (np.linalg.norm(left[1:] - right[:-1], axis=-1)
                + np.linalg.norm(right[1:] - left[:-1], axis=-1))
-    event = (straight > config.swap_min_jump_m) & (crossed < config.swap_ratio * straight)
-    parity = np.zeros(positions.shape[:1] + event.shape[1:], bool)
-    parity[1:] = np.cumsum(event, axis=0) % 2 == 1
-    minority = parity.mean(axis=0) > 0.5
-    return parity ^ minority
+    swapped = np.zeros((positions.shape[0], len(LEFT_RIGHT)), bool)
+    for pairs in _CHAIN_PAIRS:
+        s, c = straight[:, pairs].sum(axis=1), crossed[:, pairs].sum(axis=1)
+        event = (s > config.swap_min_jump_m * len(pairs)) & (c < config.swap_ratio * s)
+        parity = np.zeros(positions.shape[0], bool)
+        parity[1:] = np.cumsum(event) % 2 == 1
+        if parity.mean() > 0.5:
+            parity = ~parity
+        swapped[:, pairs] = parity[:, None]
+    return swapped
 
 
 def apply_swaps(positions: np.ndarray, swapped: np.ndarray) -> np.ndarray:

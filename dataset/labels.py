@@ -210,6 +210,7 @@ class LabelStore:
         for tid in sorted(labels, key=int):
             w.writerow(labels[tid].to_row())
         atomic_write_text(self.path, buf.getvalue())
+        os.chmod(self.path, 0o644)  # readable like any other session file (mkstemp made it private)
 
     def propose(self, proposals: list[Label], by: str = "auto") -> list[Label]:
         """Store automatic proposals, never over a label a person confirmed or rejected."""
@@ -257,9 +258,9 @@ def check_frames(label: Label, n_frames: int) -> None:
                          f"(the take's frames), got {pf} and {qf}")
     if label.segment is not None:
         a, b = label.segment
-        if not 0 <= a < b < n_frames:
-            raise ReachError(f"take {label.take}: segment {a}:{b} is outside the take's "
-                             f"{n_frames} frames")
+        if not 0 <= a <= pf < qf <= b < n_frames:
+            raise ReachError(f"take {label.take}: segment {a}:{b} must hold the pick and place "
+                             f"frames ({pf}, {qf}) and lie within the take's {n_frames} frames")
 
 
 def with_changes(label: Label, **changes) -> Label:
