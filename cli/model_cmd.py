@@ -102,6 +102,10 @@ def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, 
     finally:
         if state["bar"] is not None:
             state["bar"].__exit__(None, None, None)
+    if not result.main:  # the other ranks under torchrun: rank 0 reports
+        if result.interrupted:
+            raise click.exceptions.Exit(130)
+        return
     summary = {"run": str(result.run), "iteration": result.iteration, "interrupted": result.interrupted,
                "seconds": round(result.seconds, 3), "model": None if result.interrupted else str(result.model_path),
                "checkpoint": str(result.run / "checkpoint.pt"), "metrics": result.last_metrics}

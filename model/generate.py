@@ -56,11 +56,17 @@ class ReachModel:
 
     # --- latent codes --------------------------------------------------------------------
     def latents(self, n: int, seed: int) -> torch.Tensor:
-        """n latent codes for a seed; code i does not depend on n."""
-        g = torch.Generator().manual_seed(int(seed))
+        """n latent codes for a seed; code i does not depend on n.
+
+        NumPy's generator draws element after element, so a longer draw extends a shorter one;
+        torch.randn fills blocks of 16 and treats a ragged tail differently.
+        """
+        rng = np.random.default_rng(int(seed))
         if self.latent_distribution == "uniform":
-            return torch.rand(n, self.latent_dim, generator=g) * 2 - 1
-        return torch.randn(n, self.latent_dim, generator=g) * self.latent_std
+            z = rng.uniform(-1.0, 1.0, (n, self.latent_dim))
+        else:
+            z = rng.standard_normal((n, self.latent_dim)) * self.latent_std
+        return torch.from_numpy(z.astype(np.float32))
 
     # --- goals ---------------------------------------------------------------------------
     def goals(self, pick, place, n: int) -> np.ndarray:

@@ -12,6 +12,7 @@ interrupted and resumed on CPU ends with the weights of one left alone.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import random
 import signal
@@ -44,6 +45,7 @@ class TrainResult:
     interrupted: bool
     seconds: float
     last_metrics: dict | None
+    main: bool = True  # False on the other ranks under torchrun: they report nothing
 
     @property
     def model_path(self) -> Path:
@@ -114,8 +116,14 @@ def _append_line(path: Path, record: dict) -> None:
         f.flush()
 
 
-def _unwrap(module):
-    return getattr(module, "module", module)
+def _weights_digest(*modules) -> str:
+    """A hash of every parameter's bytes: equal on two ranks only if their weights are identical."""
+    h = hashlib.sha256()
+    for module in modules:
+        for name, p in module.state_dict().items():
+            h.update(name.encode())
+            h.update(p.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
 
 
 def train(dataset, out, config: TrainConfig | None = None, resume: bool = False,
@@ -309,11 +317,18 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
                     f"continue with --resume")
                 break
 
+    if ranks.distributed:
+        digests = distributed.gather(_weights_digest(generator, critic), ranks)
+        if main:
+            log(f"weights after {iteration} iterations on {ranks.world} processes: "
+                + ("identical on every rank" if len(set(digests)) == 1 else "DIFFER between ranks"))
+            if last_metrics is not None:
+                last_metrics["weights_sha256_by_rank"] = digests
     if not interrupted and main:
         if saved is not None and start >= config.iterations:
             log(f"the run had already finished {config.iterations} iterations; model.pt rewritten")
         ckpt.save(out / MODEL_FILE, ckpt.model_payload(generator.state_dict(), config.to_dict(), data, iteration))
-    return TrainResult(out, iteration, interrupted, time.perf_counter() - started, last_metrics)
+    return TrainResult(out, iteration, interrupted, time.perf_counter() - started, last_metrics, main)
 
 
 __all__ = ["train", "TrainResult", "sample_latent", "CONFIG_FILE", "METRICS_FILE", "CHECKPOINT_FILE", "MODEL_FILE"]

@@ -85,9 +85,9 @@ def simulate_take(rng: np.random.Generator, frames: int, pick, place, hands: str
     # Spine: bend toward low and far targets, turn toward sideways ones, per-take style.
     low = np.clip(-0.12 - target[:, 1], 0, None)
     lean_gain = rng.uniform(0.8, 1.4)
-    lean = np.clip(lean_gain * (low * 1.1 + np.clip(-target[:, 2] - 0.35, 0, None) * 0.8), 0, 1.2)
+    lean = np.clip(lean_gain * (low * 2.2 + np.clip(-target[:, 2] - 0.35, 0, None) * 0.8), 0, 1.4)
     turn = np.arctan2(-target[:, 0], 0.6) * rng.uniform(0.3, 0.6)
-    drop = rng.uniform(0.1, 0.3) * np.clip(low, 0, 1.0)
+    drop = rng.uniform(0.15, 0.35) * np.clip(low, 0, 1.0)
     back = rng.uniform(0.05, 0.15) * np.clip(low, 0, 1.0)
     root = np.stack([0 * t, -drop, back], -1)
     root = root - root[:1]
@@ -216,3 +216,24 @@ def write_dataset(folder, n_takes: int = 24, frames: int = 32, seed: int = 0, va
     }
     (folder / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return folder
+
+
+# --- shared pytest fixtures (import them into a test module to use them) -------------------
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def model_dataset(tmp_path_factory):
+    """A 24-take, 32-frame dataset (19 train, 5 val)."""
+    return write_dataset(tmp_path_factory.mktemp("model_dataset") / "DATASET", n_takes=24, frames=32, seed=0)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory, model_dataset):
+    """A run trained for a few iterations (enough to exercise every file, not to learn)."""
+    from reach.model.config import resolve
+    from reach.model.train import train
+
+    run = tmp_path_factory.mktemp("tiny_run") / "RUN"
+    train(model_dataset, run, resolve(overrides=dict(iterations=4, batch_size=8, eval_every=2, checkpoint_every=2)))
+    return run

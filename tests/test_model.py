@@ -1,0 +1,192 @@
+"""The model's parts: layers, networks, losses, goal measures, configuration and data loading."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from reach.capture.errors import InputFormatError, ReachError
+from reach.capture.skeleton import HAND_LEFT, HAND_RIGHT, bone_lengths
+from reach.model import config as C
+from reach.model import data as D
+from reach.model.goals import goal_errors, goal_summary, soft_goal_loss
+from reach.model.losses import critic_loss, moment_loss
+from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build, coord_code
+
+from model_fixtures import model_dataset, write_dataset  # noqa: F401  (pytest fixture)
+
+
+@pytest.mark.parametrize("stride", [1, 2])
+def test_time_conv_is_conv1d_channels_last(stride):
+    torch.manual_seed(0)
+    conv = TimeConv(7, 5, stride)
+    ref = torch.nn.Conv1d(7, 5, 3, stride=stride, padding=1)
+    with torch.no_grad():
+        ref.weight.copy_(conv.weight.view(3, 7, 5).permute(2, 1, 0))
+        ref.bias.copy_(conv.bias)
+    x = torch.randn(4, 16, 7)
+    expected = ref(x.transpose(1, 2)).transpose(1, 2)
+    assert conv(x).shape == (4, 16 // stride, 5)
+    torch.testing.assert_close(conv(x), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_coord_code_is_ramp_and_two_octaves():
+    code = coord_code(32).double()
+    assert code.shape == (32, 3)
+    assert code[0, 0] == -1 and code[-1, 0] == 1
+    phase = 2 * math.pi * torch.arange(32, dtype=torch.float64) / 32
+    torch.testing.assert_close(code[:, 1], torch.sin(phase), atol=1e-6, rtol=0)
+    torch.testing.assert_close(code[:, 2], torch.sin(2 * phase), atol=1e-6, rtol=0)
+
+
+@pytest.fixture(scope="module")
+def data(model_dataset):  # noqa: F811
+    return D.load(model_dataset)
+
+
+@pytest.mark.parametrize("ablation", ["none", "no-coord", "absolute-root", "absolute-positions"])
+def test_networks_follow_the_dataset_frames(data, ablation):
+    g, c = build(data.frames, ablation, 200, data.space_arrays())
+    z, goals = torch.randn(5, 200), torch.rand(5, 6) * 2 - 1
+    pos = g(z, goals)
+    assert pos.shape == (5, 32, 25, 3)
+    score = c(g.space.whiten_positions(pos), goals)
+    assert score.shape == (5,)
+    assert (g.code0 is None) == (ablation == "no-coord")
+    if ablation in ("none", "no-coord"):
+        lengths = bone_lengths(pos.detach().numpy())
+        assert np.abs(lengths - data.bone_lengths).max() < 1e-5
+        assert pos[:, 0, 0].abs().max() == 0
+    if ablation == "absolute-root":  # bones still rigid; the root is wherever the network puts it
+        assert np.abs(bone_lengths(pos.detach().numpy()) - data.bone_lengths).max() < 1e-5
+
+
+def test_frames_must_be_a_multiple_of_8(data):
+    space = MotionSpace("relative", **data.space_arrays())
+    with pytest.raises(ValueError, match="multiple of 8"):
+        Generator(20, space)
+    with pytest.raises(ValueError, match="multiple of 8"):
+        Critic(12)
+    g = Generator(16, space)
+    assert g(torch.randn(2, 200), torch.zeros(2, 6)).shape == (2, 16, 25, 3)
+
+
+def test_paper_sizes():
+    g = Generator(32, MotionSpace("relative", np.ones(25), np.tile(np.eye(3), (25, 1, 1)), np.zeros(75),
+                                  np.ones(75), np.zeros(75), np.ones(75), -np.ones(6), np.ones(6)))
+    assert g.dense.out_features == 600 * 4
+    assert [(m.c_in, m.c_out) for m in g.convs] == [(603, 300), (303, 150), (153, 75)]
+    c = Critic(32)
+    assert [(m.c_in, m.c_out, m.stride) for m in c.convs] == [
+        (84, 84, 2), (84, 162, 1), (162, 162, 2), (162, 324, 1), (324, 324, 2)]
+    assert (c.dense.in_features, c.dense.out_features, c.out.out_features) == (324 * 4, 1200, 1)
+
+
+def test_space_round_trips(data):
+    space = MotionSpace("relative", **data.space_arrays())
+    goals = torch.as_tensor(data.goals["train"])
+    torch.testing.assert_close(space.unscale_goals(space.scale_goals(goals)), goals, atol=1e-5, rtol=0)
+    scaled = space.scale_goals(goals)
+    assert scaled.min() >= -1 - 1e-5 and scaled.max() <= 1 + 1e-5
+    # The data's own relative motion, whitened, decodes back to its positions.
+    from reach.dataset.representation import a_to_r, normalise
+    pos = torch.as_tensor(data.positions["train"][:3], dtype=torch.float64)
+    rel = a_to_r(pos, torch.as_tensor(data.reference_rotations, dtype=torch.float64))
+    out = normalise(rel.reshape(3, 32, 75), space.relative_mean.double(), space.relative_std.double())
+    torch.testing.assert_close(space.double().decode(out), pos, atol=1e-5, rtol=0)
+
+
+def _motion_reaching(pick, place, t_pick=10, t_place=20, frames=32):
+    p = np.zeros((frames, 25, 3))
+    p[:, HAND_LEFT] = [5, 5, 5]  # far away: the right hand does the work
+    p[:, HAND_RIGHT] = np.where(np.arange(frames)[:, None] < (t_pick + t_place) // 2, pick, place)
+    p[:, HAND_RIGHT] += 0.03 * np.abs(np.arange(frames) - np.where(np.arange(frames) < 15, t_pick, t_place))[:, None] * [1, 0, 0]
+    return p
+
+
+def test_goal_errors_take_place_after_pick():
+    pick, place = np.array([0.3, 0.0, -0.4]), np.array([-0.3, 0.5, -0.4])
+    m = _motion_reaching(pick, place)
+    e_pick, e_place = goal_errors(m[None], pick[None], place[None])
+    assert e_pick[0] == pytest.approx(0) and e_place[0] == pytest.approx(0)
+    # Reversed in time, the place goal is reached only before the pick: the place error is large.
+    e_pick, e_place = goal_errors(m[None, ::-1], pick[None], place[None])
+    assert e_pick[0] == pytest.approx(0) and e_place[0] > 0.3
+    s = goal_summary(np.stack([m, m[::-1]]), np.stack([pick] * 2), np.stack([place] * 2))
+    assert s["goal_success_both"] == 0.5 and s["goal_success_pick"] == 1.0
+
+
+def test_soft_goal_loss_approaches_the_hard_pair_error():
+    pick, place = np.array([0.3, 0.0, -0.4]), np.array([-0.3, 0.5, -0.4])
+    m = _motion_reaching(pick, place) + [0, 0.05, 0]  # every frame 5 cm above its goal
+    goals = torch.tensor(np.concatenate([pick, place])[None])
+    soft = soft_goal_loss(torch.tensor(m[None]), goals, temperature=1e-4)
+    assert float(soft) == pytest.approx(0.10, abs=1e-3)
+    # Looser temperatures sit below the hard value by at most tau log T per minimum.
+    loose = float(soft_goal_loss(torch.tensor(m[None]), goals, temperature=0.02))
+    assert 0.10 - 2 * 0.02 * math.log(32) <= loose <= 0.10
+    reversed_ = float(soft_goal_loss(torch.tensor(m[None, ::-1].copy()), goals, temperature=1e-4))
+    assert reversed_ > 0.3
+    x = torch.tensor(m[None], requires_grad=True)
+    soft_goal_loss(x, goals, 0.02).sum().backward()
+    assert torch.isfinite(x.grad).all() and x.grad[0, :, HAND_RIGHT].abs().sum() > 0
+
+
+def test_gradient_penalty_of_a_linear_critic():
+    w = torch.randn(4, 3, dtype=torch.float64)
+
+    def critic(motion, goals):
+        return (motion * w).sum((1, 2)) + goals.sum(1)
+
+    real, fake = torch.randn(6, 4, 3, dtype=torch.float64), torch.randn(6, 4, 3, dtype=torch.float64)
+    goals = torch.zeros(6, 2, dtype=torch.float64)
+    loss, parts = critic_loss(critic, real, fake, goals, torch.rand(6, dtype=torch.float64), 10.0)
+    expected_w = float((real * w).sum((1, 2)).mean() - (fake * w).sum((1, 2)).mean())
+    assert float(parts["wasserstein"]) == pytest.approx(expected_w)
+    assert float(parts["gp"]) == pytest.approx((float(w.norm()) - 1) ** 2)
+    assert float(loss.detach()) == pytest.approx(-expected_w + 10 * (float(w.norm()) - 1) ** 2)
+
+
+def test_moment_loss_is_zero_for_the_same_batch_and_grows_with_collapse():
+    x = torch.randn(32, 8, 5)
+    assert float(moment_loss(x, x)) == 0
+    collapsed = x.mean(0, keepdim=True).expand_as(x)
+    assert float(moment_loss(collapsed, x)) == pytest.approx(float(x.std(0).square().mean()), rel=1e-5)
+
+
+def test_config_precedence_and_presets(tmp_path):
+    f = tmp_path / "t.toml"
+    f.write_text('[train]\nn_critic = 3\nlr = 0.002\nbatch-size = 16\n')
+    cfg = C.resolve(C.load_toml(f), {"lr": 0.0005, "iterations": None})
+    assert (cfg.n_critic, cfg.lr, cfg.batch_size, cfg.preset) == (3, 0.0005, 16, "fast")
+    paper = C.resolve(overrides={"preset": "paper"})
+    assert (paper.n_critic, paper.lr, paper.betas, paper.gp_lambda, paper.batch_size) == (5, 1e-4, (0.0, 0.9), 10.0, 64)
+    assert paper.goal_weight == 0 and paper.moment_weight == 0 and paper.lr_decay == 1.0
+    assert C.from_dict(paper.to_dict()) == paper
+    (tmp_path / "bad.toml").write_text("n_critics = 3\n")
+    with pytest.raises(InputFormatError, match="bad.toml: n_critics: unknown setting"):
+        C.load_toml(tmp_path / "bad.toml")
+    (tmp_path / "typed.toml").write_text('iterations = "many"\n')
+    with pytest.raises(InputFormatError, match="typed.toml: iterations: expected int"):
+        C.load_toml(tmp_path / "typed.toml")
+    with pytest.raises(ReachError, match="ablation must be one of"):
+        C.resolve(overrides={"ablation": "sideways"})
+
+
+def test_dataset_errors_name_file_and_place(tmp_path):
+    with pytest.raises(InputFormatError, match="manifest.json: no such file"):
+        D.load(tmp_path)
+    folder = write_dataset(tmp_path / "ds", n_takes=4, frames=16)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["frames"] = 20
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputFormatError, match="manifest.json: frames: must be a positive multiple of 8"):
+        D.load(folder)
+    manifest["frames"] = 24  # a multiple of 8, but not what the rows hold
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputFormatError, match=r"takes.parquet: row 0, column positions: expected 1800 values, got 1200"):
+        D.load(folder)
