@@ -7,6 +7,7 @@ written, and if writing fails part way the takes this import created are removed
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import subprocess
 import sys
@@ -65,8 +66,8 @@ def take_metadata(session: Session, take_id: str, path: Path, fmt: str, sha256: 
         "source_sha256": sha256,
         "planned": None,
         "imported": now_iso(),
-        # The host clock of the original recording is unknown; wall_time_ns is 0 throughout.
-        "wall_time": None,
+        # The host clock of the original recording is unknown: wall_time_ns is 0 throughout.
+        "wall_time_known": False,
     }
     if fmt == "ntu":
         from .ntu import ntu_file_code
@@ -232,8 +233,6 @@ def write_synthetic_ntu_files(folder, n_files: int = 300, seed: int = 0) -> list
 
 def _load_baseline():
     """benchmarks/ntu_baseline.py, present in a source checkout only."""
-    import importlib.util
-
     file = Path(__file__).resolve().parents[1] / "benchmarks" / "ntu_baseline.py"
     if not file.exists():
         return None
@@ -243,65 +242,61 @@ def _load_baseline():
     return module
 
 
-def bench_ntu_import(tmpdir, n_files: int = 300, cli: bool = True, log=print) -> dict:
+def bench_ntu_import(tmpdir, n_files: int = 300, repeats: int = 3, cli: bool = True,
+                     log=print) -> dict:
     """NTU import throughput, take files written included, against a re-implementation of
     the official reader's algorithm (benchmarks/ntu_baseline.py) on the same files.
 
-    Returns {"ntu_import_mb_per_s", "files", "mb"} and, where measured,
-    "baseline_mb_per_s", "speedup", and "cli_import_mb_per_s" / "cli_speedup" for the whole
-    `reach import` command in a fresh interpreter, start-up included.
+    Each figure is the best of `repeats` runs (the machines are shared; the best run is the
+    one least disturbed), each import into a fresh session. Returns {"ntu_import_mb_per_s",
+    "files", "mb", ...} and, where measured, "baseline_mb_per_s" and "speedup", and
+    "cli_import_mb_per_s" and "cli_speedup" for the whole `reach import` command in a fresh
+    interpreter, start-up included.
     """
     tmpdir = Path(tmpdir)
     paths = write_synthetic_ntu_files(tmpdir / "ntu", n_files)
     mb = sum(p.stat().st_size for p in paths) / 1e6
-    # Read every file once so that both readers find them in the page cache.
-    for p in paths:
+    for p in paths:  # both readers then find the files in the page cache
         p.read_bytes()
 
-    session = Session.create_or_open(tmpdir / "session")
-    t0 = time.perf_counter()
-    results = import_files(session, paths, "ntu")
-    seconds = time.perf_counter() - t0
-    out = {"ntu_import_mb_per_s": round(mb / seconds, 1), "files": len(paths), "mb": round(mb, 1),
-           "frames": sum(r["frames"] for r in results), "seconds": round(seconds, 3)}
+    def best(run) -> float:
+        times = []
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            run(k)
+            times.append(time.perf_counter() - t0)
+        return min(times)
 
+    def ours(k):
+        import_files(Session.create_or_open(tmpdir / f"session-{k}"), paths, "ntu")
+
+    seconds = best(ours)
+    out = {"ntu_import_mb_per_s": round(mb / seconds, 1), "files": len(paths),
+           "mb": round(mb, 1), "seconds": round(seconds, 3)}
     baseline = _load_baseline()
     if baseline is not None:
-        t0 = time.perf_counter()
-        for p in paths:
-            baseline.read_skeleton(p)
-        base_s = time.perf_counter() - t0
+        base_s = best(lambda k: [baseline.read_skeleton(p) for p in paths])
         out["baseline_mb_per_s"] = round(mb / base_s, 1)
         out["speedup"] = round(base_s / seconds, 2)
-
-    if cli:
-        cli_s = _time_cli_import(tmpdir / "cli-session", paths)
-        if cli_s is not None:
-            out["cli_import_mb_per_s"] = round(mb / cli_s, 1)
-            if "baseline_mb_per_s" in out:
-                out["cli_speedup"] = round(base_s / cli_s, 2)
+    if cli and importlib.util.find_spec("reach.cli.capture_cmd") is not None:
+        cli_s = best(lambda k: _run_cli_import(tmpdir / f"cli-session-{k}", paths))
+        out["cli_import_mb_per_s"] = round(mb / cli_s, 1)
+        if baseline is not None:
+            out["cli_speedup"] = round(base_s / cli_s, 2)
     if log:
         log(" ".join(f"{k}={v}" for k, v in out.items()))
     return out
 
 
-def _time_cli_import(session_dir: Path, paths: list[Path]) -> float | None:
-    """Seconds `reach import` takes in a new interpreter, or None where the command is absent."""
-    import importlib.util
-
-    if importlib.util.find_spec("reach.cli.capture_cmd") is None:
-        return None
+def _run_cli_import(session_dir: Path, paths: list[Path]) -> None:
+    """`reach import` in a new interpreter, as a user runs it."""
     Session.create_or_open(session_dir)
     cmd = [sys.executable, "-m", "reach.cli.main", "import", str(session_dir),
            *map(str, paths), "--format", "ntu"]
-    t0 = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True)
-    seconds = time.perf_counter() - t0
     if done.returncode != 0:
-        tail = done.stderr.strip().splitlines()[-1:] or ["no message"]
-        print(f"reach import failed ({done.returncode}): {tail[0]}", file=sys.stderr)
-        return None
-    return seconds
+        tail = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        raise ReachError(f"reach import failed in the benchmark ({done.returncode}): {tail}")
 
 
 if __name__ == "__main__":

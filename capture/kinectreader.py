@@ -17,7 +17,8 @@ import numpy as np
 
 from .errors import InputFormatError
 from .frames import Body, BodyFrame
-from .ntu import check_text, first_implausible, implausible_message, parse_integer, parse_number
+from .ntu import (UTF8_BOM, check_text, first_implausible, implausible_message, parse_integer,
+                  parse_number)
 from .skeleton import JOINT_NAMES, N_JOINTS, NOT_TRACKED
 
 TRACKING_ID = 1
@@ -58,6 +59,7 @@ def read_kinectreader_csv(path) -> KinectReaderRecording:
 def parse_kinectreader_csv(data: bytes, path) -> KinectReaderRecording:
     """Parse a KinectReader CSV's bytes. Raises InputFormatError naming the file and line."""
     path = Path(path)
+    data = data.removeprefix(UTF8_BOM)
     check_text(data, path)
     lines = data.decode("ascii").split("\n")
     if lines[-1] == "":

@@ -46,6 +46,7 @@ JOINT_FIELDS = ("x", "y", "z", "depthX", "depthY", "colorX", "colorY", "orientat
 _BODY_INT_COLUMNS = (1, 2, 3, 4, 5, 6, 9)
 _LINES_PER_BODY = 2 + N_JOINTS  # body line, joint count, joint lines
 
+UTF8_BOM = b"\xef\xbb\xbf"  # some Windows tools start text files with one
 _FILE_CODE = re.compile(r"S(\d{3})C(\d{3})P(\d{3})R(\d{3})A(\d{3})")
 
 
@@ -99,6 +100,7 @@ def read_ntu_skeleton(path) -> NtuRecording:
 def parse_ntu_skeleton(data: bytes, path) -> NtuRecording:
     """Parse a .skeleton file's bytes. Raises InputFormatError naming the file and line."""
     path = Path(path)
+    data = data.removeprefix(UTF8_BOM)
     scan = _scan_fast(data)
     if scan is None:
         scan = _scan_careful(data, path)
@@ -154,19 +156,17 @@ def _scan_fast(data: bytes) -> _Scan | None:
     np.cumsum(counts, out=first_token[1:])
 
     n_lines = len(counts)
-    n_frames = values[0]
-    if counts[0] != 1 or n_frames != int(n_frames) or n_frames < 1:
+    n_frames = _count(values[0])
+    if counts[0] != 1 or not n_frames:
         return None
-    n_frames = int(n_frames)
     count_lines, body_lines, body_frame = [], [], []
     line = 1
     for f in range(n_frames):
         if line >= n_lines or counts[line] != 1:
             return None
-        n_bodies = values[first_token[line]]
-        if n_bodies != int(n_bodies) or not 0 <= n_bodies <= MAX_BODIES:
+        n_bodies = _count(values[first_token[line]])
+        if n_bodies is None or n_bodies > MAX_BODIES:
             return None
-        n_bodies = int(n_bodies)
         count_lines.append(line)
         for k in range(n_bodies):
             body_lines.append(line + 1 + k * _LINES_PER_BODY)
@@ -198,7 +198,9 @@ def _scan_fast(data: bytes) -> _Scan | None:
         (joint_first + len(JOINT_FIELDS) - 1).ravel(),
     ])
     try:
-        ints = pc.cast(flat.take(pa.array(int_index)), pa.int64()).to_numpy()
+        # from_buffers, not pa.array: pa.array makes pyarrow import pandas (a quarter second).
+        index = pa.Array.from_buffers(pa.int64(), len(int_index), [None, pa.py_buffer(int_index)])
+        ints = pc.cast(flat.take(index), pa.int64()).to_numpy()
     except pa.ArrowInvalid:
         return None
     n_b = len(bl)
@@ -210,6 +212,13 @@ def _scan_fast(data: bytes) -> _Scan | None:
     return _Scan(n_frames, np.asarray(body_frame, np.int64).reshape(-1), bl + 1, body_ids,
                  body_ints, lean.reshape(n_b, 2), joint_values.reshape(n_b, N_JOINTS, 11),
                  joint_states)
+
+
+def _count(value: float) -> int | None:
+    """A count read as a float: the int it is, or None (fractional, negative, NaN, inf)."""
+    if np.isfinite(value) and value >= 0 and value == int(value):
+        return int(value)
+    return None
 
 
 # --- careful path ---------------------------------------------------------------------------

@@ -89,6 +89,15 @@ def test_unusual_whitespace_falls_back_to_careful_path_with_same_result():
         np.testing.assert_array_equal(getattr(rec, name), getattr(good, name), err_msg=name)
 
 
+def test_byte_order_mark_is_ignored():
+    data = NTU_FIXTURE.read_bytes()
+    good = parse_ntu_skeleton(data, NTU_FIXTURE)
+    rec = parse_ntu_skeleton(b"\xef\xbb\xbf" + data, NTU_FIXTURE)
+    np.testing.assert_array_equal(rec.joints, good.joints)
+    kr = parse_kinectreader_csv(b"\xef\xbb\xbf" + KR_FIXTURE.read_bytes(), KR_FIXTURE)
+    assert kr.n_frames == 12
+
+
 def test_ntu_format_parse_round_trip():
     rng = np.random.default_rng(7)
     rec, extras = synthetic_ntu_recording(rng, 40, 2)
@@ -161,6 +170,12 @@ BAD_NTU = {
     "fractional frame count": (lambda lines: _set(lines, 0, b"8.0"), "line 1",
                                "frame count '8.0' is not a 64-bit integer"),
     "zero frames": (lambda lines: [b"0", b""], "line 1", "frame count is 0"),
+    "NaN frame count": (lambda lines: _set(lines, 0, b"nan"), "line 1",
+                        "frame count 'nan' is not a 64-bit integer"),
+    "infinite body count": (lambda lines: _set(lines, 1, b"inf"), "line 2 (frame 1)",
+                            "body count 'inf' is not a 64-bit integer"),
+    "negative body count": (lambda lines: _set(lines, 1, b"-1"), "line 2 (frame 1)",
+                            "body count -1: a Kinect v2 tracks 0 to 6 bodies"),
     "NaN coordinate": (_edit_field(4, 0, b"NaN"), "line 5 (frame 1, body 1, joint 0 SpineBase)",
                        "x is nan, not a finite number"),
     "infinite orientation": (_edit_field(70, 8, b"-inf"), "line 71 (frame 4, body 1, joint 9",
@@ -468,11 +483,11 @@ def test_baseline_reader_reads_what_the_importer_reads():
 
 
 def test_bench_ntu_import_runs(tmp_path, capsys):
-    out = bench_ntu_import(tmp_path, n_files=4, cli=False)
+    out = bench_ntu_import(tmp_path, n_files=4, repeats=1, cli=False)
     assert out["files"] == 4 and out["mb"] > 0
     assert out["ntu_import_mb_per_s"] > 0 and out["baseline_mb_per_s"] > 0
     assert "ntu_import_mb_per_s=" in capsys.readouterr().out
-    session = Session.open(tmp_path / "session")
+    session = Session.open(tmp_path / "session-0")
     assert len(session.entries()) == 4
 
 
