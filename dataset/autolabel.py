@@ -400,20 +400,16 @@ def frames_from_goals(take: Take, pick, place, hands: str | None = None,
     total = best_before[:-1] + d_place[1:]
     j = int(np.argmin(total)) + 1
     i = int(arg_before[j - 1])
-
-    # The hand dwells at a goal: the grasp (release) is the start of the dwell, the first of
-    # the frames that stay within 1.5 cm of the closest approach.
-    i = _dwell_start(d_pick, i, 0)
-    j = _dwell_start(d_place, j, i + 1)
+    # The hand dwells at a goal, so the closest approach can lie anywhere in the dwell; where
+    # the sensor saw the hand close and open nearby, those moments are the grasp and release.
+    runs_ = [r for r, side in zip(closed_runs(track), ("left", "right"))
+             if r is not None and hands in (side, "both")]
+    if runs_:
+        a, b = min(r[0] for r in runs_), min(max(r[1] for r in runs_) + 1, n - 1)
+        near = config.state_match_s
+        if abs(times[a] - times[i]) <= near and abs(times[b] - times[j]) <= near and a < b:
+            i, j = int(a), int(b)
     return i, j, hands
-
-
-def _dwell_start(d: np.ndarray, k: int, first: int, tolerance_m: float = 0.015) -> int:
-    """The first frame of the run ending at k in which d stays within tolerance of d[k]."""
-    limit = d[k] + tolerance_m
-    while k - 1 >= first and d[k - 1] <= limit:
-        k -= 1
-    return k
 
 
 def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool = False,

@@ -447,7 +447,7 @@ def _takes_table(takes, split, pick, place, positions, relative):
         "positions": vectors(positions),
         "relative": vectors(relative),
     }
-    return pa.table(columns)
+    return pa.Table.from_arrays(list(columns.values()), names=list(columns))
 
 
 def _check_out(out: Path) -> None:
@@ -479,7 +479,7 @@ def _write(out: Path, table, manifest: dict, takes) -> None:
         parquet = tmp / "takes.parquet"
         # Fixed writer settings and no timestamps in the data: the same inputs give the same
         # bytes. pyarrow stamps only its own version ("created_by") into the file.
-        pq.write_table(table, parquet, compression="zstd", compression_level=3,
+        pq.write_table(table, parquet, compression="zstd", compression_level=1,
                        use_dictionary=["take_id", "session", "split", "label_source", "hands"],
                        write_statistics=False, row_group_size=max(1, table.num_rows))
         atomic_write_text(tmp / "README.md", dataset_card(manifest, takes))
@@ -521,3 +521,64 @@ def read_manifest(dataset) -> dict:
     except json.JSONDecodeError as exc:
         from ..capture.errors import InputFormatError
         raise InputFormatError(path, f"line {exc.lineno}", "not valid JSON") from None
+
+
+# --- benchmark -----------------------------------------------------------------------------
+def make_sim_session(root, n_takes: int, seed: int = 0) -> Session:
+    """A session of `n_takes` simulated takes written through TakeWriter, labelled by
+    `reach label auto`'s library path (the benchmark's input)."""
+    from ..capture.frames import TakePlan
+    from ..capture.sim import SimSource
+    from ..capture.takefile import TakeWriter
+    from .autolabel import label_session
+
+    session = Session.create_or_open(root, subject="bench", operator="bench", sensor_kind="sim")
+    sim = SimSource(seed)
+    for i in range(1, n_takes + 1):
+        take = sim.simulate(TakePlan(i))
+        tid, path = session.new_take_path()
+        writer = TakeWriter(path, {"take_id": tid, "source": "sim", **sim.take_metadata()})
+        for frame in take.frames:
+            writer.write(frame, 0)
+        writer.close()
+    label_session(session, LabelStore(session.root))
+    return session
+
+
+_BENCH_CHILD = """
+import json, resource, sys, time
+from reach.dataset.build import BuildOptions, build_dataset
+t0 = time.perf_counter()
+result = build_dataset([sys.argv[1]], sys.argv[2], BuildOptions())
+seconds = time.perf_counter() - t0
+peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"seconds": seconds, "peak_kb": peak_kb, "used": len(result.used),
+                  "exit_code": result.exit_code}))
+"""
+
+
+def bench_build(tmpdir, n_takes: int = 600, seed: int = 0) -> dict:
+    """Time `build_dataset` on `n_takes` simulated, auto-labelled takes of about 100 frames.
+
+    The takes are made and labelled first (not timed). The build runs in a fresh Python
+    process; its time excludes that process's start and imports, and its peak memory is the
+    process's peak resident set (resource.getrusage ru_maxrss), interpreter and imports
+    included. Prints and returns {"build_600_s", "build_600_peak_mb", ...}.
+    """
+    import subprocess
+    import sys
+
+    tmpdir = Path(tmpdir)
+    session = make_sim_session(tmpdir / "bench_session", n_takes, seed)
+    frames = sum(read_take(p).n_frames for p in session.take_paths())
+    proc = subprocess.run([sys.executable, "-c", _BENCH_CHILD, str(session.root),
+                           str(tmpdir / "bench_dataset")], capture_output=True, text=True, check=True)
+    child = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = {
+        "build_600_s": round(child["seconds"], 3),
+        "build_600_peak_mb": round(child["peak_kb"] / 1024, 1),
+        "takes": n_takes, "takes_used": child["used"], "source_frames": frames,
+        "peak_memory_method": "resource.getrusage(RUSAGE_SELF).ru_maxrss of the build process",
+    }
+    print(json.dumps(out))
+    return out

@@ -136,11 +136,25 @@ def apply_swaps(positions: np.ndarray, swapped: np.ndarray) -> np.ndarray:
 def find_jumps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
     """(F, 25) bool: samples further than the threshold from their running temporal median."""
     k = config.jump_window // 2
-    if positions.shape[0] < 3:
-        return np.zeros(positions.shape[:2], bool)
-    padded = np.pad(positions, ((k, k), (0, 0), (0, 0)), mode="edge")
-    median = np.median(sliding_window_view(padded, 2 * k + 1, axis=0), axis=-1)
-    return np.linalg.norm(positions - median, axis=-1) > config.jump_threshold_m
+    n = positions.shape[0]
+    out = np.zeros(positions.shape[:2], bool)
+    if n < 3:
+        return out
+    # A jump away and back shows as a frame-to-frame step of at least half the threshold, so
+    # only samples within a window of such a step can have jumped: the median (the costly
+    # part) is taken for those alone.
+    step = np.linalg.norm(np.diff(positions, axis=0), axis=-1) > 0.5 * config.jump_threshold_m
+    near = np.zeros(positions.shape[:2], bool)
+    for off in range(-k, k + 2):
+        lo, hi = max(0, off), min(n, n - 1 + off)
+        near[lo:hi] |= step[lo - off: hi - off]
+    frames, joints = np.nonzero(near)
+    if not len(frames):
+        return out
+    window = np.clip(frames[:, None] + np.arange(-k, k + 1), 0, n - 1)
+    median = np.median(positions[window, joints[:, None]], axis=1)
+    out[frames, joints] = np.linalg.norm(positions[frames, joints] - median, axis=-1) > config.jump_threshold_m
+    return out
 
 
 def clean_track(take: Take, tracking_id: int | None = None,
