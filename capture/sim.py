@@ -1,0 +1,900 @@
+"""The simulated actor (`--source sim`): reach-and-place takes with known truth.
+
+No public captures of reach-and-place exist, so this stands in for a person in front of a
+Kinect v2. One `SimSource` is one actor for one session: body height and proportions, rest
+spot, handedness, the sensor's tilt and the actor's tracking id come from `seed`; each take
+is deterministic in (seed, plan.index).
+
+A take: rest facing the sensor; the gaze turns to the pick goal; the hand follows a
+minimum-jerk path (Flash and Hogan 1985) to it while the trunk bends, the knees flex, the
+shoulders turn and the feet step (one at a time) as the goal requires; a short grasp; a
+carry to the place goal, stepping again if needed; release; return to rest. Whole-body
+postures for each goal come from a small search over stepping distance, trunk flexion and
+knee flexion (`solve_reach`); arms and legs from analytic IK (sim_body.py). The sensor's
+view (sim_noise.py) is laid over the noise-free motion, which is kept as the take's truth.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Iterator
+
+import numpy as np
+
+from .frames import Body, BodyFrame, TakePlan
+from .protocol import FLOOR_Y, SENSOR_HEIGHT_M, STAND_SPOT, WORKSPACE
+from .sim_body import (
+    UP, BodyDims, Pose, draw_body, forward, forward_kinematics, hang_target, leftward, shoulder, trunk, unit,
+)
+from .sim_noise import KinectNoise, dropped_frames, frame_times, sensor_view
+from .skeleton import HAND_CLOSED, HAND_LEFT, HAND_OPEN, HAND_RIGHT, HAND_UNKNOWN, JOINT, N_JOINTS, TRACKED
+
+FPS = 30.0
+# Kinect v2 tracking ids seen in real files sit just above 2**56 (e.g. 72057594037931101).
+TRACKING_ID_BASE = 72_057_594_037_927_936
+MIN_FRAMES, MAX_FRAMES = 62, 195
+HANDS = ("left", "right", "both")
+_SIDES = {"left": 1.0, "right": -1.0}
+
+
+@dataclass
+class SimulatedTake:
+    frames: list[BodyFrame]  # what the sensor reports, noise and glitches included
+    truth: dict
+
+
+# --- time profiles ------------------------------------------------------------------------
+
+def minimum_jerk(tau) -> np.ndarray:
+    """Flash and Hogan's minimum-jerk position profile on [0, 1]: 10t^3 - 15t^4 + 6t^5."""
+    tau = np.clip(tau, 0.0, 1.0)
+    return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+
+
+def smooth_bump(tau) -> np.ndarray:
+    """0 at both ends with zero velocity and acceleration there, 1 at the middle: a
+    displacement that curves a minimum-jerk path through a via region without stopping."""
+    tau = np.clip(tau, 0.0, 1.0)
+    return 64.0 * tau ** 3 * (1 - tau) ** 3
+
+
+def _phase(t, t0, t1):
+    return (t - t0) / max(t1 - t0, 1e-6)
+
+
+def transitions(t: np.ndarray, initial, moves: list[tuple[float, float, object]]) -> np.ndarray:
+    """A value over time that starts at `initial` and moves to each (t0, t1, value) along a
+    minimum-jerk profile. Moves superpose, so they may overlap."""
+    initial = np.asarray(initial, float)
+    out = np.broadcast_to(initial, t.shape + initial.shape).astype(float).copy()
+    prev = initial
+    for t0, t1, value in moves:
+        value = np.asarray(value, float)
+        s = minimum_jerk(_phase(t, t0, t1))
+        out += s.reshape(s.shape + (1,) * initial.ndim) * (value - prev)
+        prev = value
+    return out
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _yaw_of(v_xz) -> float:
+    """Yaw that faces along horizontal vector (x, z)."""
+    return float(np.arctan2(-v_xz[0], -v_xz[1]))
+
+
+def _xz(v) -> np.ndarray:
+    return np.asarray(v)[..., [0, 2]]
+
+
+# --- stances, steps and the whole-body reach solver -----------------------------------------
+
+@dataclass(frozen=True)
+class Stance:
+    """Where the feet are: Foot joints (left, right) on the floor, and their yaws."""
+
+    feet: np.ndarray  # (2, 3)
+    yaws: np.ndarray  # (2,)
+
+    @property
+    def yaw(self) -> float:
+        return float(np.mean(self.yaws))
+
+    @property
+    def centre(self) -> np.ndarray:
+        """The pelvis' neutral horizontal position over these feet."""
+        return _xz(self.feet).mean(0) - 0.02 * _xz(forward(self.yaw))
+
+
+def stance_at(centre_xz, yaw: float, half_width: float, toe_out: float, floor_foot_y: float) -> Stance:
+    mid = np.asarray(centre_xz, float) + 0.02 * _xz(forward(yaw))
+    feet = np.array([[*((mid + side * half_width * _xz(leftward(yaw))))] for side in (1.0, -1.0)])
+    feet = np.column_stack([feet[:, 0], np.full(2, floor_foot_y), feet[:, 1]])
+    return Stance(feet, np.array([yaw + toe_out, yaw - toe_out]))
+
+
+@dataclass(frozen=True)
+class Step:
+    foot: int  # 0 left, 1 right
+    to: np.ndarray  # (3,) Foot joint position
+    yaw: float
+
+
+@dataclass(frozen=True)
+class Style:
+    """How this actor moves in this take."""
+
+    speed: float  # duration multiplier (> 1 slower)
+    turn: float  # share of a goal's bearing the body turns towards
+    w_step: float  # reluctance to step
+    w_flex: float  # reluctance to bend the trunk (a stooper has a low value)
+    w_knee: float  # reluctance to bend the knees (a squatter has a low value)
+    half_stance: float
+    toe_out: float
+    elbow_out: float
+    pronation: float
+    wrist_flex: float
+    step_time: float  # seconds per step
+    step_lift: float  # metres the foot clears the floor mid-swing
+
+
+@dataclass
+class Posture:
+    """A whole-body posture that reaches a goal, and the steps that lead to it."""
+
+    root_xz: np.ndarray
+    knee_drop: float
+    heel: float
+    rise: float  # pelvis lift from standing on the toes
+    yaw: float
+    twist: float
+    flex: float
+    lean: float
+    stance: Stance
+    steps: list[Step]
+    targets: dict  # side -> hand target (3,)
+    goal: np.ndarray  # the grasp point: the carrying hand, or the midpoint of both
+    object_yaw: float
+    shortfall: float  # metres the planned reach falls short of a target (0: reachable)
+
+
+def _heel_for_rise(d: BodyDims, rise: float) -> float:
+    s = np.clip(np.sin(d.foot_angle) + rise / d.foot, -1.0, 0.98)
+    return float(np.arcsin(s) - d.foot_angle)
+
+
+# The posture grid: pelvis travel towards the goal (m), trunk flexion (rad), knee drop (m;
+# negative: rising onto the toes). Searched coarse, then refined around the best.
+SHIFT_RANGE, SHIFT_STEP = (-0.3, 1.5), 0.1
+FLEX_RANGE, FLEX_STEP = (-0.1, 1.45), 0.155
+DROP_RANGE, DROP_STEP = (-0.035, 0.42), 0.057
+
+
+def _grid(lo, hi, step):
+    return np.linspace(lo, hi, int(round((hi - lo) / step)) + 1)
+
+
+def solve_reach(d: BodyDims, goal: np.ndarray, hands: str, half_width: float, stance: Stance,
+                style: Style, floor_y: float, neutral_yaw: float | None = None) -> Posture:
+    """The posture (and steps) with which this actor reaches `goal` from `stance`.
+
+    A grid search over how far the pelvis travels towards the goal, trunk flexion and knee
+    flexion (or rising on the toes), scored by reach (a hard constraint with the elbow a
+    little bent), effort in the actor's style, and clearance of the feet for low goals. The
+    body turns towards the goal's bearing, the shoulders taking part of the turn, and leans
+    sideways into low goals off to one side."""
+    c = stance.centre
+    vec = _xz(goal) - c
+    dist = float(np.linalg.norm(vec))
+    direction = vec / dist if dist > 1e-6 else _xz(forward(stance.yaw))
+    # The bearing is taken from the actor's neutral facing (towards the sensor), so a body
+    # already turned for one goal turns back as far as the next goal needs.
+    neutral = stance.yaw if neutral_yaw is None else neutral_yaw
+    bearing = float(_wrap(_yaw_of(vec) - neutral)) if dist > 1e-6 else 0.0
+    # Reaching across the body turns it further, a goal on the hand's own side less; the
+    # body faces what both hands hold, and faces low goals, where bending sideways is hard.
+    height = goal[1] - floor_y
+    low = float(np.clip((0.30 * d.height - height) / 0.2, 0.0, 1.0))
+    handed = 0.0 if hands == "both" else _SIDES[hands] * np.sign(bearing)
+    turn_share = style.turn * (1.0 - 0.4 * handed if handed < 0 else 1.0 - 0.15 * handed)
+    if hands == "both":
+        turn_share = max(turn_share, 0.9)
+    turn_share = min(1.0, turn_share + 0.3 * low)
+    turn = float(np.clip(turn_share * bearing * min(1.0, dist / 0.35), -1.5, 1.5))
+    body_yaw = neutral + turn
+    twist = float(np.clip(0.55 * turn, -0.6, 0.6))
+    pelvis_yaw = body_yaw - twist
+    fwd = _xz(forward(pelvis_yaw))
+    targets = _hand_targets(goal, hands, half_width, leftward(body_yaw))
+    side_offset = float(np.clip((_xz(goal) - c) @ _xz(leftward(body_yaw)) / 0.6, -1.0, 1.0))
+    comfort = 0.94 * d.arm + d.wrist_hand
+    limit = 0.9995 * d.arm + d.wrist_hand
+    lateral = abs(float((_xz(goal) - c) @ _xz(leftward(pelvis_yaw))))
+
+    def evaluate(S, F, D):
+        n = len(S)
+        knee, rise = np.maximum(D, 0.0), np.maximum(-D, 0.0)
+        # Balance: the hips move back as the trunk bends forward and as the knees bend.
+        back = 0.22 * d.trunk * np.sin(np.maximum(F, 0)) + 0.3 * knee
+        root_xz = c + S[:, None] * direction - back[:, None] * fwd
+        y = floor_y + d.stand_pelvis_height - knee + rise
+        root = np.column_stack([root_xz[:, 0], y, root_xz[:, 1]])
+        lean = 0.3 * side_offset * np.sin(np.maximum(F, 0))
+        tr = trunk(d, root, np.full(n, pelvis_yaw), np.full(n, twist), F, lean)
+        cost = style.w_step * S ** 2 + 0.08 * (np.abs(S) > 0.07) + style.w_flex * F ** 2
+        cost += style.w_knee * knee ** 2 + 60.0 * rise ** 2
+        shortfall = np.zeros(n)
+        for side, target in targets.items():
+            s, _ = shoulder(d, tr, _SIDES[side], np.broadcast_to(target, (n, 3)))
+            reach = np.linalg.norm(target - s, axis=-1)
+            cost += 2e4 * np.maximum(0, reach - comfort) ** 2
+            cost += 3.0 * np.maximum(0, reach - 0.8 * (d.arm + d.wrist_hand)) ** 2
+            cost += 30.0 * np.maximum(0, 0.55 * d.arm - reach) ** 2
+            shortfall = np.maximum(shortfall, np.maximum(0, reach - limit))
+        # Low goals just in front of the toes: step back rather than reach through the shins.
+        if low > 0 and lateral < 0.25:
+            ahead = (_xz(goal) - (c + S[:, None] * direction)) @ fwd
+            cost += 150.0 * low * np.maximum(0, 0.09 - (ahead - 0.076 * d.height)) ** 2
+        i = int(np.argmin(cost))
+        return dict(S=S[i], F=F[i], D=D[i], root_xz=root_xz[i], lean=lean[i], shortfall=shortfall[i])
+
+    def search(shifts, flexes, drops):
+        return evaluate(*(a.ravel() for a in np.meshgrid(shifts, flexes, drops, indexing="ij")))
+
+    best = search(_grid(*SHIFT_RANGE, SHIFT_STEP), _grid(*FLEX_RANGE, FLEX_STEP), _grid(*DROP_RANGE, DROP_STEP))
+    fine = [np.clip(best[k] + np.linspace(-0.5, 0.5, 5) * step, lo, hi) for k, (lo, hi), step in
+            (("S", SHIFT_RANGE, SHIFT_STEP), ("F", FLEX_RANGE, FLEX_STEP), ("D", DROP_RANGE, DROP_STEP))]
+    best = search(*fine)
+
+    new_centre = c + float(best["S"]) * direction
+    steps, new_stance = _plan_steps(stance, new_centre, pelvis_yaw, direction, hands, style)
+    return Posture(
+        root_xz=best["root_xz"], knee_drop=float(max(best["D"], 0.0)),
+        heel=_heel_for_rise(d, float(max(-best["D"], 0.0))), rise=float(max(-best["D"], 0.0)),
+        yaw=pelvis_yaw, twist=twist, flex=float(best["F"]), lean=float(best["lean"]), stance=new_stance, steps=steps,
+        targets=targets, goal=np.asarray(goal, float), object_yaw=body_yaw, shortfall=float(best["shortfall"]),
+    )
+
+
+def _hand_targets(goal, hands: str, half_width: float, obj_left: np.ndarray) -> dict:
+    if hands == "both":
+        return {"left": goal + half_width * obj_left, "right": goal - half_width * obj_left}
+    return {hands: np.asarray(goal, float)}
+
+
+MAX_STEP_M = 0.65
+
+
+def _plan_steps(stance: Stance, new_centre, yaw: float, direction, hands: str, style: Style):
+    """Steps that carry the feet under the new pelvis position: none for a small shift
+    (the pelvis moves over planted feet), one step of the leading foot into a staggered
+    stance, or two steps, one foot after the other."""
+    shift = float(np.linalg.norm(new_centre - stance.centre))
+    if shift <= 0.07 and abs(_wrap(yaw - stance.yaw)) <= 0.4:
+        return [], stance
+    floor_foot_y = float(stance.feet[:, 1].mean())
+    target = stance_at(new_centre, yaw, style.half_stance, style.toe_out, floor_foot_y)
+    lateral = float(direction @ _xz(leftward(stance.yaw)))
+    if abs(lateral) > 0.35:
+        lead = 0 if lateral > 0 else 1
+    else:
+        lead = 1 if hands == "right" else 0 if hands == "left" else int(shift * 1000) % 2
+    trail = 1 - lead
+    side = 1.0 if lead == 0 else -1.0
+    mid = _xz(target.feet).mean(0)
+    lead_to = 2 * mid - _xz(stance.feet[trail])
+    separation = side * float((lead_to - _xz(stance.feet[trail])) @ _xz(leftward(yaw)))
+    single = (np.linalg.norm(lead_to - _xz(stance.feet[lead])) <= 0.55 and separation >= 0.12
+              and abs(_wrap(yaw - stance.yaw)) <= 0.6)
+    if single:
+        to = np.array([lead_to[0], floor_foot_y, lead_to[1]])
+        feet = stance.feet.copy()
+        feet[lead] = to
+        yaws = stance.yaws.copy()
+        yaws[lead] = target.yaws[lead]
+        return [Step(lead, to, float(target.yaws[lead]))], Stance(feet, yaws)
+    # Two steps, or more pairs for long moves: no single step longer than MAX_STEP_M.
+    travel = np.linalg.norm(target.feet - stance.feet, axis=1).max()
+    pairs = max(1, int(np.ceil(travel / MAX_STEP_M)))
+    steps = []
+    for k in range(1, pairs + 1):
+        f = k / pairs
+        for foot in (lead, trail):
+            to = stance.feet[foot] + f * (target.feet[foot] - stance.feet[foot])
+            steps.append(Step(foot, to, float(stance.yaws[foot] + f * (target.yaws[foot] - stance.yaws[foot]))))
+    return steps, target
+
+
+def _steps_home(stance: Stance, home: Stance) -> list[Step]:
+    moved = [i for i in (0, 1) if np.linalg.norm(stance.feet[i] - home.feet[i]) > 0.03
+             or abs(stance.yaws[i] - home.yaws[i]) > 0.1]
+    moved.sort(key=lambda i: -np.linalg.norm(stance.feet[i] - home.feet[i]))
+    return [Step(i, home.feet[i], float(home.yaws[i])) for i in moved]
+
+
+def feet_tracks(t, home: Stance, phases: list[list[Step]], times, lift: float):
+    """Each foot planted, or swinging along a minimum-jerk path to its next spot with the
+    heel leaving the floor first and the foot landing heel first."""
+    feet = [np.broadcast_to(home.feet[i], (len(t), 3)).copy() for i in (0, 1)]
+    yaws = [np.full(len(t), home.yaws[i]) for i in (0, 1)]
+    heels = [np.zeros(len(t)) for _ in (0, 1)]
+    current = home.feet.copy()
+    current_yaw = home.yaws.copy()
+    for steps, spans in zip(phases, times):
+        for step, (a, b) in zip(steps, spans):
+            i = step.foot
+            u = _phase(t, a, b)
+            s = minimum_jerk(u)[:, None]
+            after = (t >= a)
+            moved = current[i] + (step.to - current[i]) * s
+            moved[:, 1] += lift * smooth_bump(u)
+            feet[i] = np.where(after[:, None], moved, feet[i])
+            yaws[i] = np.where(after, current_yaw[i] + (step.yaw - current_yaw[i]) * s[:, 0], yaws[i])
+            swing = (u > 0) & (u < 1)
+            heels[i] = heels[i] + np.where(swing, 0.35 * np.sin(2 * np.pi * u), 0.0)
+            current[i], current_yaw[i] = step.to, step.yaw
+    return feet, yaws, heels
+
+
+def _keyframe_arm(d: BodyDims, k: Posture, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """Shoulder and relaxed-hand positions of a posture (without shoulder elevation)."""
+    y = FLOOR_Y + d.stand_pelvis_height - k.knee_drop
+    root = np.array([[k.root_xz[0], y, k.root_xz[1]]])
+    tr = trunk(d, root, np.array([k.yaw]), np.array([k.twist]), np.array([k.flex]), np.array([k.lean]))
+    _, base = shoulder(d, tr, _SIDES[side], None)
+    return base[0], hang_target(d, base, tr, _SIDES[side])[0]
+
+
+_TAU = np.linspace(0, 1, 201)
+_MJ = minimum_jerk(_TAU)
+
+
+def _clearance(a, b, s, need: float, fwd) -> np.ndarray:
+    """Via displacement (peak of a smooth bump) that keeps a straight hand path from a to b
+    at least `need` from the shoulder s: hands swing around the shoulder, the arm does not
+    fold through it."""
+    ab = b - a
+    p = float(np.clip((s - a) @ ab / max(ab @ ab, 1e-9), 0.0, 1.0))
+    gap = float(np.linalg.norm(a + p * ab - s))
+    if gap >= need:
+        return np.zeros(3)
+    # Out in front of the body: pushing "away from the shoulder" can send the hand across it.
+    direction = unit(np.asarray(fwd, float))
+    tau = float(np.interp(p, _MJ, _TAU))
+    return direction * (need - gap) / max(float(smooth_bump(tau)), 0.35)
+
+
+# --- the actor -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Actor:
+    """What stays fixed over a session."""
+
+    body: BodyDims
+    spot: np.ndarray  # (x, z) rest spot, camera space
+    handedness: str
+    tilt: np.ndarray  # (3, 3) level world -> camera rotation
+    tilt_deg: tuple[float, float]
+    tracking_id: int
+    cadence: float  # session-wide speed factor
+
+
+def _tilt(pitch: float, roll: float) -> np.ndarray:
+    cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+    rz = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])
+    return rz @ rx
+
+
+def draw_actor(seed: int, height_m: float | None) -> Actor:
+    rng = np.random.default_rng(seed)
+    body = draw_body(rng, height_m)
+    spot = np.array([STAND_SPOT[0] + rng.uniform(-0.1, 0.1), STAND_SPOT[1] + rng.uniform(-0.15, 0.15)])
+    pitch, roll = np.clip(rng.normal(0, 0.5, 2), -1.0, 1.0) * [1.0, 0.5]
+    return Actor(
+        body=body, spot=spot, handedness="right" if rng.random() < 0.88 else "left",
+        tilt=_tilt(np.radians(pitch), np.radians(roll)), tilt_deg=(round(float(pitch), 3), round(float(roll), 3)),
+        tracking_id=TRACKING_ID_BASE + int(rng.integers(1000, 40000)),
+        cadence=float(rng.uniform(0.9, 1.1)),
+    )
+
+
+def _draw_style(rng: np.random.Generator, cadence: float) -> Style:
+    return Style(
+        speed=cadence * rng.uniform(0.78, 1.08), turn=rng.uniform(0.55, 0.85),
+        w_step=rng.uniform(1.5, 4.0), w_flex=rng.uniform(0.25, 1.0), w_knee=rng.uniform(3.0, 10.0),
+        half_stance=rng.uniform(0.08, 0.13), toe_out=rng.uniform(0.05, 0.2),
+        elbow_out=rng.uniform(0.3, 0.8), pronation=rng.uniform(-0.3, 0.5), wrist_flex=rng.uniform(0.0, 0.25),
+        step_time=rng.uniform(0.38, 0.52), step_lift=rng.uniform(0.04, 0.09),
+    )
+
+
+# --- one take --------------------------------------------------------------------------------
+
+@dataclass
+class _Timeline:
+    onset: float
+    reach: tuple[float, float]
+    grasp: float
+    carry: tuple[float, float]
+    release: float
+    back: tuple[float, float]
+    settle: float
+    end: float
+    gaze: list[tuple[float, float]]
+    body: list[tuple[float, float]]
+    steps: list[list[tuple[float, float]]]  # per phase, per step: (start, end)
+
+
+def _schedule_steps(rng, start: float, n: int, style: Style) -> list[tuple[float, float]]:
+    out, t = [], start
+    for _ in range(n):
+        d = style.step_time * rng.uniform(0.9, 1.1)
+        out.append((t, t + d))
+        t += d + rng.uniform(0.02, 0.08)
+    return out
+
+
+def _hand_path_length(a, b) -> float:
+    return float(np.linalg.norm(np.asarray(a) - np.asarray(b)))
+
+
+class SimSource:
+    """A simulated actor in front of a simulated Kinect v2 (see the module docstring)."""
+
+    kind = "sim"
+    paced = True
+
+    def __init__(self, seed: int = 0, *, height_m: float | None = None,
+                 noise: bool = True, second_body_probability: float = 0.15):
+        self.seed = int(seed)
+        self.noise = bool(noise)
+        self.second_body_probability = float(second_body_probability)
+        self.actor = draw_actor(self.seed, height_m)
+        self.noise_model = KinectNoise()
+        self.last_truth: dict | None = None
+        self._stop = False
+
+    @property
+    def height_m(self) -> float:
+        return self.actor.body.height
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def frames(self, plan: TakePlan) -> Iterator[BodyFrame]:
+        self._stop = False
+        take = self.simulate(plan)
+        self.last_truth = take.truth
+        for frame in take.frames:
+            if self._stop:
+                return
+            yield frame
+
+    def take_metadata(self) -> dict:
+        a = self.actor
+        return {"source": "sim", "sim": {
+            "seed": self.seed, "height_m": round(a.body.height, 4), "noise": self.noise,
+            "second_body_probability": self.second_body_probability,
+            "handedness": a.handedness, "rest_spot_xz": [round(float(v), 4) for v in a.spot],
+            "sensor_tilt_deg": {"pitch": a.tilt_deg[0], "roll": a.tilt_deg[1]},
+            "actor_tracking_id": a.tracking_id, "body": a.body.as_dict(),
+        }}
+
+    # -- geometry between camera space and the level world frame
+    def _to_level(self, p) -> np.ndarray:
+        return np.asarray(p, float) @ self.actor.tilt  # inverse rotation: R^T p
+
+    def _to_camera(self, p) -> np.ndarray:
+        return np.asarray(p, float) @ self.actor.tilt.T
+
+    @property
+    def floor_plane(self) -> tuple[float, float, float, float]:
+        n = self.actor.tilt @ UP
+        return (float(n[0]), float(n[1]), float(n[2]), SENSOR_HEIGHT_M)
+
+    def _home(self, rng) -> tuple[Stance, Style]:
+        style = _draw_style(rng, self.actor.cadence)
+        d = self.actor.body
+        centre = self.actor.spot + rng.normal(0, 0.03, 2)
+        yaw = float(rng.normal(0, 0.05))
+        return stance_at(centre, yaw, style.half_stance, style.toe_out, FLOOR_Y + 0.010 * d.height), style
+
+    def _choose_hands(self, rng, plan_hands, pick_level) -> str:
+        if plan_hands is not None:
+            if plan_hands not in HANDS:
+                raise ValueError(f"hands must be one of {HANDS}, not {plan_hands!r}")
+            return plan_hands
+        if rng.random() < 0.25:
+            return "both"
+        # The hand on the goal's side when it is well off to one side, else the dominant one.
+        lateral = pick_level[0] - self.actor.spot[0]
+        if abs(lateral) > 0.35 and rng.random() < 0.8:
+            return "left" if lateral < 0 else "right"
+        return self.actor.handedness
+
+    def _draw_goals(self, rng, home: Stance, style: Style) -> tuple[np.ndarray, np.ndarray]:
+        """A random pair over the workspace that this actor can reach (stepping allowed)."""
+        lo = np.array([WORKSPACE[a][0] for a in "xyz"])
+        hi = np.array([WORKSPACE[a][1] for a in "xyz"])
+        best = None
+        for _ in range(40):
+            pick, place = lo + rng.random(3) * (hi - lo), lo + rng.random(3) * (hi - lo)
+            if np.linalg.norm(pick - place) < 0.25:
+                continue
+            p1 = solve_reach(self.actor.body, self._to_level(pick), "right", 0.12, home, style, FLOOR_Y)
+            p2 = solve_reach(self.actor.body, self._to_level(place), "right", 0.12, p1.stance, style, FLOOR_Y,
+                             neutral_yaw=home.yaw)
+            short = p1.shortfall + p2.shortfall
+            if best is None or short < best[0]:
+                best = (short, pick, place)
+            if short < 0.005:
+                break
+        return best[1], best[2]
+
+    def simulate(self, plan: TakePlan) -> SimulatedTake:
+        rng = np.random.default_rng([self.seed, int(plan.index)])
+        d = self.actor.body
+        home, style = self._home(rng)
+        if plan.pick is None or plan.place is None:
+            drawn = self._draw_goals(rng, home, style)
+            planned_pick = np.asarray(plan.pick if plan.pick is not None else drawn[0], float)
+            planned_place = np.asarray(plan.place if plan.place is not None else drawn[1], float)
+        else:
+            planned_pick, planned_place = np.asarray(plan.pick, float), np.asarray(plan.place, float)
+        pick_level, place_level = self._to_level(planned_pick), self._to_level(planned_place)
+        hands = self._choose_hands(rng, plan.hands, pick_level)
+        half_width = float(rng.uniform(0.1, 0.17)) if hands == "both" else 0.0
+
+        # Where the palm actually closes: a little off the object's nominal point, never
+        # through the floor.
+        def grasp_point(g):
+            p = g + np.clip(rng.normal(0, 0.01, 3), -0.025, 0.025)
+            p[1] = max(p[1], FLOOR_Y + 0.035)
+            return p
+
+        g1, g2 = grasp_point(pick_level), grasp_point(place_level)
+        k1 = solve_reach(d, g1, hands, half_width, home, style, FLOOR_Y)
+        k2 = solve_reach(d, g2, hands, half_width, k1.stance, style, FLOOR_Y, neutral_yaw=home.yaw)
+        rest = self._rest_posture(rng, home)
+        back_steps = _steps_home(k2.stance, home)
+        tl = self._timeline(rng, style, home, k1, k2, back_steps, g1, g2)
+
+        n_sim = int(np.ceil(tl.end * FPS)) + 1
+        offset = int(rng.integers(10_000_000, 3_000_000_000))
+        ticks = frame_times(rng, n_sim, offset, self.noise)
+        t = (ticks - ticks[0]) / 1e7
+        pose = self._pose(rng, t, tl, style, home, rest, k1, k2, back_steps, hands, half_width)
+        level = forward_kinematics(d, pose)
+        positions = self._to_camera(level)
+
+        keep = ~dropped_frames(rng, n_sim, self.noise_model) if self.noise else np.ones(n_sim, bool)
+        positions, ticks, t_kept = positions[keep], ticks[keep], t[keep]
+        grip_l, grip_r = pose.grip_l[keep], pose.grip_r[keep]
+        truth_pos = positions.astype(np.float32)
+
+        def first_at_or_after(time_s):
+            return int(min(np.searchsorted(t_kept, time_s - 1e-9), len(t_kept) - 1))
+
+        pick_frame, place_frame = first_at_or_after(tl.grasp), first_at_or_after(tl.release)
+        start = int(max(np.searchsorted(t_kept, tl.onset + 1e-9, side="right") - 1, 0))
+        end = first_at_or_after(tl.settle)
+        carried = ([JOINT["HandLeft"], JOINT["HandRight"]] if hands == "both"
+                   else [HAND_LEFT if hands == "left" else HAND_RIGHT])
+
+        def carried_at(frame):
+            return truth_pos[frame, carried].astype(np.float64).mean(0)
+
+        truth = {
+            "positions": truth_pos,
+            "timestamps": ticks.astype(np.int64),
+            "pick": carried_at(pick_frame),
+            "place": carried_at(place_frame),
+            "hands": hands,
+            "pick_frame": pick_frame,
+            "place_frame": place_frame,
+            "segment": [start, end],
+            "actor_tracking_id": self.actor.tracking_id,
+            "planned_pick": planned_pick.astype(float),
+            "planned_place": planned_place.astype(float),
+        }
+        holding = np.zeros(len(ticks), bool)
+        holding[pick_frame:place_frame] = True
+        hand_state = {s: np.where(holding & (hands in (s, "both")), HAND_CLOSED, HAND_OPEN) for s in ("left", "right")}
+        quiet = np.ones(len(ticks), bool)
+        quiet[start:end + 1] = False
+        turned = np.clip(np.abs(_wrap(pose.yaw + pose.twist - home.yaw))[keep] / 1.2, 0.0, 1.0)
+        frames = self._sensor_frames(rng, truth_pos, ticks, t_kept, hand_state, quiet, turned)
+        return SimulatedTake(frames, truth)
+
+    # -- posture at rest, timing and per-frame pose tracks
+
+    def _rest_posture(self, rng, home: Stance) -> Posture:
+        return Posture(
+            root_xz=home.centre, knee_drop=float(rng.uniform(0.004, 0.02)), heel=0.0, rise=0.0, yaw=home.yaw,
+            twist=float(rng.normal(0, 0.03)), flex=float(rng.uniform(-0.03, 0.06)), lean=float(rng.normal(0, 0.02)),
+            stance=home, steps=[], targets={}, goal=np.zeros(3), object_yaw=home.yaw, shortfall=0.0,
+        )
+
+    def _timeline(self, rng, style: Style, home: Stance, k1: Posture, k2: Posture, back_steps, g1, g2) -> _Timeline:
+        sp = style.speed
+        onset = rng.uniform(0.2, 0.45)
+        reach0 = onset + rng.uniform(0.08, 0.25)  # the head leads the hand
+        # Roughly where a hanging hand rests, for the durations of the hand's moves.
+        rest_hand = np.array([home.centre[0], FLOOR_Y + 0.45 * self.actor.body.height, home.centre[1]])
+
+        def duration(a, b, n_steps, start):
+            base = sp * np.clip(0.4 + 0.34 * _hand_path_length(a, b), 0.5, 1.1)
+            steps = _schedule_steps(rng, start + rng.uniform(-0.12, 0.03), n_steps, style)
+            if steps:
+                base = max(base, steps[-1][1] - start + rng.uniform(0.03, 0.12))
+            return base, steps
+
+        d1, s1 = duration(rest_hand, g1, len(k1.steps), reach0)
+        arrive1 = reach0 + d1
+        grasp = arrive1 + rng.uniform(0.03, 0.1)
+        carry0 = arrive1 + rng.uniform(0.17, 0.38)
+        d2, s2 = duration(g1, g2, len(k2.steps), carry0)
+        arrive2 = carry0 + d2
+        release = arrive2 + rng.uniform(0.03, 0.1)
+        back0 = arrive2 + rng.uniform(0.17, 0.33)
+        d3 = sp * np.clip(0.42 + 0.32 * _hand_path_length(g2, rest_hand), 0.5, 1.05)
+        s3 = _schedule_steps(rng, back0 + rng.uniform(-0.05, 0.1), len(back_steps), style)
+        back1 = back0 + d3
+        body_end = back1 + rng.uniform(0.1, 0.3)
+        settle = max([body_end] + [e for _, e in s3])
+        gaze = [
+            (onset, onset + rng.uniform(0.35, 0.55)),
+            (carry0 - rng.uniform(0.05, 0.25), carry0 + rng.uniform(0.25, 0.4)),
+            (back0 - rng.uniform(0.0, 0.2), back0 + rng.uniform(0.4, 0.6)),
+        ]
+        # The body moves more slowly than the hand: it starts to bend and turn with the gaze
+        # or during the dwell, and settles about when the hand closes or opens (the hand is
+        # held on its target meanwhile).
+        body = [
+            (max(onset, reach0 - rng.uniform(0.05, 0.2)), grasp + rng.uniform(-0.03, 0.03)),
+            (carry0 - rng.uniform(0.0, 0.12), release + rng.uniform(-0.03, 0.03)),
+            (back0 - rng.uniform(0.0, 0.1), body_end),
+        ]
+        end = settle + rng.uniform(0.15, 0.35)
+        # Keep takes in the 60-200 frame range the rest of the pipeline expects.
+        if end * FPS > MAX_FRAMES:
+            end = MAX_FRAMES / FPS
+        end = max(end, MIN_FRAMES / FPS, settle + 0.1)
+        return _Timeline(onset, (reach0, arrive1), grasp, (carry0, arrive2), release, (back0, back1),
+                         settle, end, gaze, body, [s1, s2, s3])
+
+    def _pose(self, rng, t, tl: _Timeline, style: Style, home: Stance, rest: Posture,
+              k1: Posture, k2: Posture, back_steps, hands: str, half_width: float) -> Pose:
+        d = self.actor.body
+        n = len(t)
+        keys = [rest, k1, k2, rest]
+
+        def body_track(attr):
+            return transitions(t, getattr(rest, attr),
+                               [(a, b, getattr(k, attr)) for (a, b), k in zip(tl.body, keys[1:])])
+
+        # The pelvis moves over the whole of any stepping as well as with the posture.
+        root_moves = []
+        for (a, b), k, steps in zip(tl.body, keys[1:], tl.steps):
+            if steps:
+                a, b = min(a, steps[0][0]), max(b, steps[-1][1])
+            root_moves.append((a, b, k.root_xz))
+        root_xz = transitions(t, rest.root_xz, root_moves)
+        # Postural sway: a standing person is never quite still (a few millimetres).
+        sway_f = rng.uniform(0.15, 0.6, (3, 1))
+        sway_a = rng.uniform(0.001, 0.003, (3, 2))
+        phase = rng.uniform(0, 2 * np.pi, (3, 1))
+        root_xz = root_xz + np.einsum("kn,kc->nc", np.sin(2 * np.pi * sway_f * t[None] + phase), sway_a)
+        breathing = 0.008 * np.sin(2 * np.pi * rng.uniform(0.2, 0.35) * t + rng.uniform(0, 6.3))
+
+        heel_both = body_track("heel")
+        feet, yaws, heels = feet_tracks(t, home, [k1.steps, k2.steps, back_steps], tl.steps, style.step_lift)
+
+        eye_h = FLOOR_Y + 0.936 * d.height
+        rest_gaze = np.array([home.centre[0], eye_h - 0.55, home.centre[1]]) + 3.0 * forward(home.yaw)
+        gaze = transitions(t, rest_gaze, [(a, b, g) for (a, b), g in zip(tl.gaze, [k1.goal, k2.goal, rest_gaze])])
+
+        hand = {s: np.zeros((n, 3)) for s in ("left", "right")}
+        hang = {s: np.ones(n) for s in ("left", "right")}
+        grip = {s: np.zeros(n) for s in ("left", "right")}
+        r0, r1 = tl.reach
+        c0, c1 = tl.carry
+        b0, b1 = tl.back
+        bumps = [rng.uniform([-0.02, 0.0, 0.04], [0.02, 0.05, 0.12]),
+                 rng.uniform([-0.02, 0.03, 0.0], [0.02, 0.12, 0.06]),
+                 rng.uniform([-0.02, -0.02, 0.03], [0.02, 0.03, 0.1])]
+
+        def bump_vec(v, yaw):  # (lateral, up, forward) in the body's frame -> world
+            return v[0] * leftward(yaw) + v[1] * UP + v[2] * forward(yaw)
+
+        need = 0.7 * (d.arm + d.wrist_hand)
+
+        u_reach = _phase(t, r0, r1)
+        u_carry = _phase(t, c0, c1)
+        u_back = _phase(t, b0, b1)
+        obj_yaw = k1.object_yaw + (k2.object_yaw - k1.object_yaw) * minimum_jerk(u_carry)
+        mid = k1.goal + (k2.goal - k1.goal) * minimum_jerk(u_carry)[:, None]
+        for side in ([hands] if hands != "both" else ["left", "right"]):
+            sign = _SIDES[side] if hands == "both" else 0.0
+            p1, p2 = k1.targets[side], k2.targets[side]
+            carry_path = mid + sign * half_width * leftward(obj_yaw)
+            target = np.where((t < c0)[:, None], p1, np.where((t < b0)[:, None], carry_path, p2))
+            s_rest, hang_rest = _keyframe_arm(d, rest, side)
+            s1, s2 = _keyframe_arm(d, k1, side)[0], _keyframe_arm(d, k2, side)[0]
+            via = [
+                bump_vec(bumps[0], k1.object_yaw) + _clearance(hang_rest, p1, (s_rest + s1) / 2, need, forward(k1.object_yaw)),
+                bump_vec(bumps[1], obj_yaw) + _clearance(p1, p2, (s1 + s2) / 2, need, forward(k2.object_yaw)),
+                bump_vec(bumps[2], k2.object_yaw) + _clearance(p2, hang_rest, (s2 + s_rest) / 2, need, forward(home.yaw)),
+            ]
+            for u, v in zip((u_reach, u_carry, u_back), via):
+                target = target + smooth_bump(u)[:, None] * v
+            hand[side] = target
+            hang[side] = np.where(t < c0, 1 - minimum_jerk(u_reach), minimum_jerk(u_back))
+            close = minimum_jerk(_phase(t, tl.grasp - 0.12, tl.grasp))
+            open_ = minimum_jerk(_phase(t, tl.release, tl.release + 0.15))
+            grip[side] = close - open_
+
+        return Pose(
+            root_xz=root_xz, knee_drop=body_track("knee_drop"), yaw=body_track("yaw"),
+            twist=body_track("twist"), flex=body_track("flex") + breathing, lean=body_track("lean"),
+            gaze=gaze, foot_l=feet[0], foot_r=feet[1], foot_yaw_l=yaws[0], foot_yaw_r=yaws[1],
+            heel_l=heels[0] + heel_both, heel_r=heels[1] + heel_both, rise=body_track("rise"),
+            hand_l=hand["left"], hand_r=hand["right"], hang_l=hang["left"], hang_r=hang["right"],
+            grip_l=grip["left"], grip_r=grip["right"], floor_y=FLOOR_Y,
+            elbow_out=style.elbow_out, pronation=style.pronation, wrist_flex=style.wrist_flex,
+        )
+
+    # -- what the sensor reports
+
+    def _sensor_frames(self, rng, truth_pos, ticks, t, hand_state, quiet, turned) -> list[BodyFrame]:
+        floor = self.floor_plane
+        n = len(ticks)
+        if self.noise:
+            joints, states = sensor_view(rng, truth_pos, self.noise_model, turned=turned, quiet=quiet)
+        else:
+            joints, states = truth_pos, np.full((n, N_JOINTS), TRACKED, np.int8)
+        others: dict[int, list[Body]] = {}
+        passer_first = bool(rng.random() < 0.5)
+        if self.noise and rng.random() < self.second_body_probability:
+            others = self._passer(rng, t, truth_pos)
+        frames = []
+        for i in range(n):
+            actor = Body(self.actor.tracking_id, joints[i], states[i],
+                         int(hand_state["left"][i]), 1, int(hand_state["right"][i]), 1)
+            bodies = [actor]
+            for other in others.get(i, []):
+                bodies.insert(0 if passer_first else len(bodies), other)
+            frames.append(BodyFrame(int(ticks[i]), bodies, floor))
+        return frames
+
+    def _passer(self, rng, t, actor_pos) -> dict[int, list[Body]]:
+        """Someone walking across the room well behind the actor, tracked while in the
+        sensor's field of view and not hidden behind the actor; a new tracking id each time
+        the tracker acquires them again."""
+        body = draw_body(rng)
+        actor_z = float(actor_pos[:, JOINT["SpineBase"], 2].mean())
+        z = min(actor_z + rng.uniform(0.9, 1.8), 4.4)
+        direction = float(rng.choice([-1.0, 1.0]))
+        speed = rng.uniform(0.9, 1.4)
+        t_mid = rng.uniform(0.2, 0.8) * t[-1]
+        x_c = rng.uniform(-0.6, 0.6)
+        level = forward_kinematics(body, _walker_pose(rng, body, t, x_c, t_mid, direction, z, speed))
+        pos = self._to_camera(level)
+        root = pos[:, JOINT["SpineBase"]]
+        # Kinect v2 sees about 70 degrees across, out to about 4.5 m.
+        in_view = (np.abs(root[:, 0]) < root[:, 2] * np.tan(np.radians(35.3)) - 0.25) & (root[:, 2] < 4.5)
+        actor_x = actor_pos[:, JOINT["SpineBase"], 0] / actor_pos[:, JOINT["SpineBase"], 2]
+        hidden = np.abs(root[:, 0] / root[:, 2] - actor_x) < 0.3 / actor_z
+        visible = in_view & ~hidden
+        tracked = np.zeros(len(t), bool)
+        ids = np.zeros(len(t), np.int64)
+        next_id = self.actor.tracking_id + int(rng.integers(1, 5000))
+        i = 0
+        while i < len(t):
+            if not visible[i]:
+                i += 1
+                continue
+            j = i
+            while j < len(t) and visible[j]:
+                j += 1
+            acquire = i + int(rng.integers(3, 9))  # the tracker needs a few frames to lock on
+            if acquire < j:
+                tracked[acquire:j] = True
+                ids[acquire:j] = next_id
+                next_id += int(rng.integers(1, 40))
+            i = j
+        if not tracked.any():
+            return {}
+        idx = np.flatnonzero(tracked)
+        joints, states = sensor_view(rng, pos[idx].astype(np.float32), self.noise_model, hazard_scale=4.0,
+                                     turned=np.ones(len(idx)))
+        return {int(f): [Body(int(ids[f]), joints[k], states[k], HAND_UNKNOWN, 0, HAND_UNKNOWN, 0)]
+                for k, f in enumerate(idx)}
+
+
+def _walker_pose(rng, d: BodyDims, t, x_c: float, t_mid: float, direction: float, z: float, speed: float) -> Pose:
+    """A steady walk along X at depth z: alternating steps (each foot swings for 40 % of
+    the gait cycle and lands half a stride ahead of the pelvis), arms swinging against
+    the legs, pelvis bobbing twice a cycle."""
+    n = len(t)
+    yaw = -direction * np.pi / 2
+    cycle = 2 * rng.uniform(0.5, 0.6)
+    stride = speed * cycle
+    x = x_c + direction * speed * (t - t_mid)
+    root_xz = np.column_stack([x, np.full(n, z)])
+    style = replace(_draw_style(rng, 1.0), step_lift=rng.uniform(0.05, 0.09))
+    fwd = _xz(forward(yaw))
+    left = _xz(leftward(yaw))
+    foot_y = FLOOR_Y + 0.010 * d.height
+    phase0 = rng.uniform(0, cycle)
+    feet0, steps, spans = np.zeros((2, 3)), [], []
+    for i, (side, lag) in enumerate(((1.0, 0.0), (-1.0, 0.5))):
+        # Swing k of this foot spans [k*cycle + offset, ... + 0.4 cycle].
+        offset = phase0 + lag * cycle
+        k0 = int(np.floor((t[0] - offset) / cycle)) - 1
+        k1 = int(np.ceil((t[-1] - offset) / cycle)) + 1
+
+        def landing(k):
+            tl = k * cycle + offset + 0.4 * cycle
+            xz = np.array([x_c + direction * speed * (tl - t_mid), z]) + 0.3 * stride * fwd + side * 0.09 * left
+            return np.array([xz[0], foot_y, xz[1]])
+
+        feet0[i] = landing(k0)
+        for k in range(k0 + 1, k1 + 1):
+            a = k * cycle + offset
+            steps.append((a, Step(i, landing(k), yaw + side * 0.1)))
+    steps.sort(key=lambda s: s[0])
+    home = Stance(feet0, np.array([yaw + 0.1, yaw - 0.1]))
+    feet, yaws, heels = [], [], []
+    for i in (0, 1):
+        mine = [(a, s) for a, s in steps if s.foot == i]
+        f, y_, h = _single_foot_track(t, home, i, mine, 0.4 * cycle, style)
+        feet.append(f), yaws.append(y_), heels.append(h)
+    swing = 0.14 * np.sin(2 * np.pi * (t - phase0) / cycle)
+    offsets = [(-s * swing)[:, None] * forward(yaw) for s in (1.0, -1.0)]
+    eye = FLOOR_Y + 0.936 * d.height
+    gaze = np.column_stack([x + direction * 3.0, np.full(n, eye - 0.4), np.full(n, z)])
+    zeros = np.zeros(n)
+    return Pose(
+        root_xz=root_xz, knee_drop=0.03 + 0.012 * np.cos(4 * np.pi * (t - phase0) / cycle),
+        yaw=np.full(n, yaw), twist=0.08 * np.sin(2 * np.pi * (t - phase0) / cycle), flex=np.full(n, 0.05),
+        lean=zeros, gaze=gaze, foot_l=feet[0], foot_r=feet[1], foot_yaw_l=yaws[0], foot_yaw_r=yaws[1],
+        heel_l=heels[0], heel_r=heels[1], rise=zeros, hand_l=np.zeros((n, 3)), hand_r=np.zeros((n, 3)),
+        hang_l=np.ones(n), hang_r=np.ones(n), grip_l=zeros, grip_r=zeros,
+        offset_l=offsets[0], offset_r=offsets[1], floor_y=FLOOR_Y, elbow_out=style.elbow_out,
+    )
+
+
+def _single_foot_track(t, home: Stance, i: int, steps: list, swing_s: float, style: Style):
+    spans = [(a, a + swing_s) for a, _ in steps]
+    feet, yaws, heels = feet_tracks(t, home, [[s for _, s in steps]], [spans], style.step_lift)
+    return feet[i], yaws[i], heels[i]
+
+
+def bench_sim(n_takes: int = 20, seed: int = 0) -> dict:
+    """Print and return how long simulating one take takes (no assertions: a benchmark)."""
+    from .protocol import make_protocol
+
+    source = SimSource(seed=seed)
+    plans = make_protocol(n_takes, seed=seed)
+    source.simulate(plans[0])  # warm caches
+    times, frames = [], 0
+    for plan in plans:
+        t0 = time.perf_counter()
+        take = source.simulate(plan)
+        times.append(time.perf_counter() - t0)
+        frames += len(take.frames)
+    ms = np.array(times) * 1000
+    result = {"takes": n_takes, "median_ms": round(float(np.median(ms)), 2), "max_ms": round(float(ms.max()), 2),
+              "frames_per_take": round(frames / n_takes, 1)}
+    print(f"sim: {result['median_ms']} ms per take (median of {n_takes}, max {result['max_ms']} ms), "
+          f"{result['frames_per_take']} frames per take")
+    return result
+
+
+if __name__ == "__main__":
+    bench_sim()
