@@ -247,11 +247,12 @@ def bench_ntu_import(tmpdir, n_files: int = 300, repeats: int = 3, cli: bool = T
     """NTU import throughput, take files written included, against a re-implementation of
     the official reader's algorithm (benchmarks/ntu_baseline.py) on the same files.
 
-    Each figure is the best of `repeats` runs (the machines are shared; the best run is the
-    one least disturbed), each import into a fresh session. Returns {"ntu_import_mb_per_s",
-    "files", "mb", ...} and, where measured, "baseline_mb_per_s" and "speedup", and
-    "cli_import_mb_per_s" and "cli_speedup" for the whole `reach import` command in a fresh
-    interpreter, start-up included.
+    Returns {"ntu_import_mb_per_s", "files", "mb", "seconds", "ntu_parse_mb_per_s" (the
+    parse alone, no take written)} and, where measured, "baseline_mb_per_s" and "speedup",
+    and "cli_import_mb_per_s" and "cli_speedup" for the whole `reach import` command in a
+    fresh interpreter, start-up included. Each figure is the best of `repeats` runs (the
+    machines are shared; the best run is the least disturbed one), each import into a fresh
+    session.
     """
     tmpdir = Path(tmpdir)
     paths = write_synthetic_ntu_files(tmpdir / "ntu", n_files)
@@ -271,8 +272,11 @@ def bench_ntu_import(tmpdir, n_files: int = 300, repeats: int = 3, cli: bool = T
         import_files(Session.create_or_open(tmpdir / f"session-{k}"), paths, "ntu")
 
     seconds = best(ours)
+    parse_s = best(lambda k: [parse_file(p, "ntu") for p in paths])
     out = {"ntu_import_mb_per_s": round(mb / seconds, 1), "files": len(paths),
-           "mb": round(mb, 1), "seconds": round(seconds, 3)}
+           "mb": round(mb, 1), "seconds": round(seconds, 3),
+           # Parsing and checking alone, to show what writing the takes costs.
+           "ntu_parse_mb_per_s": round(mb / parse_s, 1)}
     baseline = _load_baseline()
     if baseline is not None:
         base_s = best(lambda k: [baseline.read_skeleton(p) for p in paths])

@@ -18,6 +18,7 @@ digits, so they are only ever converted as integers, never through a float.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -156,15 +157,16 @@ def _scan_fast(data: bytes) -> _Scan | None:
     np.cumsum(counts, out=first_token[1:])
 
     n_lines = len(counts)
-    n_frames = _count(values[0])
-    if counts[0] != 1 or not n_frames:
+    per_line, line_start = counts.tolist(), first_token.tolist()  # Python ints walk faster
+    n_frames = _count(float(values[0]))
+    if per_line[0] != 1 or not n_frames:
         return None
     count_lines, body_lines, body_frame = [], [], []
     line = 1
     for f in range(n_frames):
-        if line >= n_lines or counts[line] != 1:
+        if line >= n_lines or per_line[line] != 1:
             return None
-        n_bodies = _count(values[first_token[line]])
+        n_bodies = _count(float(values[line_start[line]]))
         if n_bodies is None or n_bodies > MAX_BODIES:
             return None
         count_lines.append(line)
@@ -216,7 +218,7 @@ def _scan_fast(data: bytes) -> _Scan | None:
 
 def _count(value: float) -> int | None:
     """A count read as a float: the int it is, or None (fractional, negative, NaN, inf)."""
-    if np.isfinite(value) and value >= 0 and value == int(value):
+    if math.isfinite(value) and value >= 0 and value == int(value):
         return int(value)
     return None
 
