@@ -244,7 +244,7 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
     minima = local_minima(s)
     minima = minima[s[minima] < 0.6 * peak]
     # Without hand states, the grasp and release are told from pauses at rest by distance.
-    far_minima = minima[far_n[minima] > 0.25]
+    far_minima = minima[far[minima] > 0.08]
     closed = closed_runs(track)
     runs_ = [r for r, side in zip(closed, ("left", "right")) if hands in (side, "both") and r]
     state_run = None
@@ -265,16 +265,21 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
             p.reasons.append("hand-state changes have no matching speed minima")
             pick = place = None
     if pick is None:
+        # The hand pauses at each goal; a slowdown mid-carry (a step, a turn) is shallower.
+        # Prefer still pauses, and of those the pair with the longest carry between them.
+        still_minima = far_minima[s[far_minima] <= config.still_fraction * peak]
+        pool = still_minima if len(still_minima) >= 2 else far_minima
+        span = max(float(np.ptp(h, axis=0).max()), 1e-6)
         best = None
-        for a in range(len(far_minima)):
-            for b in range(a + 1, len(far_minima)):
-                i, j = far_minima[a], far_minima[b]
+        for a in range(len(pool)):
+            for b in range(a + 1, len(pool)):
+                i, j = pool[a], pool[b]
                 if times[j] - times[i] < 0.2:
                     continue
                 # Between the two the hand must travel (the carry).
                 if np.linalg.norm(h[j] - h[i]) < 0.05 and s[i:j].max() < 0.3 * peak:
                     continue
-                sc = score(i) + score(j)
+                sc = score(i) + score(j) + float(np.linalg.norm(h[j] - h[i])) / span
                 if best is None or sc > best[0]:
                     best = (sc, i, j)
         if best is None:
