@@ -108,35 +108,61 @@ def test_writes_the_three_files_in_the_contract_format(dataset):
         assert word in card
 
 
-def test_representation_invariants(dataset):
-    """Done when 2: bones equal the manifest's, root at the origin at frame 0, unit
-    directions, and rToA from the manifest alone gives the positions back."""
-    m, t = load(dataset)
-    pos = arr(t, "positions", (FRAMES, 25, 3))
-    rel = arr(t, "relative", (FRAMES, 25, 3))
-    raw = arr(t, "positions_raw", (FRAMES, 25, 3))
+def check_invariants(out):
+    """Done when 2 and 6: bones equal the manifest's, root at the origin at frame 0, unit
+    directions, rToA from the manifest alone gives the positions back, and the goal error
+    measure of model.md is 0 at the labelled frames. Returns (manifest, table)."""
+    m, t = load(out)
+    frames = m["frames"]
+    pos = arr(t, "positions", (frames, 25, 3))
+    rel = arr(t, "relative", (frames, 25, 3))
+    raw = arr(t, "positions_raw", (frames, 25, 3))
     lengths = np.array(m["bone_lengths"])
     assert np.abs(bone_lengths(pos) - lengths).max() < 1e-4
     assert np.abs(pos[:, 0, 0]).max() < 1e-6 and np.abs(raw[:, 0, 0]).max() < 1e-6
     assert np.abs(np.linalg.norm(rel[:, :, 1:], axis=-1) - 1).max() < 1e-5
     assert np.abs(rel[:, 0, 0]).max() == 0
     assert np.abs(fk_from_manifest(rel, m) - pos).max() < 1e-4
+    err = goal_errors(pos, arr(t, "pick", (3,)), arr(t, "place", (3,)))
+    assert err.pick.max() < 1e-6 and err.place.max() < 1e-6
     # The shape is the training split's mean bone lengths of the cleaned takes.
     train = np.array(t.column("split").to_pylist()) == "train"
     assert np.allclose(bone_lengths(raw[train]).mean(axis=(0, 1))[1:], lengths[1:], atol=1e-5)
+    return m, t
+
+
+def test_representation_invariants(dataset):
+    m, t = check_invariants(dataset)
+    raw = arr(t, "positions_raw", (FRAMES, 25, 3))
     # Raw bones vary (sensor noise), retargeted ones do not.
     assert bone_lengths(raw)[..., 1:].std(axis=1).mean() > 1e-3
+
+
+def test_builds_from_the_import_fixtures(tmp_path):
+    """The bundled NTU and KinectReader fixtures (8 and 12 frames: too short to label
+    automatically) labelled by hand build into a dataset that keeps every invariant."""
+    from cli_helpers import FIXTURES
+    s = tmp_path / "FX"
+    reach("import", s, FIXTURES / "ntu" / "S099C001P001R001A006.skeleton", "--format", "ntu")
+    reach("import", s, FIXTURES / "kinectreader" / "synthetic_reach.csv", "--format", "kinectreader")
+    reach("label", "set", s, "1", "--pick-frame", 1, "--place-frame", 6, "--hands", "right")
+    reach("label", "set", s, "2", "--pick-frame", 2, "--place-frame", 9)
+    out = tmp_path / "D"
+    reach("build-dataset", s, "--out", out, "--frames", 16, "--val-fraction", 0)
+    m, t = check_invariants(out)
+    assert t.num_rows == 2 and m["splits"] == {"train": 2, "val": 0}
+    assert t.column("label_source").to_pylist() == ["confirmed", "confirmed"]
+    assert m["cleaning"]["absent_frames"] >= 1 and m["cleaning"]["inferred_kept"] > 0
+    assert all(f > 0 for f in t.column("inferred_fraction").to_pylist())
 
 
 def test_hands_reach_the_dataset_goals_whatever_the_body_height(sessions, dataset):
     """Done when 6: the goal error measure is 0 at the labelled frames in every take."""
     heights = {read_take(Session(s).take_paths()[0]).metadata["sim"]["height_m"] for s in sessions}
     assert len(heights) == 2
-    m, t = load(dataset)
+    m, t = check_invariants(dataset)
     pos = arr(t, "positions", (FRAMES, 25, 3))
-    pick, place = arr(t, "pick", (3,)), arr(t, "place", (3,))
-    err = goal_errors(pos, pick, place)
-    assert err.pick.max() < 1e-6 and err.place.max() < 1e-6
+    pick = arr(t, "pick", (3,))
     hands = t.column("hands").to_pylist()
     for i, h in enumerate(hands):
         f = t.column("pick_frame")[i].as_py()
