@@ -26,7 +26,7 @@ def _vec3(text: str, name: str):
     if len(vals) != 3:
         raise click.BadParameter(f"expected X,Y,Z in metres, got {text!r}", param_hint=name)
     from ..capture.protocol import check_goal
-    check_goal(vals, name, "value")
+    check_goal(vals, name, text)
     return tuple(vals)
 
 
@@ -336,7 +336,7 @@ def show_take(s, tid, out, take=None, label=None) -> Path:
 
     from ..dataset.clean import UnusableTake, clean_track, select_actor
     from ..dataset.labels import LabelStore
-    from ..dataset.render import ANIMATED, VIDEO_CODECS, render_animation, render_strip
+    from ..dataset.render import ANIMATED, STILL, VIDEO_CODECS, render_animation, render_strip
 
     take = take if take is not None else s.read_take(tid)
     label = label if label is not None else LabelStore(s.root).get(tid)
@@ -357,6 +357,9 @@ def show_take(s, tid, out, take=None, label=None) -> Path:
     title = f"{s.name} take {tid}: {label.status}"
     out = Path(out)
     ext = out.suffix.lower()
+    if ext not in ANIMATED + tuple(VIDEO_CODECS) + STILL:
+        raise ReachError(f"{out}: unknown picture format {ext!r} (use "
+                         f"{', '.join(STILL + ANIMATED + tuple(VIDEO_CODECS))})")
     if ext in ANIMATED or ext in VIDEO_CODECS:
         fps = 1.0 / float(np.median(np.diff(take.times_s))) if take.n_frames > 1 else 30.0
         render_animation([positions], [goals], out, fps=fps, highlight=[highlight],

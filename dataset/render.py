@@ -32,6 +32,7 @@ _LEFT_RGB = (40, 90, 200)
 _RIGHT_RGB = (230, 120, 20)
 _MID_RGB = (50, 50, 50)
 _SIDE = np.array([1 if "Left" in n else 2 if "Right" in n else 0 for n in JOINT_NAMES])
+STILL = (".png", ".jpg", ".jpeg")
 ANIMATED = (".gif", ".webp", ".apng")
 VIDEO_CODECS = {".mp4": "mp4v", ".webm": "VP90", ".avi": "MJPG"}
 
@@ -217,9 +218,11 @@ def write_image(path, img: np.ndarray) -> None:
     import cv2
 
     path = Path(path)
+    if path.suffix.lower() not in STILL:
+        raise ReachError(f"{path}: unknown picture format {path.suffix!r} (use {', '.join(STILL)})")
     with atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), img):
-            raise ReachError(f"{path}: could not write the image (format {path.suffix!r})")
+            raise ReachError(f"{path}: could not write the image")
 
 
 def animation_frames(motions, goals=None, highlight=None, *, inferred=None, titles=None,
