@@ -24,9 +24,9 @@ from . import measures as M
 
 SAMPLES_PER_GOAL = 4
 
-SIMULATED_NOTE = ("simulated: every figure here is measured against reach's own simulated "
-                  "actor (reach.capture.sim), not against people; it shows the pipeline works "
-                  "on data whose truth is known, not how real motion is modelled")
+SIMULATED_NOTE = ("simulated: every figure here is measured against a simulator this project "
+                  "wrote (reach.capture.sim), not against people; it shows the pipeline works "
+                  "on data whose truth is known, not how well real human motion is modelled")
 REAL_NOTE = "real: the takes were recorded from people by a sensor"
 MIXED_NOTE = "mixed: some takes are simulated by reach's own actor, some were recorded from people"
 UNKNOWN_NOTE = ("unknown: the dataset's input sessions were not found, so it cannot say "
@@ -187,9 +187,9 @@ def find_sessions(manifest: dict, dataset_path: Path, search=()) -> dict[str, Pa
             for candidate in (place, place / name):
                 if candidate.name != name or not (candidate / "session.json").exists():
                     continue
-                probe = entries[0]
-                take = candidate / "takes" / f"{probe.get('take')}.arrows"
-                if take.exists() and sha256_file(take) == probe.get("sha256"):
+                probes = [entries[0], entries[len(entries) // 2], entries[-1]]
+                takes = [candidate / "takes" / f"{p.get('take')}.arrows" for p in probes]
+                if all(t.exists() and sha256_file(t) == p.get("sha256") for t, p in zip(takes, probes)):
                     found[name] = candidate
                     break
             if name in found:
@@ -417,6 +417,8 @@ def load_truth(data: EvalData, search=()) -> None:
     resampled the takes (reach.dataset.build.prepare_take: the labelled segment, widened to
     hold the pick and place frames, linearly interpolated on the timestamps) and set to the
     dataset's shape as its positions are. Mirror images are left out (they repeat a take).
+    The floor levelling is not applied: it is a rotation, which neither jitter nor the
+    spectral measures see.
 
     A take whose truth file is missing, or whose label no longer gives the duration the
     dataset recorded (relabelled since the build), is skipped; report.json counts the takes

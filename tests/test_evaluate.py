@@ -366,3 +366,59 @@ def test_ablate_command_trains_and_compares_every_variant(tiny_run):
     assert {c["verdict"] for c in table["claims"]} <= {"bears out", "does not bear out", "no clear difference"}
     assert "absolute-positions: bears out" in proc.stdout and "report:" in proc.stdout
     assert "What the paper saw" in (out / "report.md").read_text()
+
+
+# --- simulated data: the noise-free truth -------------------------------------------------
+@pytest.fixture(scope="module")
+def sim_dataset(tmp_path_factory):
+    from cli_helpers import reach
+
+    root = tmp_path_factory.mktemp("sim")
+    reach("capture", root / "S1", "--source", "sim", "--takes", 24, "--seed", 4, "--yes", "--speed", "max")
+    reach("label", "auto", root / "S1")
+    reach("build-dataset", root / "S1", "--out", root / "DS", "--val-fraction", 0.25, "--mirror")
+    return root
+
+
+def test_simulated_data_is_said_so_and_its_truth_is_resampled_like_the_takes(sim_dataset):
+    data = E.read_dataset(sim_dataset / "DS")
+    assert data.kind == "simulated"
+    E.load_truth(data)
+    originals = [t for t, m in zip(data.val.take_ids, data.val.mirrored) if not m]
+    assert data.truth_ids == originals and len(originals) == 6   # mirror images left out
+    rows = [data.val.take_ids.index(t) for t in data.truth_ids]
+    # Same frames, same timing, same shape: the truth sits within sensor noise of the takes
+    # (up to the floor levelling, a rotation of a degree or two about the root).
+    gap = np.linalg.norm(data.truth - data.val.positions[rows], axis=-1)
+    assert np.median(gap) < 0.03
+    assert bones_kept(data.truth, data.bone_lengths)
+    assert np.allclose(data.truth_fps, data.val.fps[rows])
+    # The sensor's noise shows as jitter the noise-free truth does not have.
+    from reach.model import measures
+    assert measures.jitter(data.truth, data.truth_fps) < measures.jitter(data.val.positions[rows], data.val.fps[rows])
+    report = E.evaluate(ReplayModel(data), data, FAST).report
+    assert set(report["jitter"]) == {"generated", "real", "truth"}
+    assert report["data"]["kind"] == "simulated" and "simulator" in report["data"]["statement"]
+
+
+def bones_kept(motions, lengths) -> bool:
+    from reach.model import measures
+    return measures.bone_length_error(motions, lengths) < 1e-6
+
+
+def test_sessions_are_found_by_their_hashes_not_their_names(sim_dataset, tmp_path):
+    import shutil
+
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(sim_dataset / "DS", moved / "DS")
+    data = E.read_dataset(moved / "DS")
+    assert data.kind == "simulated"          # from the manifest's sensor kind
+    E.load_truth(data)
+    assert data.truth is None                # no session to read the truth from
+    E.load_truth(data, search=[sim_dataset])
+    assert len(data.truth_ids) == 6
+    # A different session under the same name is not taken for it.
+    shutil.copytree(sim_dataset / "S1", moved / "S1")
+    take = sorted((moved / "S1" / "takes").glob("*.arrows"))[0]
+    take.write_bytes(take.read_bytes() + b"\0")
+    assert E.find_sessions(data.manifest, moved / "DS") == {}
