@@ -437,16 +437,23 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
         old = current.get(tid, Label(tid))
         if progress:
             progress(1)
-        if old.status in ("confirmed", "rejected") or (old.status == "auto" and not redo):
+        if old.status in ("confirmed", "rejected") or (
+                old.status == "auto" and not redo and tid not in rejected_at_capture):
             summary["kept"] += 1
             continue
+        # Every take gets a row, so labels.csv accounts for the whole session.
         if tid in rejected_at_capture:
             summary["rejected_at_capture"] += 1
+            proposals.append(Label(tid, "rejected", labelled_by="capture", labelled_at=at,
+                                   reason=f"rejected at capture: {rejected_at_capture[tid]}",
+                                   notes=old.notes))
             continue
         try:
             take = read_take(path)
-        except TakeDamagedError:
+        except TakeDamagedError as exc:
             summary["damaged"] += 1
+            proposals.append(Label(tid, "unlabeled", labelled_by=by, labelled_at=at,
+                                   reason=f"damaged: {str(exc).split(': ', 1)[-1]}", notes=old.notes))
             continue
         p = propose(take, config)
         label = p.to_label(by=by, at=at, notes=old.notes)
@@ -456,7 +463,12 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
             summary["review"] += int(label.review)
         else:
             summary["no_proposal"] += 1
-    store.propose(proposals, by=by)
+    # A proposal that only differs in when it was made is no change (and no log line).
+    def same(a: Label, b: Label) -> bool:
+        return {**a.to_row(), "labelled_at": ""} == {**b.to_row(), "labelled_at": ""}
+
+    fresh = [p for p in proposals if p.take not in current or not same(p, current[p.take])]
+    store.propose(fresh, by=by)
     return summary
 
 
