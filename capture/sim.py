@@ -17,11 +17,12 @@ view (sim_noise.py) is laid over the noise-free motion, which is kept as the tak
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields
 from typing import Iterator
 
 import numpy as np
 
+from .errors import GoalError
 from .frames import Body, BodyFrame, TakePlan
 from .protocol import FLOOR_Y, SENSOR_HEIGHT_M, STAND_SPOT, WORKSPACE
 from .sim_body import (
@@ -438,6 +439,12 @@ def _schedule_steps(rng, start: float, n: int, style: Style) -> list[tuple[float
     return out
 
 
+def _scaled(value, f: float):
+    if isinstance(value, (list, tuple)):
+        return type(value)(_scaled(v, f) for v in value)
+    return value * f
+
+
 def _hand_path_length(a, b) -> float:
     return float(np.linalg.norm(np.asarray(a) - np.asarray(b)))
 
@@ -503,10 +510,10 @@ class SimSource:
         yaw = float(rng.normal(0, 0.05))
         return stance_at(centre, yaw, style.half_stance, style.toe_out, FLOOR_Y + 0.010 * d.height), style
 
-    def _choose_hands(self, rng, plan_hands, pick_level) -> str:
+    def _choose_hands(self, rng, plan_hands, plan_index, pick_level) -> str:
         if plan_hands is not None:
             if plan_hands not in HANDS:
-                raise ValueError(f"hands must be one of {HANDS}, not {plan_hands!r}")
+                raise GoalError(f"take {plan_index}: hands must be one of {', '.join(HANDS)}, not {plan_hands!r}")
             return plan_hands
         if rng.random() < 0.25:
             return "both"
@@ -546,7 +553,7 @@ class SimSource:
         else:
             planned_pick, planned_place = np.asarray(plan.pick, float), np.asarray(plan.place, float)
         pick_level, place_level = self._to_level(planned_pick), self._to_level(planned_place)
-        hands = self._choose_hands(rng, plan.hands, pick_level)
+        hands = self._choose_hands(rng, plan.hands, plan.index, pick_level)
         half_width = float(rng.uniform(0.1, 0.17)) if hands == "both" else 0.0
 
         # Where the palm actually closes: a little off the object's nominal point, never
@@ -573,7 +580,6 @@ class SimSource:
 
         keep = ~dropped_frames(rng, n_sim, self.noise_model) if self.noise else np.ones(n_sim, bool)
         positions, ticks, t_kept = positions[keep], ticks[keep], t[keep]
-        grip_l, grip_r = pose.grip_l[keep], pose.grip_r[keep]
         truth_pos = positions.astype(np.float32)
 
         def first_at_or_after(time_s):
@@ -622,13 +628,14 @@ class SimSource:
     def _timeline(self, rng, style: Style, home: Stance, k1: Posture, k2: Posture, back_steps, g1, g2) -> _Timeline:
         sp = style.speed
         onset = rng.uniform(0.2, 0.45)
-        reach0 = onset + rng.uniform(0.08, 0.25)  # the head leads the hand
+        reach0 = onset + rng.uniform(0.12, 0.3)  # the head leads the hand and the body
         # Roughly where a hanging hand rests, for the durations of the hand's moves.
         rest_hand = np.array([home.centre[0], FLOOR_Y + 0.45 * self.actor.body.height, home.centre[1]])
 
         def duration(a, b, n_steps, start):
             base = sp * np.clip(0.4 + 0.34 * _hand_path_length(a, b), 0.5, 1.1)
-            steps = _schedule_steps(rng, start + rng.uniform(-0.12, 0.03), n_steps, style)
+            first = max(start + rng.uniform(-0.12, 0.03), onset + 0.1)
+            steps = _schedule_steps(rng, first, n_steps, style)
             if steps:
                 base = max(base, steps[-1][1] - start + rng.uniform(0.03, 0.12))
             return base, steps
@@ -651,21 +658,23 @@ class SimSource:
             (carry0 - rng.uniform(0.05, 0.25), carry0 + rng.uniform(0.25, 0.4)),
             (back0 - rng.uniform(0.0, 0.2), back0 + rng.uniform(0.4, 0.6)),
         ]
-        # The body moves more slowly than the hand: it starts to bend and turn with the gaze
+        # The body moves more slowly than the hand: it starts to bend and turn with the hand
         # or during the dwell, and settles about when the hand closes or opens (the hand is
         # held on its target meanwhile).
         body = [
-            (max(onset, reach0 - rng.uniform(0.05, 0.2)), grasp + rng.uniform(-0.03, 0.03)),
+            (reach0 - rng.uniform(0.0, 0.1), grasp + rng.uniform(-0.03, 0.03)),
             (carry0 - rng.uniform(0.0, 0.12), release + rng.uniform(-0.03, 0.03)),
             (back0 - rng.uniform(0.0, 0.1), body_end),
         ]
-        end = settle + rng.uniform(0.15, 0.35)
-        # Keep takes in the 60-200 frame range the rest of the pipeline expects.
+        end = max(settle + rng.uniform(0.15, 0.35), MIN_FRAMES / FPS)
+        tl = _Timeline(onset, (reach0, arrive1), grasp, (carry0, arrive2), release, (back0, back1),
+                       settle, end, gaze, body, [s1, s2, s3])
+        # Keep takes in the 60-200 frame range the rest of the pipeline expects: a take with
+        # many steps is played a little faster rather than cut before the actor settles.
         if end * FPS > MAX_FRAMES:
-            end = MAX_FRAMES / FPS
-        end = max(end, MIN_FRAMES / FPS, settle + 0.1)
-        return _Timeline(onset, (reach0, arrive1), grasp, (carry0, arrive2), release, (back0, back1),
-                         settle, end, gaze, body, [s1, s2, s3])
+            f = MAX_FRAMES / (end * FPS)
+            tl = _Timeline(*(_scaled(getattr(tl, x.name), f) for x in fields(tl)))
+        return tl
 
     def _pose(self, rng, t, tl: _Timeline, style: Style, home: Stance, rest: Posture,
               k1: Posture, k2: Posture, back_steps, hands: str, half_width: float) -> Pose:
@@ -694,9 +703,15 @@ class SimSource:
         heel_both = body_track("heel")
         feet, yaws, heels = feet_tracks(t, home, [k1.steps, k2.steps, back_steps], tl.steps, style.step_lift)
 
-        eye_h = FLOOR_Y + 0.936 * d.height
-        rest_gaze = np.array([home.centre[0], eye_h - 0.55, home.centre[1]]) + 3.0 * forward(home.yaw)
-        gaze = transitions(t, rest_gaze, [(a, b, g) for (a, b), g in zip(tl.gaze, [k1.goal, k2.goal, rest_gaze])])
+        # Gaze points 1 m from the eyes in the direction of each target, so that moving
+        # between them turns the head at an even angular pace.
+        eye = np.array([home.centre[0], FLOOR_Y + 0.936 * d.height, home.centre[1]])
+        rest_gaze = eye + unit(3.0 * forward(home.yaw) - [0.0, 0.55, 0.0])
+
+        def look(target):
+            return eye + unit(np.asarray(target) - eye)
+
+        gaze = transitions(t, rest_gaze, [(a, b, g) for (a, b), g in zip(tl.gaze, [look(k1.goal), look(k2.goal), rest_gaze])])
 
         hand = {s: np.zeros((n, 3)) for s in ("left", "right")}
         hang = {s: np.ones(n) for s in ("left", "right")}
@@ -818,61 +833,47 @@ class SimSource:
 
 def _walker_pose(rng, d: BodyDims, t, x_c: float, t_mid: float, direction: float, z: float, speed: float) -> Pose:
     """A steady walk along X at depth z: alternating steps (each foot swings for 40 % of
-    the gait cycle and lands half a stride ahead of the pelvis), arms swinging against
-    the legs, pelvis bobbing twice a cycle."""
+    the gait cycle and lands ahead of the pelvis), arms swinging against the legs, the
+    pelvis bobbing twice a cycle."""
     n = len(t)
     yaw = -direction * np.pi / 2
     cycle = 2 * rng.uniform(0.5, 0.6)
     stride = speed * cycle
     x = x_c + direction * speed * (t - t_mid)
-    root_xz = np.column_stack([x, np.full(n, z)])
-    style = replace(_draw_style(rng, 1.0), step_lift=rng.uniform(0.05, 0.09))
-    fwd = _xz(forward(yaw))
-    left = _xz(leftward(yaw))
+    fwd, left = _xz(forward(yaw)), _xz(leftward(yaw))
     foot_y = FLOOR_Y + 0.010 * d.height
     phase0 = rng.uniform(0, cycle)
-    feet0, steps, spans = np.zeros((2, 3)), [], []
+    feet0, steps = np.zeros((2, 3)), []
     for i, (side, lag) in enumerate(((1.0, 0.0), (-1.0, 0.5))):
-        # Swing k of this foot spans [k*cycle + offset, ... + 0.4 cycle].
+        # Swing k of this foot starts at k * cycle + offset and lasts 0.4 cycle.
         offset = phase0 + lag * cycle
-        k0 = int(np.floor((t[0] - offset) / cycle)) - 1
-        k1 = int(np.ceil((t[-1] - offset) / cycle)) + 1
 
         def landing(k):
-            tl = k * cycle + offset + 0.4 * cycle
-            xz = np.array([x_c + direction * speed * (tl - t_mid), z]) + 0.3 * stride * fwd + side * 0.09 * left
+            t_land = k * cycle + offset + 0.4 * cycle
+            xz = np.array([x_c + direction * speed * (t_land - t_mid), z]) + 0.3 * stride * fwd + side * 0.09 * left
             return np.array([xz[0], foot_y, xz[1]])
 
-        feet0[i] = landing(k0)
-        for k in range(k0 + 1, k1 + 1):
-            a = k * cycle + offset
-            steps.append((a, Step(i, landing(k), yaw + side * 0.1)))
+        first = int(np.floor((t[0] - offset) / cycle)) - 1
+        last = int(np.ceil((t[-1] - offset) / cycle)) + 1
+        feet0[i] = landing(first)
+        steps += [(k * cycle + offset, Step(i, landing(k), yaw + side * 0.1)) for k in range(first + 1, last + 1)]
     steps.sort(key=lambda s: s[0])
     home = Stance(feet0, np.array([yaw + 0.1, yaw - 0.1]))
-    feet, yaws, heels = [], [], []
-    for i in (0, 1):
-        mine = [(a, s) for a, s in steps if s.foot == i]
-        f, y_, h = _single_foot_track(t, home, i, mine, 0.4 * cycle, style)
-        feet.append(f), yaws.append(y_), heels.append(h)
+    spans = [(a, a + 0.4 * cycle) for a, _ in steps]
+    feet, yaws, heels = feet_tracks(t, home, [[s for _, s in steps]], [spans], rng.uniform(0.05, 0.09))
     swing = 0.14 * np.sin(2 * np.pi * (t - phase0) / cycle)
-    offsets = [(-s * swing)[:, None] * forward(yaw) for s in (1.0, -1.0)]
     eye = FLOOR_Y + 0.936 * d.height
-    gaze = np.column_stack([x + direction * 3.0, np.full(n, eye - 0.4), np.full(n, z)])
     zeros = np.zeros(n)
     return Pose(
-        root_xz=root_xz, knee_drop=0.03 + 0.012 * np.cos(4 * np.pi * (t - phase0) / cycle),
+        root_xz=np.column_stack([x, np.full(n, z)]),
+        knee_drop=0.03 + 0.012 * np.cos(4 * np.pi * (t - phase0) / cycle),
         yaw=np.full(n, yaw), twist=0.08 * np.sin(2 * np.pi * (t - phase0) / cycle), flex=np.full(n, 0.05),
-        lean=zeros, gaze=gaze, foot_l=feet[0], foot_r=feet[1], foot_yaw_l=yaws[0], foot_yaw_r=yaws[1],
+        lean=zeros, gaze=np.column_stack([x + direction * 3.0, np.full(n, eye - 0.4), np.full(n, z)]),
+        foot_l=feet[0], foot_r=feet[1], foot_yaw_l=yaws[0], foot_yaw_r=yaws[1],
         heel_l=heels[0], heel_r=heels[1], rise=zeros, hand_l=np.zeros((n, 3)), hand_r=np.zeros((n, 3)),
         hang_l=np.ones(n), hang_r=np.ones(n), grip_l=zeros, grip_r=zeros,
-        offset_l=offsets[0], offset_r=offsets[1], floor_y=FLOOR_Y, elbow_out=style.elbow_out,
+        offset_l=-swing[:, None] * forward(yaw), offset_r=swing[:, None] * forward(yaw), floor_y=FLOOR_Y,
     )
-
-
-def _single_foot_track(t, home: Stance, i: int, steps: list, swing_s: float, style: Style):
-    spans = [(a, a + swing_s) for a, _ in steps]
-    feet, yaws, heels = feet_tracks(t, home, [[s for _, s in steps]], [spans], style.step_lift)
-    return feet[i], yaws[i], heels[i]
 
 
 def bench_sim(n_takes: int = 20, seed: int = 0) -> dict:

@@ -326,20 +326,23 @@ def pelvis_height(d: BodyDims, floor_y: float, root_xz, yaw, knee_drop, rise, an
         hip_xz = root_xz + side * d.hip_half * left[:, [0, 2]]
         dh = np.linalg.norm(hip_xz - ankle[:, [0, 2]], axis=-1)
         limits.append(ankle[:, 1] + np.sqrt(np.maximum(lmax ** 2 - dh ** 2, 1e-6)))
-    return _smooth_below(_softmin(limits))
+    # Smooth only what the legs take away from the posture's height, so a still posture
+    # stays still and the pelvis stays level through a step instead of bobbing with the
+    # swing foot.
+    return desired - _smooth_above(desired - _softmin(limits))
 
 
-def _smooth_below(y: np.ndarray, half: int = 4) -> np.ndarray:
-    """A smooth curve never above y: the minimum over +-half frames, then averaged with a
-    kernel of the same half-width (each average only sees minima that include its own
-    frame). Keeps the pelvis level through a step instead of bobbing with the swing foot."""
+def _smooth_above(y: np.ndarray, half: int = 4) -> np.ndarray:
+    """A smooth curve never below y: the maximum over +-half frames, then averaged with a
+    kernel of the same half-width (each average only sees maxima that include its own
+    frame)."""
     if len(y) < 2 * half + 1:
         return y
     padded = np.pad(y, half, mode="edge")
-    low = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).min(-1)
+    high = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).max(-1)
     k = np.hanning(2 * half + 3)[1:-1]
     k /= k.sum()
-    return np.convolve(np.pad(low, half, mode="edge"), k, mode="valid")
+    return np.convolve(np.pad(high, half, mode="edge"), k, mode="valid")
 
 
 def forward_kinematics(d: BodyDims, p: Pose) -> np.ndarray:
