@@ -269,3 +269,16 @@ def test_actor_is_the_longest_tracked_body_nearest_the_centre(tmp_path):
     take, _ = _sim_take(tmp_path, "a.arrows", extra_body=bystander)
     actor = int(take.body_ids()[0]) if take.body_ids()[0] != 999 else int(take.body_ids()[1])
     assert select_actor(take) == actor != 999
+
+
+def test_auto_accounts_for_every_take_and_logs_only_changes(tmp_path):
+    s = capture(tmp_path / "A", 3, 6)
+    Session(s).reject_take("2", "redone: the actor dropped the cup")
+    reach("label", "auto", s)
+    labels = LabelStore(s).load()
+    assert [labels[t].status for t in ("0001", "0002", "0003")] == ["auto", "rejected", "auto"]
+    assert "dropped the cup" in labels["0002"].reason
+    lines = (s / "labels.log.jsonl").read_text().splitlines()
+    reach("label", "auto", s, "--redo")
+    assert (s / "labels.log.jsonl").read_text().splitlines() == lines
+    assert LabelStore(s).load() == labels
