@@ -214,6 +214,40 @@ def goal_at(positions: np.ndarray, frame: int, hands: str, still: np.ndarray | N
     return np.median(hand_point(positions[lo:hi][keep], hands), axis=0)
 
 
+def _moments_from_states(minima, s, times, state_run, peak, config) -> tuple[int, int] | None:
+    """Grasp and release: the speed minima by the start and end of the closed stretch."""
+    still_speed = config.still_fraction * peak
+    pick = _nearest_minimum(minima, s, times, state_run[0], config.state_match_s, still_speed)
+    # The hand opens on the frame after the release: the closed stretch ends just before.
+    place = _nearest_minimum(minima, s, times, min(state_run[1] + 1, len(s) - 1),
+                             config.state_match_s, still_speed)
+    if pick is None or place is None or place <= pick:
+        return None
+    return pick, place
+
+
+def _moments_from_pauses(minima, s, times, h, far, peak, config) -> tuple[int, int] | None:
+    """Grasp and release without hand states: the hand pauses at each goal, away from where
+    it rested; a slowdown mid-carry (a step, a turn) is shallower. Still pauses are preferred,
+    and of those the pair with the longest carry between them."""
+    away = minima[far[minima] > 0.08]
+    still = away[s[away] <= config.still_fraction * peak]
+    pool = still if len(still) >= 2 else away
+    far_n = far / max(float(far.max()), 1e-6)
+    span = max(float(np.ptp(h, axis=0).max()), 1e-6)
+    best = None
+    for a in range(len(pool)):
+        for b in range(a + 1, len(pool)):
+            i, j = int(pool[a]), int(pool[b])
+            carry = float(np.linalg.norm(h[j] - h[i]))
+            if times[j] - times[i] < 0.2 or (carry < 0.05 and s[i:j].max() < 0.3 * peak):
+                continue
+            score = (1 - s[i] / peak) * far_n[i] + (1 - s[j] / peak) * far_n[j] + carry / span
+            if best is None or score > best[0]:
+                best = (score, i, j)
+    return None if best is None else (best[1], best[2])
+
+
 def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
     """A label proposal for one take (no frames, review flag set, when it cannot find one)."""
     p = Proposal(take.take_id, review_below=config.review_below)
@@ -239,53 +273,24 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
         return p
     rest = np.median(h[: max(3, n // 10)], axis=0)
     far = np.linalg.norm(h - rest, axis=1)
-    far_n = far / max(far.max(), 1e-6)
 
     minima = local_minima(s)
     minima = minima[s[minima] < 0.6 * peak]
-    # Without hand states, the grasp and release are told from pauses at rest by distance.
-    far_minima = minima[far[minima] > 0.08]
-    closed = closed_runs(track)
-    runs_ = [r for r, side in zip(closed, ("left", "right")) if hands in (side, "both") and r]
-    state_run = None
-    if runs_:
-        state_run = (min(r[0] for r in runs_), max(r[1] for r in runs_))
+    runs_ = [r for r, side in zip(closed_runs(track), ("left", "right"))
+             if hands in (side, "both") and r]
+    state_run = (min(r[0] for r in runs_), max(r[1] for r in runs_)) if runs_ else None
 
-    def score(i):
-        return (1 - s[i] / peak) * far_n[i]
-
-    pick = place = None
+    moments = None
     if state_run is not None:
-        still_speed = config.still_fraction * peak
-        pick = _nearest_minimum(minima, s, times, state_run[0], config.state_match_s, still_speed)
-        # The hand opens on the frame after the release: the closed stretch ends just before.
-        place = _nearest_minimum(minima, s, times, min(state_run[1] + 1, n - 1),
-                                 config.state_match_s, still_speed)
-        if pick is None or place is None or place <= pick:
+        moments = _moments_from_states(minima, s, times, state_run, peak, config)
+        if moments is None:
             p.reasons.append("hand-state changes have no matching speed minima")
-            pick = place = None
-    if pick is None:
-        # The hand pauses at each goal; a slowdown mid-carry (a step, a turn) is shallower.
-        # Prefer still pauses, and of those the pair with the longest carry between them.
-        still_minima = far_minima[s[far_minima] <= config.still_fraction * peak]
-        pool = still_minima if len(still_minima) >= 2 else far_minima
-        span = max(float(np.ptp(h, axis=0).max()), 1e-6)
-        best = None
-        for a in range(len(pool)):
-            for b in range(a + 1, len(pool)):
-                i, j = pool[a], pool[b]
-                if times[j] - times[i] < 0.2:
-                    continue
-                # Between the two the hand must travel (the carry).
-                if np.linalg.norm(h[j] - h[i]) < 0.05 and s[i:j].max() < 0.3 * peak:
-                    continue
-                sc = score(i) + score(j) + float(np.linalg.norm(h[j] - h[i])) / span
-                if best is None or sc > best[0]:
-                    best = (sc, i, j)
-        if best is None:
-            p.reasons.append("no pair of speed minima at the extremes of the reach")
-            return p
-        _, pick, place = best
+    if moments is None:
+        moments = _moments_from_pauses(minima, s, times, h, far, peak, config)
+    if moments is None:
+        p.reasons.append("no pair of speed minima at the extremes of the reach")
+        return p
+    pick, place = moments
 
     still = s <= config.still_fraction * peak
     trusted = ~(track.inferred | track.repaired)

@@ -51,7 +51,7 @@ def dataset_card(manifest: dict, takes) -> str:
         "",
         f"- confirmed by a person: {by_source.get('confirmed', 0)}",
         f"- automatic proposals used as they are: {by_source.get('auto', 0)}",
-        f"- hands: " + ", ".join(f"{k} {v}" for k, v in sorted(by_hands.items())),
+        "- hands: " + ", ".join(f"{k} {v}" for k, v in sorted(by_hands.items())),
         f"- recovered takes (recording cut short, read as far as whole): {recovered}",
         "",
         "## Counts and splits",

@@ -12,11 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from ..capture.errors import ReachError
 from ..capture.protocol import STAND_SPOT
-from ..capture.skeleton import INFERRED, JOINT, JOINT_NAMES, LEFT_RIGHT, N_JOINTS, NOT_TRACKED
+from ..capture.skeleton import INFERRED, JOINT, JOINT_NAMES, LEFT_RIGHT, NOT_TRACKED
 from ..capture.takefile import Take
 
 

@@ -2,7 +2,6 @@
 commands (auto, set, list, review, show) on real simulated sessions, and cleaning."""
 
 import csv
-import json
 
 import cv2
 import numpy as np
@@ -11,7 +10,7 @@ import pytest
 from cli_helpers import reach, reach_json
 from reach.capture.frames import Body, BodyFrame, TakePlan
 from reach.capture.session import Session
-from reach.capture.skeleton import JOINT, LEFT_RIGHT, NOT_TRACKED, TRACKED
+from reach.capture.skeleton import JOINT, NOT_TRACKED, TRACKED
 from reach.capture.takefile import TakeWriter, read_take
 from reach.dataset.autolabel import load_truth, propose
 from reach.dataset.clean import clean_track, select_actor
