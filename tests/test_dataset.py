@@ -304,3 +304,13 @@ def test_library_build_reports_without_writing(sessions, tmp_path):
     result = build_dataset([sessions[1]], tmp_path / "L", BuildOptions(frames=16, val_fraction=0.25, seed=3))
     assert result.exit_code == 0 and result.manifest["splits"] == {"train": 6, "val": 2}
     assert result.manifest["frames"] == 16 and len(result.used) == 8
+
+
+def test_label_and_dataset_commands_do_not_import_torch():
+    import subprocess
+    import sys
+    code = ("import sys, reach.cli.label_cmd, reach.cli.dataset_cmd, reach.dataset.build, "
+            "reach.dataset.autolabel, reach.dataset.torch_dataset; "
+            "print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
