@@ -627,7 +627,7 @@ class SimSource:
 
     def _timeline(self, rng, style: Style, home: Stance, k1: Posture, k2: Posture, back_steps, g1, g2) -> _Timeline:
         sp = style.speed
-        onset = rng.uniform(0.2, 0.45)
+        onset = rng.uniform(0.18, 0.4)
         reach0 = onset + rng.uniform(0.12, 0.3)  # the head leads the hand and the body
         # Roughly where a hanging hand rests, for the durations of the hand's moves.
         rest_hand = np.array([home.centre[0], FLOOR_Y + 0.45 * self.actor.body.height, home.centre[1]])
@@ -666,7 +666,7 @@ class SimSource:
             (carry0 - rng.uniform(0.0, 0.12), release + rng.uniform(-0.03, 0.03)),
             (back0 - rng.uniform(0.0, 0.1), body_end),
         ]
-        end = max(settle + rng.uniform(0.15, 0.35), MIN_FRAMES / FPS)
+        end = max(settle + rng.uniform(0.13, 0.3), MIN_FRAMES / FPS)
         tl = _Timeline(onset, (reach0, arrive1), grasp, (carry0, arrive2), release, (back0, back1),
                        settle, end, gaze, body, [s1, s2, s3])
         # Keep takes in the 60-200 frame range the rest of the pipeline expects: a take with
@@ -771,7 +771,7 @@ class SimSource:
         if self.noise:
             joints, states = sensor_view(rng, truth_pos, self.noise_model, turned=turned, quiet=quiet)
         else:
-            joints, states = truth_pos, np.full((n, N_JOINTS), TRACKED, np.int8)
+            joints, states = truth_pos.copy(), np.full((n, N_JOINTS), TRACKED, np.int8)
         others: dict[int, list[Body]] = {}
         passer_first = bool(rng.random() < 0.5)
         if self.noise and rng.random() < self.second_body_probability:
@@ -883,17 +883,18 @@ def bench_sim(n_takes: int = 20, seed: int = 0) -> dict:
     source = SimSource(seed=seed)
     plans = make_protocol(n_takes, seed=seed)
     source.simulate(plans[0])  # warm caches
-    times, frames = [], 0
+    wall, cpu, frames = [], [], 0
     for plan in plans:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         take = source.simulate(plan)
-        times.append(time.perf_counter() - t0)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         frames += len(take.frames)
-    ms = np.array(times) * 1000
+    ms = np.array(wall) * 1000
     result = {"takes": n_takes, "median_ms": round(float(np.median(ms)), 2), "max_ms": round(float(ms.max()), 2),
-              "frames_per_take": round(frames / n_takes, 1)}
-    print(f"sim: {result['median_ms']} ms per take (median of {n_takes}, max {result['max_ms']} ms), "
-          f"{result['frames_per_take']} frames per take")
+              "median_cpu_ms": round(float(np.median(cpu)) * 1000, 2), "frames_per_take": round(frames / n_takes, 1)}
+    print(f"sim: {result['median_ms']} ms per take (median of {n_takes}, max {result['max_ms']} ms; "
+          f"CPU {result['median_cpu_ms']} ms), {result['frames_per_take']} frames per take")
     return result
 
 

@@ -189,15 +189,22 @@ def test_rest_faces_the_sensor_mirrored(session):
 
 def test_head_leads_the_hand(session):
     _, _, takes = session
+    rest_gaze = np.array([0.0, -np.sin(np.radians(10)), -np.cos(np.radians(10))])  # ahead, a little down
+    checked = 0
     for take in takes:
         t = take.truth
         pos = t["positions"].astype(np.float64)
+        to_goal = t["planned_pick"] - pos[0, JOINT["Head"]]
+        if np.degrees(np.arccos(to_goal @ rest_gaze / np.linalg.norm(to_goal))) < 20:
+            continue  # the goal is where the actor already looks: nothing to turn to
+        checked += 1
         hand = pos[:, _carried(t)].mean(1)
         head = pos[:, JOINT["Head"]] - pos[:, JOINT["Neck"]]
         head /= np.linalg.norm(head, axis=-1, keepdims=True)
         head_turned = np.flatnonzero(np.degrees(np.arccos(np.clip(head @ head[0], -1, 1))) > 2)
         hand_moved = np.flatnonzero(np.linalg.norm(hand - hand[0], axis=-1) > 0.02)  # sway: < 1 cm
         assert head_turned[0] < hand_moved[0]
+    assert checked >= 10
 
 
 def test_trunk_bends_for_low_goals_and_turns_for_wide_ones():
