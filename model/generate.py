@@ -21,7 +21,7 @@ from ..capture.errors import GoalError, InputFormatError
 from . import checkpoint as ckpt
 from .networks import REPRESENTATIONS, Generator, MotionSpace
 
-SAMPLE_BATCH = 2048  # motions per forward pass: big enough to keep the matrix units busy
+SAMPLE_BATCH = 512  # motions per forward pass: its activations stay in cache (measured: 4096 runs slower)
 
 
 class ReachModel:

@@ -65,43 +65,91 @@ def coord_code(frames: int, device=None, dtype=torch.float32) -> torch.Tensor:
 
 
 class TimeConv(nn.Module):
-    """A kernel-3, padding-1 convolution in time on (batch, frames, channels).
+    """Conv1d(kernel 3, padding 1) in time over concat([x, cond repeated over time, coord code]),
+    optionally after nearest x2 upsampling of x, on channels-last tensors (batch, frames, channels).
 
-    Same arithmetic as nn.Conv1d(c_in, c_out, 3, stride, padding=1) on the transposed input;
-    its weight is stored as (3 * c_in, c_out) with rows ordered (tap, input channel).
+    The function is exactly that of nn.Conv1d applied to the explicit concatenation (the
+    tests check it); the computation avoids building it. One matrix product of the input with
+    all three taps' weights side by side gives each tap's contribution, and shifted adds
+    combine them: no im2col copy, no repeated goals, no upsampled copy. After nearest
+    upsampling, frames 2s and 2s+1 both read input frame s, so the product runs at the input's
+    resolution: half the arithmetic of upsample-then-convolve, same result. The goal and coord
+    code channels contribute a per-sample and a per-frame term, computed once and added.
+
+    weight: (input channels, tap, output channels) with input channels ordered x, cond, code.
     """
 
-    def __init__(self, c_in: int, c_out: int, stride: int = 1):
+    def __init__(self, c_in: int, c_out: int, stride: int = 1, upsample: bool = False, cond: int = 0,
+                 code_frames: int | None = None):
         super().__init__()
-        if stride not in (1, 2):
-            raise ValueError("stride must be 1 or 2")
-        self.c_in, self.c_out, self.stride = c_in, c_out, stride
-        self.weight = nn.Parameter(torch.empty(3 * c_in, c_out))
+        if stride not in (1, 2) or (upsample and stride != 1):
+            raise ValueError("stride must be 1 or 2, and 1 when upsampling")
+        self.c_in, self.c_out, self.stride, self.upsample, self.cond = c_in, c_out, stride, upsample, cond
+        n_code = 0 if code_frames is None else 3
+        self.weight = nn.Parameter(torch.empty(c_in + cond + n_code, 3, c_out))
         self.bias = nn.Parameter(torch.empty(c_out))
+        self.register_buffer("code", None if code_frames is None else coord_code(code_frames), persistent=False)
         self.reset_parameters()
 
+    @property
+    def fan_in(self) -> int:
+        return 3 * self.weight.shape[0]
+
     def reset_parameters(self):
-        # Conv1d's default: uniform(+-1/sqrt(fan_in)) for weight and bias, fan_in = 3 * c_in.
-        bound = 1 / math.sqrt(3 * self.c_in)
+        # Conv1d's default: uniform(+-1/sqrt(fan_in)) for weight and bias.
+        bound = 1 / math.sqrt(self.fan_in)
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b, t, _ = x.shape
-        padded = F.pad(x, (0, 0, 1, 1))
-        taps = torch.cat([padded[:, k:k + t:self.stride] for k in range(3)], -1)
-        t_out = taps.shape[1]
-        out = torch.addmm(self.bias, taps.reshape(b * t_out, 3 * self.c_in), self.weight)
-        return out.view(b, t_out, self.c_out)
+    def _code_term(self, t_out: int) -> torch.Tensor:
+        """(t_out, c_out): the coord code's contribution plus the bias (an explicit tiny conv)."""
+        if self.code is None:
+            return self.bias.expand(t_out, -1)
+        w = self.weight[self.c_in + self.cond:]  # (3 code channels, 3 taps, c_out)
+        padded = F.pad(self.code, (0, 0, 1, 1))
+        taps = torch.stack([padded[k:k + self.code.shape[0]:self.stride] for k in range(3)], 1)  # (t_out, tap, code)
+        return torch.addmm(self.bias, taps.reshape(t_out, 9), w.transpose(0, 1).reshape(9, self.c_out))
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
+        b, t, c = x.shape
+        wx = self.weight[:c]
+        if self.stride == 2:
+            # y[s] = x[2s-1] W0 + x[2s] W1 + x[2s+1] W2; frame pairs (2s, 2s+1) are a free view.
+            s_out = t // 2
+            pairs = x.reshape(b * s_out, 2 * c)
+            y = torch.mm(pairs, wx[:, 1:].transpose(0, 1).reshape(2 * c, self.c_out)).view(b, s_out, self.c_out)
+            odd = torch.mm(pairs[:, c:], wx[:, 0]).view(b, s_out, self.c_out)
+            y[:, 1:] += odd[:, :-1]
+            t_out = s_out
+        else:
+            p = torch.mm(x.reshape(b * t, c), wx.reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
+            p0, p1, p2 = p.unbind(2)
+            if self.upsample:
+                even = p1 + p2
+                even[:, 1:] += p0[:, :-1]
+                odd = p0 + p1
+                odd[:, :-1] += p2[:, 1:]
+                y = torch.stack((even, odd), 2).view(b, 2 * t, self.c_out)
+                t_out = 2 * t
+            else:
+                y = p1.clone()
+                y[:, 1:] += p0[:, :-1]
+                y[:, :-1] += p2[:, 1:]
+                t_out = t
+        if self.cond:
+            # The same vector at every frame: all three taps, less those that read the padding.
+            g = torch.mm(cond, self.weight[c:c + self.cond].reshape(self.cond, 3 * self.c_out)).view(b, 3, self.c_out)
+            y = y + g.sum(1, keepdim=True)
+            y[:, 0] -= g[:, 0]
+            if self.stride == 1:
+                y[:, -1] -= g[:, 2]
+        return y + self._code_term(t_out)
 
     def extra_repr(self):
-        return f"{self.c_in}, {self.c_out}, kernel=3, stride={self.stride}"
-
-
-def _with_code(x: torch.Tensor, code: torch.Tensor | None) -> torch.Tensor:
-    if code is None:
-        return x
-    return torch.cat([x, code.expand(x.shape[0], -1, -1)], -1)
+        extra = ", upsample x2" if self.upsample else ""
+        extra += f", cond={self.cond}" if self.cond else ""
+        extra += ", coord code" if self.code is not None else ""
+        return f"{self.c_in}, {self.c_out}, kernel=3, stride={self.stride}{extra}"
 
 
 class MotionSpace(nn.Module):
@@ -131,21 +179,41 @@ class MotionSpace(nn.Module):
             tensor = torch.as_tensor(np.asarray(value, dtype=np.float32)).reshape(shape)
             self.register_buffer(name, tensor.clone())
 
+    def bone_map(self) -> torch.Tensor:
+        """(72, 75): rToA of one frame as a matrix, from the 24 unit directions to the 25 positions.
+
+        For a fixed shape, r_to_a is linear in the bone directions (each joint is its parent
+        plus length times rotated direction), so its matrix is r_to_a applied to the 72
+        basis vectors: the shared implementation defines it, and the generator then applies
+        it as one matrix product per batch instead of per-joint rotations and a tree sum.
+        Cached until a buffer changes (loading a state dict bumps their version counters).
+        """
+        key = (self.bone_lengths._version, self.reference_rotations._version, self.bone_lengths.device,
+               self.bone_lengths.dtype)
+        if getattr(self, "_bone_map_key", None) != key:
+            with torch.no_grad():
+                basis = torch.zeros(72, 1, N_JOINTS, 3, dtype=torch.float64, device=self.bone_lengths.device)
+                basis[:, 0, 1:, :].view(72, 72).copy_(torch.eye(72, dtype=torch.float64))
+                m = r_to_a(basis, self.bone_lengths.double(), self.reference_rotations.double())
+                self._bone_map = m.reshape(72, MOTION_CHANNELS).to(self.bone_lengths.dtype)
+            self._bone_map_key = key
+        return self._bone_map
+
     def decode(self, out: torch.Tensor) -> torch.Tensor:
         """Generator output (B, T, 75), whitened -> positions (B, T, 25, 3) in metres."""
         b, t, _ = out.shape
         if self.representation == "absolute-positions":
             return denormalise(out, self.positions_mean, self.positions_std).view(b, t, N_JOINTS, 3)
-        rel = denormalise(out, self.relative_mean, self.relative_std).view(b, t, N_JOINTS, 3)
-        directions = unit(rel[:, :, 1:])
+        rel = torch.addcmul(self.relative_mean, out, self.relative_std).view(b, t, N_JOINTS, 3)
+        directions = unit(rel[:, :, 1:]).reshape(b * t, 72)
+        body = torch.mm(directions, self.bone_map()).view(b, t, N_JOINTS, 3)
         if self.representation == "relative":
-            first = torch.ones(t, 1, 1, dtype=out.dtype, device=out.device)
-            first[0] = 0
-            root = rel[:, :, :1] * first
-            return r_to_a(torch.cat([root, directions], 2), self.bone_lengths, self.reference_rotations)
-        root = denormalise(out[..., :3], self.positions_mean[:3], self.positions_std[:3])
-        still = torch.cat([torch.zeros_like(rel[:, :, :1]), directions], 2)
-        return r_to_a(still, self.bone_lengths, self.reference_rotations) + root[:, :, None, :]
+            # Frame 0's displacement is zero by definition: the root starts at the origin.
+            steps = torch.cat([torch.zeros_like(rel[:, :1, 0]), rel[:, 1:, 0]], 1)
+            root = torch.cumsum(steps, 1)
+        else:
+            root = torch.addcmul(self.positions_mean[:3], out[..., :3], self.positions_std[:3])
+        return body + root[:, :, None, :]
 
     def whiten_positions(self, positions: torch.Tensor) -> torch.Tensor:
         """Positions (B, T, 25, 3) metres -> the critic's motion input (B, T, 75)."""
@@ -170,23 +238,21 @@ class Generator(nn.Module):
         self.space = space
         self.t0 = frames // 8
         w0, w1, w2 = GENERATOR_WIDTHS
-        extra = 3 if coord else 0
-        self.dense = nn.Linear(latent_dim + GOAL_DIM, w0 * self.t0)
+        # The dense layer's 600 x t0 outputs are laid out frame-major, so its output is already
+        # (B, t0, 600) channels-last; a permutation of its units, the same layer.
+        self.dense = nn.Linear(latent_dim + GOAL_DIM, self.t0 * w0)
         self.convs = nn.ModuleList([
-            TimeConv(w0 + extra, w1), TimeConv(w1 + extra, w2), TimeConv(w2 + extra, MOTION_CHANNELS)])
-        for level in range(3):
-            steps = self.t0 * 2 ** (level + 1)
-            self.register_buffer(f"code{level}", coord_code(steps) if coord else None, persistent=False)
+            TimeConv(c_in, c_out, upsample=True, code_frames=self.t0 * 2 ** (level + 1) if coord else None)
+            for level, (c_in, c_out) in enumerate([(w0, w1), (w1, w2), (w2, MOTION_CHANNELS)])])
 
     def raw(self, z: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """The network's own output: (B, frames, 75), the whitened representation."""
-        x = F.leaky_relu(self.dense(torch.cat([z, goals], -1)), LEAK)
-        x = x.view(z.shape[0], GENERATOR_WIDTHS[0], self.t0).transpose(1, 2)
+        x = self.dense(torch.cat([z, goals], -1)).view(z.shape[0], self.t0, GENERATOR_WIDTHS[0])
+        x = F.leaky_relu(x, LEAK, inplace=True)
         for level, conv in enumerate(self.convs):
-            x = torch.repeat_interleave(x, 2, dim=1)
-            x = conv(_with_code(x, getattr(self, f"code{level}")))
+            x = conv(x)
             if level < 2:
-                x = F.leaky_relu(x, LEAK)
+                x = F.leaky_relu(x, LEAK, inplace=True)
         return x
 
     def forward(self, z: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
@@ -201,23 +267,22 @@ class Critic(nn.Module):
         if frames % 8 or frames < 8:
             raise ValueError(f"frames must be a positive multiple of 8, got {frames}")
         self.frames, self.coord = frames, coord
-        c = MOTION_CHANNELS + GOAL_DIM + (3 if coord else 0)
-        convs = []
-        for width, stride in CRITIC_LAYERS:
-            convs.append(TimeConv(c, width, stride))
+        convs, c = [], MOTION_CHANNELS
+        for i, (width, stride) in enumerate(CRITIC_LAYERS):
+            first = i == 0  # the goals (repeated over time) and the coord code enter here
+            convs.append(TimeConv(c, width, stride, cond=GOAL_DIM if first else 0,
+                                  code_frames=frames if first and coord else None))
             c = width
         self.convs = nn.ModuleList(convs)
         self.dense = nn.Linear(c * (frames // 8), CRITIC_DENSE)
         self.out = nn.Linear(CRITIC_DENSE, 1)
-        self.register_buffer("code", coord_code(frames) if coord else None, persistent=False)
 
     def forward(self, motion: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
-        b, t, _ = motion.shape
-        x = torch.cat([motion, goals[:, None, :].expand(b, t, GOAL_DIM)], -1)
-        x = _with_code(x, self.code)
-        for conv in self.convs:
-            x = F.leaky_relu(conv(x), LEAK)
-        x = F.leaky_relu(self.dense(x.reshape(b, -1)), LEAK)
+        b = motion.shape[0]
+        x = F.leaky_relu(self.convs[0](motion, goals), LEAK, inplace=True)
+        for conv in self.convs[1:]:
+            x = F.leaky_relu(conv(x), LEAK, inplace=True)
+        x = F.leaky_relu(self.dense(x.reshape(b, -1)), LEAK, inplace=True)
         return self.out(x).squeeze(-1)
 
 

@@ -95,6 +95,88 @@ class _Tensors:
             self.goals = space.scale_goals(self.goals_m).contiguous()
 
 
+class Stepper:
+    """One training iteration: n_critic critic steps, then one generator step.
+
+    The loop and the throughput benchmark (model/flops.py) both run this, so the benchmark
+    times the real training code. g_train / d_train are the networks as trained (DDP-wrapped
+    under torchrun); the bare ones serve where no gradient has to be shared.
+    """
+
+    def __init__(self, generator, critic, config: TrainConfig, motion, goals, goals_m, draws: torch.Generator,
+                 batch_size: int, device, g_train=None, d_train=None):
+        self.generator, self.critic, self.config = generator, critic, config
+        self.g_train, self.d_train = g_train or generator, d_train or critic
+        self.motion, self.goals, self.goals_m = motion, goals, goals_m
+        self.draws, self.batch_size, self.device = draws, batch_size, device
+        betas = tuple(config.betas)
+        self.opt_g = torch.optim.Adam(generator.parameters(), lr=config.lr, betas=betas)
+        self.opt_d = torch.optim.Adam(critic.parameters(), lr=config.lr, betas=betas)
+        self.space = generator.space
+
+    def batch(self):
+        idx = torch.randint(self.motion.shape[0], (self.batch_size,), generator=self.draws).to(self.device)
+        z = sample_latent(self.batch_size, self.config, self.draws).to(self.device)
+        return self.motion[idx], self.goals[idx], self.goals_m[idx], z
+
+    def set_lr(self, lr: float) -> None:
+        for opt in (self.opt_g, self.opt_d):
+            for group in opt.param_groups:
+                group["lr"] = lr
+
+    def critic_step(self) -> dict:
+        real, goals, _, z = self.batch()
+        eps = torch.rand(self.batch_size, generator=self.draws).to(self.device)
+        with torch.no_grad():  # the generator only supplies samples here
+            fake = self.space.whiten_positions(self.generator(z, goals))
+        loss, parts = critic_loss(self.d_train, real, fake, goals, eps, self.config.gp_lambda)
+        self.opt_d.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt_d.step()
+        return parts
+
+    def generator_step(self) -> dict:
+        cfg = self.config
+        real, goals, goals_m, z = self.batch()
+        critic_params = list(self.critic.parameters())
+        for p in critic_params:  # frozen: no weight gradients are computed for the critic
+            p.requires_grad_(False)
+        try:
+            positions = self.g_train(z, goals)
+            fake = self.space.whiten_positions(positions)
+            adversarial = generator_adversarial_loss(self.critic, fake, goals)
+            loss = adversarial
+            terms = {"loss_adv": adversarial}
+            if cfg.goal_weight > 0:
+                terms["goal_loss_m"] = soft_goal_loss(positions, goals_m, cfg.goal_temperature).mean()
+                loss = loss + cfg.goal_weight * terms["goal_loss_m"]
+            if cfg.moment_weight > 0:
+                terms["moment_loss"] = moment_loss(fake, real)
+                loss = loss + cfg.moment_weight * terms["moment_loss"]
+            self.opt_g.zero_grad(set_to_none=True)
+            loss.backward()
+            self.opt_g.step()
+        finally:
+            for p in critic_params:
+                p.requires_grad_(True)
+        terms["loss_g"] = loss
+        return {k: v.detach() for k, v in terms.items()}
+
+    def iteration(self, lr: float) -> dict:
+        self.set_lr(lr)
+        for _ in range(self.config.n_critic):
+            parts = self.critic_step()
+        g = self.generator_step()
+        losses = {"loss_d": float(parts["loss_d"]), "loss_g": float(g["loss_g"]),
+                  "wasserstein": float(parts["wasserstein"]), "gp": float(parts["gp"]),
+                  "loss_adv": float(g["loss_adv"])}
+        for key in ("goal_loss_m", "moment_loss"):
+            if key in g:
+                losses[key] = float(g[key])
+        losses["lr"] = lr
+        return losses
+
+
 def _truncate_metrics(path: Path, iteration: int) -> None:
     """Keep the lines up to the checkpoint's iteration (a kill can leave later ones)."""
     if not path.exists():
@@ -172,9 +254,18 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
     generator, critic = build(data.frames, config.ablation, config.latent_dim, data.space_arrays())
     generator.to(device)
     critic.to(device)
-    opt_g = torch.optim.Adam(generator.parameters(), lr=config.lr, betas=tuple(config.betas))
-    opt_d = torch.optim.Adam(critic.parameters(), lr=config.lr, betas=tuple(config.betas))
     draws = torch.Generator().manual_seed(config.seed * 1_000_003 + ranks.rank)
+    g_train, d_train = generator, critic
+    if ranks.distributed:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+        ids = [device.index] if device.type == "cuda" else None
+        g_train, d_train = DDP(generator, device_ids=ids), DDP(critic, device_ids=ids)
+    space = generator.space
+    train_set = _Tensors(data, "train", space, device)
+    val_set = _Tensors(data, "val", space, device) if len(data.take_ids["val"]) else None
+    stepper = Stepper(generator, critic, config, train_set.motion, train_set.goals, train_set.goals_m, draws,
+                      local_batch, device, g_train, d_train)
+    opt_g, opt_d = stepper.opt_g, stepper.opt_d
     start = 0
     if saved is not None:
         generator.load_state_dict(saved["generator"])
@@ -197,24 +288,10 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
                                               "world_size": ranks.world})
         (out / METRICS_FILE).unlink(missing_ok=True)
 
-    g_train, d_train = generator, critic
-    if ranks.distributed:
-        from torch.nn.parallel import DistributedDataParallel as DDP
-        ids = [device.index] if device.type == "cuda" else None
-        g_train, d_train = DDP(generator, device_ids=ids), DDP(critic, device_ids=ids)
-
-    space = generator.space
-    train_set = _Tensors(data, "train", space, device)
-    val_set = _Tensors(data, "val", space, device) if len(data.take_ids["val"]) else None
     eval_draws = torch.Generator().manual_seed(config.seed + EVAL_SEED_OFFSET)
     z_eval = sample_latent(config.eval_samples, config, eval_draws).to(device)
     goal_source = val_set if val_set is not None else train_set
     eval_index = torch.arange(config.eval_samples) % goal_source.n
-
-    def batch():
-        idx = torch.randint(train_set.n, (local_batch,), generator=draws).to(device)
-        z = sample_latent(local_batch, config, draws).to(device)
-        return train_set.motion[idx], train_set.goals[idx], train_set.goals_m[idx], z
 
     def evaluate(iteration: int, losses: dict) -> dict:
         generator.eval()
@@ -252,55 +329,11 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
     last_metrics = None
     iteration = start
     interrupted = False
-    critic_params = list(critic.parameters())
     with _StopFlag() as stop:
         while iteration < config.iterations:
             lr = config.lr * (1 - (1 - config.lr_decay) * iteration / config.iterations)
-            for opt in (opt_g, opt_d):
-                for group in opt.param_groups:
-                    group["lr"] = lr
-
-            # Critic steps: the generator only supplies samples (no graph through it).
-            for _ in range(config.n_critic):
-                real, goals, _, z = batch()
-                eps = torch.rand(local_batch, generator=draws).to(device)
-                with torch.no_grad():
-                    fake = space.whiten_positions(generator(z, goals))
-                loss_d, parts = critic_loss(d_train, real, fake, goals, eps, config.gp_lambda)
-                opt_d.zero_grad(set_to_none=True)
-                loss_d.backward()
-                opt_d.step()
-
-            # Generator step: the critic is frozen, so no weight gradients are computed for it.
-            real, goals, goals_m, z = batch()
-            for p in critic_params:
-                p.requires_grad_(False)
-            positions = g_train(z, goals)
-            fake = space.whiten_positions(positions)
-            loss_adv = generator_adversarial_loss(critic, fake, goals)
-            loss_g = loss_adv
-            goal_term = moment_term = None
-            if config.goal_weight > 0:
-                goal_term = soft_goal_loss(positions, goals_m, config.goal_temperature).mean()
-                loss_g = loss_g + config.goal_weight * goal_term
-            if config.moment_weight > 0:
-                moment_term = moment_loss(fake, real)
-                loss_g = loss_g + config.moment_weight * moment_term
-            opt_g.zero_grad(set_to_none=True)
-            loss_g.backward()
-            opt_g.step()
-            for p in critic_params:
-                p.requires_grad_(True)
+            losses = stepper.iteration(lr)
             iteration += 1
-
-            losses = {"loss_d": float(parts["loss_d"]), "loss_g": float(loss_g.detach()),
-                      "wasserstein": float(parts["wasserstein"]), "gp": float(parts["gp"]),
-                      "loss_adv": float(loss_adv.detach())}
-            if goal_term is not None:
-                losses["goal_loss_m"] = float(goal_term.detach())
-            if moment_term is not None:
-                losses["moment_loss"] = float(moment_term.detach())
-            losses["lr"] = lr
             if main and on_step:
                 on_step(iteration, config.iterations, losses)
             if main and (iteration % config.eval_every == 0 or iteration == config.iterations):

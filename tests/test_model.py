@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from torch.nn import functional as F
 
 from reach.capture.errors import InputFormatError, ReachError
 from reach.capture.skeleton import HAND_LEFT, HAND_RIGHT, bone_lengths
@@ -20,18 +21,30 @@ from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build
 from model_fixtures import model_dataset, write_dataset  # noqa: F401  (pytest fixture)
 
 
-@pytest.mark.parametrize("stride", [1, 2])
-def test_time_conv_is_conv1d_channels_last(stride):
+def _explicit_conv(conv: TimeConv, x, cond=None):
+    """Conv1d on the explicit concatenation [x (upsampled), cond repeated, coord code]."""
+    if conv.upsample:
+        x = torch.repeat_interleave(x, 2, 1)
+    parts = [x]
+    if cond is not None:
+        parts.append(cond[:, None].expand(-1, x.shape[1], -1))
+    if conv.code is not None:
+        parts.append(conv.code.to(x.dtype).expand(x.shape[0], -1, -1))
+    w = conv.weight.permute(2, 0, 1)  # (out, in, tap): Conv1d's layout
+    return F.conv1d(torch.cat(parts, -1).transpose(1, 2), w, conv.bias, stride=conv.stride, padding=1).transpose(1, 2)
+
+
+@pytest.mark.parametrize("kind", [dict(), dict(stride=2), dict(upsample=True), dict(upsample=True, code_frames=16),
+                                  dict(stride=2, cond=6, code_frames=16), dict(cond=6, code_frames=16)])
+def test_time_conv_is_conv1d_on_the_concatenation(kind):
     torch.manual_seed(0)
-    conv = TimeConv(7, 5, stride)
-    ref = torch.nn.Conv1d(7, 5, 3, stride=stride, padding=1)
-    with torch.no_grad():
-        ref.weight.copy_(conv.weight.view(3, 7, 5).permute(2, 1, 0))
-        ref.bias.copy_(conv.bias)
-    x = torch.randn(4, 16, 7)
-    expected = ref(x.transpose(1, 2)).transpose(1, 2)
-    assert conv(x).shape == (4, 16 // stride, 5)
-    torch.testing.assert_close(conv(x), expected, rtol=1e-5, atol=1e-5)
+    conv = TimeConv(7, 5, **kind).double()
+    frames = 8 if kind.get("upsample") else 16
+    x = torch.randn(3, frames, 7, dtype=torch.float64, requires_grad=True)
+    cond = torch.randn(3, 6, dtype=torch.float64) if kind.get("cond") else None
+    torch.testing.assert_close(conv(x, cond), _explicit_conv(conv, x, cond), rtol=1e-12, atol=1e-12)
+    # The gradient penalty differentiates twice through the critic's convolutions.
+    assert torch.autograd.gradgradcheck(lambda v: conv(v, cond), (x,))
 
 
 def test_coord_code_is_ramp_and_two_octaves():
@@ -56,7 +69,7 @@ def test_networks_follow_the_dataset_frames(data, ablation):
     assert pos.shape == (5, 32, 25, 3)
     score = c(g.space.whiten_positions(pos), goals)
     assert score.shape == (5,)
-    assert (g.code0 is None) == (ablation == "no-coord")
+    assert (g.convs[0].code is None) == (ablation == "no-coord")
     if ablation in ("none", "no-coord"):
         lengths = bone_lengths(pos.detach().numpy())
         assert np.abs(lengths - data.bone_lengths).max() < 1e-5
@@ -79,9 +92,10 @@ def test_paper_sizes():
     g = Generator(32, MotionSpace("relative", np.ones(25), np.tile(np.eye(3), (25, 1, 1)), np.zeros(75),
                                   np.ones(75), np.zeros(75), np.ones(75), -np.ones(6), np.ones(6)))
     assert g.dense.out_features == 600 * 4
-    assert [(m.c_in, m.c_out) for m in g.convs] == [(603, 300), (303, 150), (153, 75)]
+    # (input channels with the coord code, output channels, frames out) per level
+    assert [(m.weight.shape[0], m.c_out, m.code.shape[0]) for m in g.convs] == [(603, 300, 8), (303, 150, 16), (153, 75, 32)]
     c = Critic(32)
-    assert [(m.c_in, m.c_out, m.stride) for m in c.convs] == [
+    assert [(m.weight.shape[0], m.c_out, m.stride) for m in c.convs] == [
         (84, 84, 2), (84, 162, 1), (162, 162, 2), (162, 324, 1), (324, 324, 2)]
     assert (c.dense.in_features, c.dense.out_features, c.out.out_features) == (324 * 4, 1200, 1)
 

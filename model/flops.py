@@ -1,0 +1,182 @@
+"""Speed figures: training and sampling throughput against the machine's own fp32 matmul rate.
+
+Counting rule (shared/reference/model.md): FLOPs are 3 x the forward FLOPs that
+torch.utils.flop_counter.FlopCounterMode reports for every network pass of an iteration,
+the gradient penalty's pass counted like the others (the counter cannot see the penalty's
+autograd.grad itself). A paper-settings iteration (batch B, 5 critic steps) is 5 x
+[generator(B) + critic(3B: real, fake, interpolates)] + generator(B) + critic(B). Sampling
+counts the generator's forward FLOPs once per motion (no backward). Ratios divide by a
+2048^3 fp32 matmul timed in the same run, so they compare across machines; absolute rates
+do not.
+
+    python -m reach.model.flops          # prints both figures
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from .config import TrainConfig, resolve
+from .generate import SAMPLE_BATCH
+from .networks import build
+from .train import Stepper, sample_latent
+
+TRAIN_TARGET, SAMPLE_TARGET = 0.70, 0.85
+
+
+def _space_arrays(seed: int = 0) -> dict:
+    """Plausible dataset quantities without a dataset: the arithmetic does not depend on them."""
+    rng = np.random.default_rng(seed)
+    return dict(bone_lengths=np.r_[0, rng.uniform(0.05, 0.45, 24)], reference_rotations=np.tile(np.eye(3), (25, 1, 1)),
+                relative_mean=np.zeros(75), relative_std=np.full(75, 0.3), positions_mean=np.zeros(75),
+                positions_std=np.full(75, 0.3), goal_min=-np.ones(6), goal_max=np.ones(6))
+
+
+def _best_time(fn, repeats: int, warmup: int = 2) -> float:
+    for _ in range(warmup):
+        fn()
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def _matmul(size: int = 2048):
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    out = torch.empty(size, size)
+    return (lambda: torch.mm(a, b, out=out)), 2 * size**3
+
+
+def _interleaved(work, repeats: int, warmup: int = 2) -> tuple[float, float]:
+    """Best times of `work` and of the reference matmul, timed in turn.
+
+    These machines' cores are shared: timing the two alternately and keeping each one's best
+    compares them at the same quiet moments instead of whenever each happened to run.
+    """
+    mm, _ = _matmul()
+    for _ in range(warmup):
+        work()
+        mm()
+    best_work = best_mm = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        mm()
+        best_mm = min(best_mm, time.perf_counter() - t)
+        t = time.perf_counter()
+        work()
+        best_work = min(best_work, time.perf_counter() - t)
+    return best_work, best_mm
+
+
+def matmul_gflops(size: int = 2048, repeats: int = 5) -> float:
+    mm, flops = _matmul(size)
+    return flops / _best_time(mm, repeats) / 1e9
+
+
+def _forward_flops(fn) -> int:
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return int(counter.get_total_flops())
+
+
+def _setup(config: TrainConfig, frames: int, n_takes: int = 600):
+    torch.manual_seed(config.seed)
+    generator, critic = build(frames, config.ablation, config.latent_dim, _space_arrays())
+    g = torch.Generator().manual_seed(1)
+    motion = torch.randn(n_takes, frames, 75, generator=g)
+    goals = torch.rand(n_takes, 6, generator=g) * 2 - 1
+    goals_m = goals * 0.5
+    stepper = Stepper(generator, critic, config, motion, goals, goals_m, g, config.batch_size, torch.device("cpu"))
+    return generator, critic, stepper
+
+
+def train_figures(batch_size: int = 64, n_critic: int = 5, frames: int = 32, repeats: int = 6,
+                  preset: str = "paper") -> dict:
+    """GFLOP/s of training iterations at the paper's settings (default), by the counting rule."""
+    config = resolve(overrides=dict(preset=preset, batch_size=batch_size, n_critic=n_critic))
+    generator, critic, stepper = _setup(config, frames)
+    b = batch_size
+    z, goals = torch.randn(b, config.latent_dim), torch.rand(b, 6)
+    motion3, goals3 = torch.randn(3 * b, frames, 75), torch.rand(3 * b, 6)
+    with torch.no_grad():
+        g_fwd = _forward_flops(lambda: generator(z, goals))
+        d_fwd_3b = _forward_flops(lambda: critic(motion3, goals3))
+        d_fwd_b = _forward_flops(lambda: critic(motion3[:b], goals3[:b]))
+    per_iteration = 3 * (n_critic * (g_fwd + d_fwd_3b) + g_fwd + d_fwd_b)
+    seconds, mm_seconds = _interleaved(lambda: stepper.iteration(config.lr), repeats)
+    matmul = _matmul()[1] / mm_seconds / 1e9
+    gflops = per_iteration / seconds / 1e9
+    return {"train_gflops": gflops, "train_ratio": gflops / matmul, "train_seconds_per_iteration": seconds,
+            "train_gflop_per_iteration": per_iteration / 1e9, "train_batch_size": b, "train_n_critic": n_critic,
+            "matmul_gflops": matmul}
+
+
+def sample_figures(batch_size: int = SAMPLE_BATCH, batches: int = 16, frames: int = 32, repeats: int = 6) -> dict:
+    """Motions per second of batched sampling (generator forward under inference_mode).
+
+    Each timed unit samples `batches` batches of `batch_size`, as ReachModel.generate does
+    for a large request.
+    """
+    config = resolve()
+    generator, _, _ = _setup(config, frames, n_takes=8)
+    generator.eval()
+    g = torch.Generator().manual_seed(2)
+    z = sample_latent(batch_size, config, g)
+    goals = torch.rand(batch_size, 6, generator=g) * 2 - 1
+
+    def work():
+        for _ in range(batches):
+            generator(z, goals)
+
+    with torch.inference_mode():
+        flops = _forward_flops(lambda: generator(z, goals)) * batches
+        seconds, mm_seconds = _interleaved(work, repeats)
+    matmul = _matmul()[1] / mm_seconds / 1e9
+    rate = batch_size * batches / seconds
+    gflops = flops / seconds / 1e9
+    return {"sample_motions_per_s": rate, "sample_gflops": gflops, "sample_ratio": gflops / matmul,
+            "sample_mflop_per_motion": flops / (batch_size * batches) / 1e6, "sample_batch_size": batch_size,
+            "matmul_gflops": matmul}
+
+
+def benchmark(out=sys.stdout) -> dict:
+    """Both figures, each against the matmul rate timed alongside it; prints and returns them."""
+    train = train_figures()
+    sample = sample_figures()
+    result = {"matmul_gflops": max(train["matmul_gflops"], sample["matmul_gflops"]),
+              "threads": torch.get_num_threads(),
+              "train_gflops": train["train_gflops"], "train_ratio": train["train_ratio"],
+              "sample_motions_per_s": sample["sample_motions_per_s"], "sample_ratio": sample["sample_ratio"],
+              "details": {**train, **sample, "matmul_gflops_train": train["matmul_gflops"],
+                          "matmul_gflops_sample": sample["matmul_gflops"]}}
+    if out is not None:
+        print(f"fp32 matmul 2048^3: {result['matmul_gflops']:.1f} GFLOP/s on {result['threads']} threads", file=out)
+        print(f"training (batch 64, 5 critic steps): {result['train_gflops']:.1f} GFLOP/s = "
+              f"{result['train_ratio']:.0%} of matmul (target {TRAIN_TARGET:.0%}); "
+              f"{train['train_seconds_per_iteration']:.3f} s per iteration", file=out)
+        print(f"sampling: {result['sample_motions_per_s']:.0f} motions/s = {result['sample_ratio']:.0%} of matmul "
+              f"(target {SAMPLE_TARGET:.0%}); {sample['sample_mflop_per_motion']:.2f} MFLOP per motion, "
+              f"batches of {sample['sample_batch_size']}", file=out)
+    return result
+
+
+def main() -> None:
+    torch.set_flush_denormal(True)
+    result = benchmark(sys.stderr if "--json" in sys.argv else sys.stdout)
+    if "--json" in sys.argv:
+        print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
+
+
+__all__ = ["matmul_gflops", "train_figures", "sample_figures", "benchmark", "TRAIN_TARGET", "SAMPLE_TARGET"]
