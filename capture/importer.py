@@ -30,10 +30,13 @@ WRITE_THREADS = 2
 
 class Recording(Protocol):
     n_frames: int
+    timestamps: "np.ndarray"
 
     def frames(self) -> Iterator: ...
 
     def distinct_body_ids(self) -> list[int]: ...
+
+    def body_rows(self) -> tuple: ...
 
 
 def parse_file(path, fmt: str) -> tuple[Recording, str]:
@@ -154,9 +157,10 @@ def _open_take(session: Session, path: Path, fmt: str, sha256: str) -> tuple[str
 
 def _fill_take(writer: TakeWriter, recording: Recording, take_id: str) -> str:
     try:
-        for frame in recording.frames():
-            writer.write(frame, wall_time_ns=0)
-        writer.close()
+        rows = recording.body_rows()
+        # One record batch for the whole file: the recording is already complete.
+        writer.write_block(recording.timestamps, *rows)
+        writer.close(sync=False)  # the source file is still there if power fails
     except BaseException:
         writer.abandon()
         raise

@@ -41,6 +41,12 @@ class KinectReaderRecording:
     def distinct_body_ids(self) -> list[int]:
         return [TRACKING_ID] if self.present.any() else []
 
+    def body_rows(self):
+        """(row_frame, tracking_id, joints, states, hands) for TakeWriter.write_block."""
+        rows = np.flatnonzero(self.present)
+        return (rows, np.full(len(rows), TRACKING_ID, np.int64), self.joints[rows],
+                self.states[rows], np.zeros((len(rows), 4), np.int8))
+
     def frames(self) -> Iterator[BodyFrame]:
         for f in range(self.n_frames):
             bodies = [Body(TRACKING_ID, self.joints[f], self.states[f])] if self.present[f] else []

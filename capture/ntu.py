@@ -70,6 +70,10 @@ class NtuRecording:
     def distinct_body_ids(self) -> list[int]:
         return [int(i) for i in dict.fromkeys(self.body_ids.tolist())]
 
+    def body_rows(self):
+        """(row_frame, tracking_id, joints, states, hands) for TakeWriter.write_block."""
+        return self.body_frame, self.body_ids, self.joints, self.states, self.hands
+
     def frames(self) -> Iterator[BodyFrame]:
         starts = np.searchsorted(self.body_frame, np.arange(self.n_frames + 1))
         ids = self.body_ids.tolist()

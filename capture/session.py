@@ -46,6 +46,7 @@ class Session:
     def __init__(self, root):
         self.root = Path(root)
         self.takes_dir = self.root / "takes"
+        self._last_claimed: int | None = None
 
     # --- creation -----------------------------------------------------------------------
     @classmethod
@@ -111,12 +112,17 @@ class Session:
         return f"{max(used, default=0) + 1:04d}"
 
     def new_take_path(self) -> tuple[str, Path]:
-        """Claim the next take id by creating its file exclusively (retries past a race)."""
+        """The next take id and its path. The folder is listed once per Session object, not
+        per take (an import of hundreds of files would be quadratic); the writer's exclusive
+        create still refuses an id another process took meanwhile."""
         self.takes_dir.mkdir(parents=True, exist_ok=True)
+        if self._last_claimed is None:
+            self._last_claimed = int(self.next_take_id()) - 1
         while True:
-            take_id = self.next_take_id()
+            self._last_claimed += 1
+            take_id = f"{self._last_claimed:04d}"
             path = self.takes_dir / f"{take_id}.arrows"
-            if not path.exists():
+            if not any(self.takes_dir.glob(f"{take_id}.*")):
                 return take_id, path
 
     def take_path(self, take_id) -> Path:

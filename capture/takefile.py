@@ -10,6 +10,7 @@ without it is read back as far as it is whole and reported as recovered.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -48,8 +49,55 @@ def take_schema(metadata: dict) -> pa.Schema:
     return pa.schema(SCHEMA_FIELDS, metadata={META_KEY: json.dumps(meta).encode()})
 
 
+def _validity(valid: np.ndarray | None):
+    """An Arrow validity bitmap from a boolean array (None when every value is valid)."""
+    if valid is None or valid.all():
+        return None, 0
+    return pa.py_buffer(np.packbits(valid.astype(np.uint8), bitorder="little")), int((~valid).sum())
+
+
+def _prim(values: np.ndarray, arrow_type, valid: np.ndarray | None = None) -> pa.Array:
+    # from_buffers rather than pa.array: pa.array makes pyarrow import pandas (0.2-0.3 s),
+    # which every capture and import would pay for.
+    bitmap, nulls = _validity(valid)
+    values = np.ascontiguousarray(values)
+    return pa.Array.from_buffers(arrow_type, len(values), [bitmap, pa.py_buffer(values)], null_count=nulls)
+
+
+def _fixed(values: np.ndarray, arrow_type, valid: np.ndarray | None = None) -> pa.Array:
+    n = values.shape[0]
+    child = _prim(values.reshape(-1), arrow_type.value_type)
+    bitmap, nulls = _validity(valid)
+    return pa.Array.from_buffers(arrow_type, n, [bitmap], null_count=nulls, children=[child])
+
+
+class _HashingFile:
+    """A write-only file that hashes what passes through, so closing needs no re-read."""
+
+    def __init__(self, raw):
+        self.raw, self.sha = raw, hashlib.sha256()
+        self.closed = False
+
+    def write(self, data):
+        self.sha.update(data)
+        return self.raw.write(data)
+
+    def flush(self):
+        self.raw.flush()
+
+    def writable(self):
+        return True
+
+    def tell(self):
+        return self.raw.tell()
+
+    def close(self):
+        self.closed = True
+
+
 class TakeWriter:
-    """Records one take. Call `write(frame)` per frame and `close()` when the take ends."""
+    """Records one take. Call `write(frame)` per frame (or `write_block` for many) and
+    `close()` when the take ends."""
 
     def __init__(self, path, metadata: dict, flush_interval_s: float = 0.25):
         self.path = Path(path)
@@ -58,11 +106,10 @@ class TakeWriter:
         # O_EXCL: a take file is never overwritten, even by a second capture racing this one.
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._file = os.fdopen(fd, "wb", buffering=0)
-        self._sink = pa.PythonFile(self._file, mode="w")
+        self._hashing = _HashingFile(self._file)
+        self._sink = pa.PythonFile(self._hashing, mode="w")
         self._schema = take_schema(self.metadata)
         self._writer = pa.ipc.new_stream(self._sink, self._schema)
-        self._file.flush()
-        os.fsync(self._file.fileno())
         self._reset_buffer()
         self.frames = 0
         self.first_timestamp: int | None = None
@@ -103,6 +150,46 @@ class TakeWriter:
             self.flush()
             self._last_flush = now
 
+    def write_block(self, timestamps, row_frame, tracking_id, joints, states, hands,
+                    floor=None, wall_time_ns=None) -> None:
+        """Many frames at once, as arrays (importers): timestamps (F,), per body row its frame
+        0..F-1 (sorted), tracking id, joints (N, 25, 3), states (N, 25), hands (N, 4); floor
+        (F, 4) with NaN rows where absent; wall_time_ns (F,) or None for 0."""
+        self.flush()
+        timestamps = np.asarray(timestamps, np.int64)
+        f = len(timestamps)
+        if f == 0:
+            return
+        row_frame = np.asarray(row_frame, np.int64)
+        # Frames without a body get one null row, so every frame keeps its timestamp.
+        counts = np.bincount(row_frame, minlength=f)
+        empty = np.flatnonzero(counts == 0)
+        frame_all = np.concatenate([row_frame, empty])
+        order = np.argsort(frame_all, kind="stable")
+        frame_all = frame_all[order]
+        present = np.concatenate([np.ones(len(row_frame), bool), np.zeros(len(empty), bool)])[order]
+        n = len(frame_all)
+
+        def spread(values, shape, dtype):
+            out = np.zeros((n, *shape), dtype)
+            out[present] = np.asarray(values, dtype).reshape(-1, *shape)[order[present]]
+            return out
+
+        wall = np.zeros(f, np.int64) if wall_time_ns is None else np.asarray(wall_time_ns, np.int64)
+        fl = np.full((f, 4), np.nan, np.float32) if floor is None else np.asarray(floor, np.float32)
+        has_floor = ~np.isnan(fl[:, 0])
+        batch = self._batch(
+            frame=(frame_all + self.frames).astype(np.int32), ts=timestamps[frame_all],
+            wall=wall[frame_all], tid=spread(tracking_id, (), np.int64), present=present,
+            joints=spread(joints, (N_JOINTS * 3,), np.float32),
+            states=spread(states, (N_JOINTS,), np.int8), hands=spread(hands, (4,), np.int8),
+            floor=np.nan_to_num(fl[frame_all]), has_floor=has_floor[frame_all])
+        self._writer.write_batch(batch)
+        if self.first_timestamp is None:
+            self.first_timestamp = int(timestamps[0])
+        self.last_timestamp = int(timestamps[-1])
+        self.frames += f
+
     def flush(self) -> None:
         if not self._frame:
             return
@@ -115,48 +202,51 @@ class TakeWriter:
         joints = np.zeros((n, N_JOINTS * 3), np.float32)
         states = np.full((n, N_JOINTS), NOT_TRACKED, np.int8)
         hands = np.zeros((n, 4), np.int8)
+        tid = np.zeros(n, np.int64)
         if present.any():
             idx = np.flatnonzero(present)
             joints[idx] = np.stack([self._joints[i] for i in idx]).reshape(len(idx), -1)
             states[idx] = np.stack([self._states[i] for i in idx])
             hands[idx] = np.array([self._hands[i] for i in idx], np.int8)
-        mask = pa.array(~present)
+            tid[idx] = [self._tid[i] for i in idx]
         has_floor = np.array([f is not None for f in self._floor])
         floor = np.zeros((n, 4), np.float32)
         if has_floor.any():
             idx = np.flatnonzero(has_floor)
             floor[idx] = np.array([self._floor[i] for i in idx], np.float32)
+        return self._batch(
+            frame=np.array(self._frame, np.int32), ts=np.array(self._ts, np.int64),
+            wall=np.array(self._wall, np.int64), tid=tid, present=present, joints=joints,
+            states=states, hands=hands, floor=floor, has_floor=has_floor)
 
-        def fixed(values: np.ndarray, width: int, null_mask=None):
-            arr = pa.FixedSizeListArray.from_arrays(pa.array(values.ravel()), width)
-            if null_mask is None:
-                return arr
-            return pa.FixedSizeListArray.from_arrays(
-                pa.array(values.ravel()), width, mask=null_mask)
-
+    def _batch(self, *, frame, ts, wall, tid, present, joints, states, hands, floor, has_floor):
+        fields = {f.name: f.type for f in SCHEMA_FIELDS}
         columns = [
-            pa.array(self._frame, pa.int32()),
-            pa.array(self._ts, pa.int64()),
-            pa.array(self._wall, pa.int64()),
-            pa.array(self._tid, pa.int64()),
-            fixed(joints, N_JOINTS * 3, mask),
-            fixed(states, N_JOINTS, mask),
-            pa.array(hands[:, 0], pa.int8(), mask=~present),
-            pa.array(hands[:, 1], pa.int8(), mask=~present),
-            pa.array(hands[:, 2], pa.int8(), mask=~present),
-            pa.array(hands[:, 3], pa.int8(), mask=~present),
-            fixed(floor, 4, pa.array(~has_floor)),
+            _prim(frame, pa.int32()),
+            _prim(ts, pa.int64()),
+            _prim(wall, pa.int64()),
+            _prim(tid, pa.int64(), present),
+            _fixed(joints, fields["joints"], present),
+            _fixed(states, fields["states"], present),
+            *[_prim(np.ascontiguousarray(hands[:, k]), pa.int8(), present) for k in range(4)],
+            _fixed(floor, fields["floor"], has_floor),
         ]
         return pa.RecordBatch.from_arrays(columns, schema=self._schema)
 
-    def close(self, status: str = "complete", extra: dict | None = None) -> dict:
-        """Flush, close the stream and write the sidecar. Returns the sidecar's contents."""
+    def close(self, status: str = "complete", extra: dict | None = None, sync: bool = True) -> dict:
+        """Flush, close the stream and write the sidecar. Returns the sidecar's contents.
+
+        The stream is synced before the sidecar is written, so a sidecar saying "complete"
+        never outlives its stream on power loss. The sidecar itself is not synced: losing it
+        only makes the take read back as recovered, with every frame. `sync=False` (imports,
+        whose source files remain) skips the stream's sync too."""
         if self.closed:
             raise RuntimeError("take already closed")
         self.flush()
         self._writer.close()
         self._file.flush()
-        os.fsync(self._file.fileno())
+        if sync:
+            os.fsync(self._file.fileno())
         self._file.close()
         self.closed = True
         sidecar = {
@@ -164,10 +254,10 @@ class TakeWriter:
             "status": status,
             "frames": self.frames,
             "duration_s": self.duration_s,
-            "sha256": sha256_file(self.path),
+            "sha256": self._hashing.sha.hexdigest(),
             **(extra or {}),
         }
-        atomic_write_json(sidecar_path(self.path), sidecar)
+        atomic_write_json(sidecar_path(self.path), sidecar, sync=False)
         return sidecar
 
     def abandon(self) -> None:
@@ -298,7 +388,10 @@ def read_take(path) -> Take:
     sidecar = None
     sp = sidecar_path(path)
     if sp.exists():
-        sidecar = json.loads(sp.read_text())
+        try:
+            sidecar = json.loads(sp.read_text())
+        except (OSError, ValueError):
+            sidecar = None  # an unreadable sidecar: the stream alone decides (recovered)
     batches = []
     try:
         f = pa.OSFile(str(path), "rb")
@@ -332,38 +425,52 @@ def read_take(path) -> Take:
     return take
 
 
-def _take_from_table(path, metadata, table: pa.Table, sidecar) -> Take:
-    n = table.num_rows
-    frame = table.column("frame").to_numpy().astype(np.int32) if n else np.zeros(0, np.int32)
-    ts = table.column("timestamp").to_numpy() if n else np.zeros(0, np.int64)
-    wall = table.column("wall_time_ns").to_numpy() if n else np.zeros(0, np.int64)
-    tid_col = table.column("tracking_id")
-    valid = ~np.asarray(tid_col.is_null().to_numpy(zero_copy_only=False)) if n else np.zeros(0, bool)
-    # The last frame of a cut batch may be split across batches only at frame boundaries,
-    # since a frame's rows are always written in one batch.
-    n_frames = int(frame.max()) + 1 if n else 0
-    first = np.searchsorted(frame, np.arange(n_frames))
-    timestamps = ts[first].astype(np.int64)
-    wall_f = wall[first].astype(np.int64)
-    floor_col = table.column("floor")
-    floor_rows = _fixed_to_numpy(floor_col, 4, np.float32, fill=np.nan)
-    floor = floor_rows[first] if n else np.zeros((0, 4), np.float32)
+def _prim_to_numpy(arr: pa.Array, dtype) -> np.ndarray:
+    """A primitive Arrow array's values straight from its buffer (Array.to_numpy would make
+    pyarrow import pandas)."""
+    buf = arr.buffers()[1]
+    return np.frombuffer(buf, dtype=dtype, count=arr.offset + len(arr))[arr.offset:]
 
+
+def _valid_to_numpy(arr: pa.Array) -> np.ndarray:
+    bitmap = arr.buffers()[0]
+    if bitmap is None or arr.null_count == 0:
+        return np.ones(len(arr), bool)
+    bits = np.unpackbits(np.frombuffer(bitmap, np.uint8), bitorder="little")
+    return bits[arr.offset: arr.offset + len(arr)].astype(bool)
+
+
+def _column(table: pa.Table, name: str, dtype) -> tuple[np.ndarray, np.ndarray]:
+    """(values, valid) of a primitive column over all its chunks."""
+    chunks = table.column(name).chunks
+    if not chunks:
+        return np.zeros(0, dtype), np.zeros(0, bool)
+    values = np.concatenate([_prim_to_numpy(c, dtype) for c in chunks])
+    valid = np.concatenate([_valid_to_numpy(c) for c in chunks])
+    return values, valid
+
+
+def _take_from_table(path, metadata, table: pa.Table, sidecar) -> Take:
+    frame = _column(table, "frame", np.int32)[0]
+    ts = _column(table, "timestamp", np.int64)[0]
+    wall = _column(table, "wall_time_ns", np.int64)[0]
+    tid, valid = _column(table, "tracking_id", np.int64)
+    # A frame's rows are always written in one batch, so a cut stream ends on a whole frame.
+    n_frames = int(frame.max()) + 1 if len(frame) else 0
+    first = np.searchsorted(frame, np.arange(n_frames))
+    floor = _fixed_to_numpy(table.column("floor"), 4, np.float32, fill=np.nan)[first]
     rows = np.flatnonzero(valid)
-    tids = tid_col.fill_null(-1).to_numpy()[rows].astype(np.int64) if n else np.zeros(0, np.int64)
     joints = _fixed_to_numpy(table.column("joints"), N_JOINTS * 3, np.float32)[rows]
     states = _fixed_to_numpy(table.column("states"), N_JOINTS, np.int8)[rows]
-    hands = np.stack([
-        table.column(c).fill_null(0).to_numpy().astype(np.int8)
-        for c in ("hand_left_state", "hand_left_confidence",
-                  "hand_right_state", "hand_right_confidence")
-    ], axis=1)[rows] if n else np.zeros((0, 4), np.int8)
+    hands = np.stack([_column(table, c, np.int8)[0] for c in (
+        "hand_left_state", "hand_left_confidence", "hand_right_state", "hand_right_confidence")],
+        axis=1)[rows] if len(frame) else np.zeros((0, 4), np.int8)
     return Take(
         path=Path(path), metadata=metadata, status="complete",
-        timestamps=timestamps, wall_time_ns=wall_f, floor=floor,
-        row_frame=frame[rows], tracking_id=tids,
+        timestamps=ts[first].astype(np.int64), wall_time_ns=wall[first].astype(np.int64), floor=floor,
+        row_frame=frame[rows].astype(np.int32), tracking_id=tid[rows].astype(np.int64),
         joints=joints.reshape(-1, N_JOINTS, 3), states=states.reshape(-1, N_JOINTS),
-        hands=hands, sidecar=sidecar,
+        hands=hands.astype(np.int8), sidecar=sidecar,
     )
 
 
@@ -374,11 +481,10 @@ def _fixed_to_numpy(column, width: int, dtype, fill=0) -> np.ndarray:
     for chunk in column.chunks:
         m = len(chunk)
         if m:
-            values = chunk.values.to_numpy(zero_copy_only=False).reshape(-1, width)
-            # FixedSizeList children hold a slot for null parents too.
-            values = values[chunk.offset: chunk.offset + m]
-            nulls = chunk.is_null().to_numpy(zero_copy_only=False)
-            block = values.astype(dtype, copy=True)
+            child = chunk.values  # holds a slot for null parents too
+            values = _prim_to_numpy(child, dtype).reshape(-1, width)[chunk.offset: chunk.offset + m]
+            block = values.copy()
+            nulls = ~_valid_to_numpy(chunk)
             if nulls.any():
                 block[nulls] = fill
             out[offset: offset + m] = block

@@ -71,6 +71,44 @@ def test_round_trip_keeps_every_field(tmp_path):
     side = json.loads(sidecar_path(tmp_path / "0001.arrows").read_text())
     assert side["status"] == "complete" and side["frames"] == len(frames)
     assert side["duration_s"] == pytest.approx((len(frames) - 1) * 333_333 / 1e7)
+    from reach.capture.fileio import sha256_file
+    assert side["sha256"] == sha256_file(tmp_path / "0001.arrows")
+
+
+def test_block_writes_equal_frame_writes(tmp_path):
+    frames = _frames(40)
+    _write(tmp_path / "0001.arrows", frames)
+    a = read_take(tmp_path / "0001.arrows")
+    w = TakeWriter(tmp_path / "0002.arrows", {"take_id": "0002", "source": "test"})
+    half = 17
+    for lo, hi in ((0, half), (half, 40)):
+        part = _frames(40)[lo:hi]
+        rows = [(i, b) for i, f in enumerate(part) for b in f.bodies]
+        w.write_block(
+            [f.timestamp for f in part], [i for i, _ in rows],
+            [b.tracking_id for _, b in rows],
+            np.array([b.joints for _, b in rows]).reshape(-1, 25, 3),
+            np.array([b.states for _, b in rows]).reshape(-1, 25),
+            np.array([(b.hand_left_state, b.hand_left_confidence, b.hand_right_state,
+                       b.hand_right_confidence) for _, b in rows]).reshape(-1, 4),
+            floor=[f.floor if f.floor else (np.nan,) * 4 for f in part],
+            wall_time_ns=[0] * len(part))
+    w.close()
+    b = read_take(tmp_path / "0002.arrows")
+    assert b.n_frames == a.n_frames == 40 and b.status == "complete"
+    for name in ("timestamps", "row_frame", "tracking_id", "joints", "states", "hands", "floor"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_recording_does_not_import_pandas(tmp_path):
+    import subprocess
+    import sys
+    code = (
+        "import sys; from reach.capture.bench import bench_capture; bench_capture(200, %r);"
+        "from reach.capture.session import Session; import glob;"
+        "print('pandas' in sys.modules)" % str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_truncated_stream_recovers_every_whole_batch(tmp_path):
