@@ -405,10 +405,13 @@ def run_dataset(run_dir: Path) -> Path:
         raise InputFormatError(config_path, f"line {exc.lineno}", f"not valid JSON: {exc.msg}") from None
     if not isinstance(config, dict) or not config.get("dataset"):
         raise InputFormatError(config_path, "dataset", "missing; pass --dataset")
-    path = Path(config["dataset"])
-    if not path.is_absolute() and not path.exists():
-        path = run_dir / path
-    return path
+    recorded = Path(config["dataset"])
+    # A relative path was relative to wherever training ran: try there, then beside the run.
+    for path in (recorded, run_dir / recorded, run_dir.parent / recorded.name):
+        if (path / "manifest.json").exists():
+            return path
+    raise InputFormatError(config_path, "dataset", f"{recorded} is not a dataset folder seen from "
+                           "here; pass --dataset")
 
 
 # --- simulated truth -----------------------------------------------------------------------

@@ -422,3 +422,14 @@ def test_sessions_are_found_by_their_hashes_not_their_names(sim_dataset, tmp_pat
     take = sorted((moved / "S1" / "takes").glob("*.arrows"))[0]
     take.write_bytes(take.read_bytes() + b"\0")
     assert E.find_sessions(data.manifest, moved / "DS") == {}
+
+
+def test_the_runs_dataset_is_found_from_another_folder(tiny_run, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert E.run_dataset(tiny_run / "RUN").resolve() == (tiny_run / "DS").resolve()
+    config = json.loads((tiny_run / "RUN" / "config.json").read_text())
+    broken = tmp_path / "RUN2"
+    broken.mkdir()
+    (broken / "config.json").write_text(json.dumps({**config, "dataset": "nowhere/DS"}))
+    with pytest.raises(InputFormatError, match=r"config.json: dataset: nowhere/DS .*--dataset"):
+        E.run_dataset(broken)
