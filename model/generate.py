@@ -51,7 +51,9 @@ class ReachModel:
         try:
             self.generator.load_state_dict(payload["generator"])
         except RuntimeError as exc:
-            raise InputFormatError(source, "generator", f"weights do not fit the network: {exc}") from None
+            detail = next((ln.strip() for ln in str(exc).splitlines()[1:] if ln.strip()), str(exc))
+            raise InputFormatError(source, "generator", f"weights do not fit this reach's network "
+                                                        f"(made by another version?): {detail}") from None
         self.generator.to(self.device).eval()
 
     # --- latent codes --------------------------------------------------------------------

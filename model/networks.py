@@ -64,6 +64,35 @@ def coord_code(frames: int, device=None, dtype=torch.float32) -> torch.Tensor:
     return code.to(device=device, dtype=dtype)
 
 
+class _Shift(torch.autograd.Function):
+    """x (B, T, C) moved `step` frames later (step > 0) or earlier, zero-filled.
+
+    A linear map whose adjoint is the opposite shift, so its backward is itself a shift and
+    differentiates again (the gradient penalty's double backward) at the cost of one copy,
+    where sliced in-place adds would leave autograd chains of zero-fills and copies.
+    """
+
+    @staticmethod
+    def forward(ctx, x, step):
+        ctx.step = step
+        out = x.new_empty(x.shape)
+        if step > 0:
+            out[:, :step] = 0
+            out[:, step:] = x[:, :-step]
+        else:
+            out[:, step:] = 0
+            out[:, :step] = x[:, -step:]
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):
+        return _Shift.apply(grad, -ctx.step), None
+
+
+def shift(x: torch.Tensor, step: int) -> torch.Tensor:
+    return _Shift.apply(x, step)
+
+
 class TimeConv(nn.Module):
     """Conv1d(kernel 3, padding 1) in time over concat([x, cond repeated over time, coord code]),
     optionally after nearest x2 upsampling of x, on channels-last tensors (batch, frames, channels).
@@ -115,35 +144,35 @@ class TimeConv(nn.Module):
         wx = self.weight[:c]
         if self.stride == 2:
             # y[s] = x[2s-1] W0 + x[2s] W1 + x[2s+1] W2; frame pairs (2s, 2s+1) are a free view.
-            s_out = t // 2
-            pairs = x.reshape(b * s_out, 2 * c)
-            y = torch.mm(pairs, wx[:, 1:].transpose(0, 1).reshape(2 * c, self.c_out)).view(b, s_out, self.c_out)
-            odd = torch.mm(pairs[:, c:], wx[:, 0]).view(b, s_out, self.c_out)
-            y[:, 1:] += odd[:, :-1]
-            t_out = s_out
+            t_out = t // 2
+            pairs = x.reshape(b * t_out, 2 * c)
+            y = torch.mm(pairs, wx[:, 1:].transpose(0, 1).reshape(2 * c, self.c_out)).view(b, t_out, self.c_out)
+            odd = torch.mm(pairs[:, c:], wx[:, 0]).view(b, t_out, self.c_out)
+            y = y + shift(odd, 1)
         else:
             p = torch.mm(x.reshape(b * t, c), wx.reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
             p0, p1, p2 = p.unbind(2)
             if self.upsample:
-                even = p1 + p2
-                even[:, 1:] += p0[:, :-1]
-                odd = p0 + p1
-                odd[:, :-1] += p2[:, 1:]
+                even = p1 + p2 + shift(p0, 1)
+                odd = p0 + p1 + shift(p2, -1)
                 y = torch.stack((even, odd), 2).view(b, 2 * t, self.c_out)
                 t_out = 2 * t
             else:
-                y = p1.clone()
-                y[:, 1:] += p0[:, :-1]
-                y[:, :-1] += p2[:, 1:]
+                y = p1 + shift(p0, 1) + shift(p2, -1)
                 t_out = t
         if self.cond:
-            # The same vector at every frame: all three taps, less those that read the padding.
+            # The same vector at every frame through each tap, except taps that read the padding.
             g = torch.mm(cond, self.weight[c:c + self.cond].reshape(self.cond, 3 * self.c_out)).view(b, 3, self.c_out)
-            y = y + g.sum(1, keepdim=True)
-            y[:, 0] -= g[:, 0]
-            if self.stride == 1:
-                y[:, -1] -= g[:, 2]
+            y = y + torch.einsum("tk,bkc->btc", self._taps_inside(t_out, y), g)
         return y + self._code_term(t_out)
+
+    def _taps_inside(self, t_out: int, like: torch.Tensor) -> torch.Tensor:
+        """(t_out, 3): 1 where output frame t's tap k reads a frame of the input, 0 at the padding."""
+        inside = torch.ones(t_out, 3, dtype=like.dtype, device=like.device)
+        inside[0, 0] = 0
+        if self.stride == 1:
+            inside[-1, 2] = 0
+        return inside
 
     def extra_repr(self):
         extra = ", upsample x2" if self.upsample else ""
