@@ -1,0 +1,69 @@
+"""`reach demo`: the main job, end to end, on the bundled default (a simulated lab session)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+
+@click.command()
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=Path("reach-demo"),
+              show_default=True, help="Folder for the session, dataset, run, evaluation and samples.")
+@click.option("--takes", type=click.IntRange(min=20), default=600, show_default=True,
+              help="Simulated takes to capture (the paper captured 600).")
+@click.option("--minutes", type=click.FloatRange(min=0.1), default=None,
+              help="Training time budget in minutes (default: the fast preset's iterations).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON alone on stdout.")
+def demo(out, takes, minutes, seed, as_json):
+    """Capture a simulated lab session, label it automatically, build the dataset, train the
+    fast preset, evaluate it and render samples, printing where each result is.
+
+    A demo stopped part-way continues where it was when run again with the same --out.
+    Every figure is measured on data from reach's own simulated actor, not on people.
+    """
+    from ..model.pipeline import DemoOptions, run_demo
+
+    def log(message):
+        click.echo(message, err=True)
+
+    def progress_factory(stage):
+        state = {"last": -1}
+
+        def capture_progress(k, n):
+            step = max(n // 10, 1)
+            if k == n or k // step != state["last"]:
+                state["last"] = k // step
+                click.echo(f"  captured {k}/{n} takes", err=True)
+
+        def train_progress(iteration, total, losses):
+            step = max(total // 20, 1)
+            if iteration == total or iteration // step != state["last"]:
+                state["last"] = iteration // step
+                click.echo(f"  iteration {iteration}/{total}", err=True)
+
+        return capture_progress if stage == "capture" else train_progress
+
+    summary = run_demo(out, DemoOptions(takes=takes, minutes=minutes, seed=seed), log=log,
+                       progress_factory=progress_factory)
+    h = summary["headline"]
+    lines = [
+        "",
+        f"reach demo finished in {summary['seconds'] / 60:.1f} min (simulated data: reach's own actor, not people)",
+        f"  session     {summary['paths']['session']}",
+        f"  dataset     {summary['paths']['dataset']}",
+        f"  model       {summary['paths']['run']}/model.pt",
+        f"  evaluation  {summary['report']} (and report.md, plots)",
+        f"  samples     {', '.join(summary['samples'])}",
+        f"  goal success at 10 cm: both {h['success_both_10cm']:.0%} (pick {h['success_pick_10cm']:.0%}, "
+        f"place {h['success_place_10cm']:.0%}); median error pick {h['goal_error_pick_cm']:.1f} cm, "
+        f"place {h['goal_error_place_cm']:.1f} cm",
+        f"  Frechet distance {h['frechet']:.3g} (floor {h['frechet_floor']:.3g}); diversity APD "
+        f"{h['apd_generated']:.3g} m vs data {h['apd_real']:.3g} m",
+    ]
+    click.echo("\n".join(lines), err=True)
+    if as_json:
+        click.echo(json.dumps(summary))
