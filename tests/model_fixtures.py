@@ -1,7 +1,9 @@
-"""A small dataset in the contract's format, made from smooth synthetic reach-and-place motions.
+"""Datasets for the model tests.
 
-The model tests use it until `reach build-dataset` can make one from the project's fixtures;
-`write_dataset(folder, n_takes)` also makes the larger sets the speed and quality checks use.
+`model_dataset` (a pytest fixture) builds one from the project's simulated fixture session
+with the real `reach label` and `reach build-dataset` commands. `write_dataset(folder, n)`
+writes one in the contract's format directly from smooth synthetic reach-and-place motions,
+in seconds and at any size: the data-format tests and the larger tuning sets use it.
 
 The actor: a standing Kinect skeleton (body frame, Y up, facing -Z) whose hand (or both
 hands) follows minimum-jerk segments (Flash and Hogan 1985) from rest to the pick goal, to the
@@ -224,8 +226,23 @@ import pytest  # noqa: E402
 
 @pytest.fixture(scope="session")
 def model_dataset(tmp_path_factory):
-    """A 24-take, 32-frame dataset (19 train, 5 val)."""
-    return write_dataset(tmp_path_factory.mktemp("model_dataset") / "DATASET", n_takes=24, frames=32, seed=0)
+    """The project's simulated fixture session, labelled and built by the real commands.
+
+    `reach build-dataset --mirror` on fixtures/sim/lab1: 6 usable takes (its crash-cut take
+    0007 has no label, so the build exits 3), mirrored to 12, 32 frames, 10 train and 2 val.
+    """
+    import shutil
+
+    from cli_helpers import FIXTURES, reach
+
+    root = tmp_path_factory.mktemp("model_dataset")
+    session = root / "lab1"
+    shutil.copytree(FIXTURES / "sim" / "lab1", session)
+    reach("label", "auto", session)
+    out = root / "DATASET"
+    proc = reach("build-dataset", session, "--out", out, "--mirror", "--val-fraction", "0.2", check=False)
+    assert proc.returncode in (0, 3), proc.stderr
+    return out
 
 
 @pytest.fixture(scope="session")
@@ -235,5 +252,6 @@ def tiny_run(tmp_path_factory, model_dataset):
     from reach.model.train import train
 
     run = tmp_path_factory.mktemp("tiny_run") / "RUN"
-    train(model_dataset, run, resolve(overrides=dict(iterations=4, batch_size=8, eval_every=2, checkpoint_every=2)))
+    train(model_dataset, run, resolve(overrides=dict(iterations=4, batch_size=8, eval_every=2, checkpoint_every=2,
+                                                     threads=1)))
     return run

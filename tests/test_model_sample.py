@@ -132,3 +132,15 @@ def test_sampled_bvh_in_blender_matches_the_npz(tiny_run, tmp_path):  # noqa: F8
     bones, world = blender_positions(tmp_path / "m_002.bvh", tmp_path)
     assert set(JOINT_NAMES) <= set(bones) and world.shape == pos[1].shape
     assert np.abs(world - pos[1]).max() < 0.01
+
+
+def test_sampling_needs_no_dataset_code(tiny_run):  # noqa: F811
+    import subprocess
+    import sys
+
+    code = ("import sys; from reach.model.generate import load_model; m = load_model(sys.argv[1]); "
+            "m.sample([0, 0, -0.4], [0, 0.3, -0.4], n=2); "
+            "print(sorted(k for k in sys.modules if k.startswith('reach.dataset') or k in ('pandas', 'pyarrow')))")
+    out = subprocess.run([sys.executable, "-c", code, str(tiny_run / "model.pt")], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "['reach.dataset', 'reach.dataset.representation']"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -22,7 +23,9 @@ from reach.model.train import train
 from cli_helpers import reach, reach_json
 from model_fixtures import model_dataset  # noqa: F401  (pytest fixture)
 
-SMALL = ["--batch-size", "8", "--eval-every", "10"]
+# One thread: these batches are tiny, and on a shared machine two spinning OpenMP threads per
+# process slow everyone down many times over.
+SMALL = ["--batch-size", "8", "--eval-every", "10", "--threads", "1"]
 
 
 def _generator_weights(path):
@@ -54,7 +57,7 @@ def test_train_50_iterations_leaves_model_metrics_and_checkpoint(model_dataset, 
 
 
 def test_ctrl_c_then_resume_equals_an_uninterrupted_run(model_dataset, tmp_path):  # noqa: F811
-    args = ["--iterations", "40", "--batch-size", "8", "--eval-every", "2", "--checkpoint-every", "1000"]
+    args = ["--iterations", "40", "--batch-size", "8", "--eval-every", "2", "--checkpoint-every", "1000", "--threads", "1"]
     whole = tmp_path / "whole"
     reach("train", model_dataset, "--out", whole, *args)
 
@@ -94,7 +97,7 @@ def test_resume_needs_a_checkpoint(model_dataset, tmp_path):  # noqa: F811
 def test_every_ablation_trains_and_samples(model_dataset, tmp_path, ablation):  # noqa: F811
     run = tmp_path / ablation
     result = train(model_dataset, run, resolve(overrides=dict(ablation=ablation, iterations=3, batch_size=8,
-                                                              eval_every=3)))
+                                                              eval_every=3, threads=1)))
     assert result.iteration == 3 and result.last_metrics["iteration"] == 3
     m = load_model(run / "model.pt")
     motions = m.sample([0.2, -0.2, -0.4], [-0.2, 0.4, -0.4], n=4, seed=1)
@@ -108,14 +111,18 @@ def test_every_ablation_trains_and_samples(model_dataset, tmp_path, ablation):  
 
 def test_paper_preset_trains(model_dataset, tmp_path):  # noqa: F811
     result = train(model_dataset, tmp_path / "paper", resolve(overrides=dict(preset="paper", iterations=2,
-                                                                             batch_size=8, eval_every=2)))
+                                                                             batch_size=8, eval_every=2, threads=1)))
     assert "goal_loss_m" not in result.last_metrics and "moment_loss" not in result.last_metrics
     assert json.loads((tmp_path / "paper" / "config.json").read_text())["n_critic"] == 5
 
 
 def test_torchrun_two_processes_agree_on_weights(model_dataset, tmp_path):  # noqa: F811
     run = tmp_path / "ddp"
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+    with socket.socket() as sock:  # a free port for the rendezvous
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+           "--master_port", str(port),
            "-m", "reach.cli.main", "train", str(model_dataset), "--out", str(run), "--iterations", "4",
            "--batch-size", "8", "--eval-every", "4", "--device", "cpu", "--json"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240,
@@ -132,4 +139,4 @@ def test_cuda_request_without_cuda_is_a_one_line_error(model_dataset, tmp_path):
     if torch.cuda.is_available():
         pytest.skip("this machine has CUDA")
     with pytest.raises(ReachError, match="no CUDA device"):
-        train(model_dataset, tmp_path / "gpu", resolve(overrides=dict(device="cuda", iterations=1)))
+        train(model_dataset, tmp_path / "gpu", resolve(overrides=dict(device="cuda", iterations=1, threads=1)))
