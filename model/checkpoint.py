@@ -79,7 +79,7 @@ def model_payload(generator_state: dict, config: dict, data, iteration: int) -> 
         "generator": generator_state, "config": config, "iteration": iteration,
         "frames": data.frames, "fps": data.fps, "mean_duration_s": data.mean_duration_s,
         "source_fps": data.source_fps, "latent_dim": config["latent_dim"],
-        "ablation": config["ablation"],
+        "ablation": config["ablation"], "goals_every_level": bool(config["goals_every_level"]),
         "latent": {"distribution": config["latent_distribution"], "std": config["latent_std"]},
         "skeleton": {"joint_names": list(JOINT_NAMES), "parents": list(PARENTS)},
         "bone_lengths": torch.as_tensor(data.bone_lengths),

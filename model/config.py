@@ -10,6 +10,9 @@ minutes on a CPU; each is a field here, and setting it to its paper value turns 
 - moment_weight > 0: match the batch mean and spread of generated positions to the real
   batch's, per channel and frame. No sample is paired with a real take (no reconstruction);
   it pulls the generator's marginals toward the data early on and pushes against collapse.
+- goals_every_level: every generator convolution also reads the goals (as a per-sample input
+  repeated over time), not only the dense layer: the goal signal reaches the frames that
+  must meet it without passing through 600 x 4 dense units first.
 - a larger learning rate and fewer critic steps per generator step: the critic is small and
   the penalty keeps it Lipschitz, so it keeps up at 2 steps.
 """
@@ -43,6 +46,7 @@ class TrainConfig:
     goal_weight: float = 1.0        # auxiliary goal loss, per metre of soft goal error
     goal_temperature: float = 0.02  # metres: softness of the minimum over frames
     moment_weight: float = 0.5
+    goals_every_level: bool = True  # generator convolutions read the goals too (paper: dense layer only)
     lr_decay: float = 0.1           # final lr as a fraction of lr (linear decay); 1 = constant
     seed: int = 0
     device: str = "auto"
@@ -84,7 +88,7 @@ class TrainConfig:
 # The paper's method: WGAN-GP as Gulrajani et al. give it (their Algorithm 1: lambda 10,
 # 5 critic steps, Adam lr 1e-4, betas (0, 0.9)), batch 64, no additions.
 PAPER = dict(preset="paper", n_critic=5, lr=1e-4, betas=(0.0, 0.9), goal_weight=0.0,
-             moment_weight=0.0, lr_decay=1.0, latent_distribution="normal", latent_std=1.0,
+             moment_weight=0.0, goals_every_level=False, lr_decay=1.0, latent_distribution="normal", latent_std=1.0,
              batch_size=64, gp_lambda=10.0)
 FAST = dict(preset="fast")
 

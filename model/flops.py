@@ -89,7 +89,7 @@ def _forward_flops(fn) -> int:
 
 def _setup(config: TrainConfig, frames: int, n_takes: int = 600):
     torch.manual_seed(config.seed)
-    generator, critic = build(frames, config.ablation, config.latent_dim, _space_arrays())
+    generator, critic = build(frames, config.ablation, config.latent_dim, _space_arrays(), config.goals_every_level)
     g = torch.Generator().manual_seed(1)
     motion = torch.randn(n_takes, frames, 75, generator=g)
     goals = torch.rand(n_takes, 6, generator=g) * 2 - 1

@@ -47,7 +47,8 @@ class ReachModel:
         space = MotionSpace(REPRESENTATIONS[self.ablation], payload["bone_lengths"], payload["reference_rotations"],
                             n["relative"]["mean"], n["relative"]["std"], n["positions"]["mean"],
                             n["positions"]["std"], payload["goal_min"], payload["goal_max"])
-        self.generator = Generator(self.frames, space, self.latent_dim, coord=self.ablation != "no-coord")
+        self.generator = Generator(self.frames, space, self.latent_dim, coord=self.ablation != "no-coord",
+                                   goals_every_level=bool(payload.get("goals_every_level", False)))
         try:
             self.generator.load_state_dict(payload["generator"])
         except RuntimeError as exc:

@@ -259,27 +259,34 @@ class MotionSpace(nn.Module):
 class Generator(nn.Module):
     """Latent code and scaled goals -> positions in metres (B, frames, 25, 3)."""
 
-    def __init__(self, frames: int, space: MotionSpace, latent_dim: int = 200, coord: bool = True):
+    def __init__(self, frames: int, space: MotionSpace, latent_dim: int = 200, coord: bool = True,
+                 goals_every_level: bool = False):
         super().__init__()
         if frames % 8 or frames < 8:
             raise ValueError(f"frames must be a positive multiple of 8, got {frames}")
         self.frames, self.latent_dim, self.coord = frames, latent_dim, coord
+        self.goals_every_level = goals_every_level
         self.space = space
         self.t0 = frames // 8
         w0, w1, w2 = GENERATOR_WIDTHS
         # The dense layer's 600 x t0 outputs are laid out frame-major, so its output is already
         # (B, t0, 600) channels-last; a permutation of its units, the same layer.
         self.dense = nn.Linear(latent_dim + GOAL_DIM, self.t0 * w0)
+        # goals_every_level (the fast preset's, not the paper's): each convolution also reads
+        # the scaled goals, as the critic's first layer does, instead of only the dense layer.
+        cond = GOAL_DIM if goals_every_level else 0
         self.convs = nn.ModuleList([
-            TimeConv(c_in, c_out, upsample=True, code_frames=self.t0 * 2 ** (level + 1) if coord else None)
+            TimeConv(c_in, c_out, upsample=True, cond=cond,
+                     code_frames=self.t0 * 2 ** (level + 1) if coord else None)
             for level, (c_in, c_out) in enumerate([(w0, w1), (w1, w2), (w2, MOTION_CHANNELS)])])
 
     def raw(self, z: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """The network's own output: (B, frames, 75), the whitened representation."""
         x = self.dense(torch.cat([z, goals], -1)).view(z.shape[0], self.t0, GENERATOR_WIDTHS[0])
         x = F.leaky_relu(x, LEAK, inplace=True)
+        cond = goals if self.goals_every_level else None
         for level, conv in enumerate(self.convs):
-            x = conv(x)
+            x = conv(x, cond)
             if level < 2:
                 x = F.leaky_relu(x, LEAK, inplace=True)
         return x
@@ -315,11 +322,12 @@ class Critic(nn.Module):
         return self.out(x).squeeze(-1)
 
 
-def build(frames: int, ablation: str, latent_dim: int, space_arrays: dict) -> tuple[Generator, Critic]:
+def build(frames: int, ablation: str, latent_dim: int, space_arrays: dict,
+          goals_every_level: bool = False) -> tuple[Generator, Critic]:
     """A generator and critic for a dataset's frame count and statistics."""
     space = MotionSpace(REPRESENTATIONS[ablation], **space_arrays)
     coord = ablation != "no-coord"
-    return Generator(frames, space, latent_dim, coord), Critic(frames, coord)
+    return Generator(frames, space, latent_dim, coord, goals_every_level), Critic(frames, coord)
 
 
 __all__ = ["coord_code", "TimeConv", "MotionSpace", "Generator", "Critic", "build", "REPRESENTATIONS",

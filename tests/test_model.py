@@ -180,6 +180,7 @@ def test_config_precedence_and_presets(tmp_path):
     paper = C.resolve(overrides={"preset": "paper"})
     assert (paper.n_critic, paper.lr, paper.betas, paper.gp_lambda, paper.batch_size) == (5, 1e-4, (0.0, 0.9), 10.0, 64)
     assert paper.goal_weight == 0 and paper.moment_weight == 0 and paper.lr_decay == 1.0
+    assert not paper.goals_every_level and C.TrainConfig().goals_every_level
     assert C.from_dict(paper.to_dict()) == paper
     (tmp_path / "bad.toml").write_text("n_critics = 3\n")
     with pytest.raises(InputFormatError, match="bad.toml: n_critics: unknown setting"):
