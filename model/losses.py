@@ -9,16 +9,18 @@ def critic_loss(critic, real: torch.Tensor, fake: torch.Tensor, goals: torch.Ten
                 epsilon: torch.Tensor, gp_lambda: float) -> tuple[torch.Tensor, dict]:
     """E[D(fake)] - E[D(real)] + lambda E[(|grad D(interp)| - 1)^2], with its parts.
 
-    Real, fake and interpolated motions (B, T, C) go through the critic as one batch of 3B
-    (larger matrix products; no batch statistics couple the samples). The penalty's gradient
-    is taken with respect to the motion only (the goals are the condition), its norm per
-    sample over all frames and channels; epsilon (B,) is U[0, 1] per sample.
+    Real and fake motions (B, T, C) go through the critic as one batch of 2B; the
+    interpolates as a batch of their own, so that the penalty's gradient pass (and its
+    double backward) runs over their graph alone rather than over zero gradients of the
+    other 2B rows. The penalty's gradient is taken with respect to the motion only (the goals
+    are the condition), its norm per sample over all frames and channels; epsilon (B,) is
+    U[0, 1] per sample.
     """
     b = real.shape[0]
     eps = epsilon.view(b, 1, 1)
     interp = (eps * real + (1 - eps) * fake).requires_grad_(True)
-    scores = critic(torch.cat([real, fake, interp]), goals.repeat(3, 1))
-    d_real, d_fake, d_interp = scores.split(b)
+    d_real, d_fake = critic(torch.cat([real, fake]), goals.repeat(2, 1)).split(b)
+    d_interp = critic(interp, goals)
     (grad,) = torch.autograd.grad(d_interp.sum(), interp, create_graph=True)
     norm = grad.reshape(b, -1).square().sum(1).add(1e-12).sqrt()
     penalty = (norm - 1).square().mean()
