@@ -142,37 +142,57 @@ class TimeConv(nn.Module):
     def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
         b, t, c = x.shape
         wx = self.weight[:c]
+        tap_cond = None
+        if self.cond:
+            # A per-sample input repeated over time adds the same vector to each tap's product
+            # at every frame; the shifts below then drop the taps that read the padding.
+            tap_cond = torch.mm(cond, self.weight[c:c + self.cond].reshape(self.cond, 3 * self.c_out))
+            tap_cond = tap_cond.view(b, 1, 3, self.c_out)
         if self.stride == 2:
             # y[s] = x[2s-1] W0 + x[2s] W1 + x[2s+1] W2; frame pairs (2s, 2s+1) are a free view.
             t_out = t // 2
             pairs = x.reshape(b * t_out, 2 * c)
             y = torch.mm(pairs, wx[:, 1:].transpose(0, 1).reshape(2 * c, self.c_out)).view(b, t_out, self.c_out)
             odd = torch.mm(pairs[:, c:], wx[:, 0]).view(b, t_out, self.c_out)
-            y = y + shift(odd, 1)
+            if tap_cond is not None:
+                y = y + tap_cond[:, :, 1] + tap_cond[:, :, 2]
+                odd = odd + tap_cond[:, :, 0]
+            return y + shift(odd, 1) + self._code_term(t_out)
+        p = torch.mm(x.reshape(b * t, c), wx.reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
+        if tap_cond is not None:
+            p = p.add_(tap_cond) if not torch.is_grad_enabled() else p + tap_cond
+        t_out = 2 * t if self.upsample else t
+        if not torch.is_grad_enabled():
+            return self._combine_in_place(p, self._code_term(t_out))
+        p0, p1, p2 = p.unbind(2)
+        if self.upsample:
+            even = p1 + p2 + shift(p0, 1)
+            odd = p0 + p1 + shift(p2, -1)
+            y = torch.stack((even, odd), 2).view(b, t_out, self.c_out)
         else:
-            p = torch.mm(x.reshape(b * t, c), wx.reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
-            p0, p1, p2 = p.unbind(2)
-            if self.upsample:
-                even = p1 + p2 + shift(p0, 1)
-                odd = p0 + p1 + shift(p2, -1)
-                y = torch.stack((even, odd), 2).view(b, 2 * t, self.c_out)
-                t_out = 2 * t
-            else:
-                y = p1 + shift(p0, 1) + shift(p2, -1)
-                t_out = t
-        if self.cond:
-            # The same vector at every frame through each tap, except taps that read the padding.
-            g = torch.mm(cond, self.weight[c:c + self.cond].reshape(self.cond, 3 * self.c_out)).view(b, 3, self.c_out)
-            y = y + torch.einsum("tk,bkc->btc", self._taps_inside(t_out, y), g)
+            y = p1 + shift(p0, 1) + shift(p2, -1)
         return y + self._code_term(t_out)
 
-    def _taps_inside(self, t_out: int, like: torch.Tensor) -> torch.Tensor:
-        """(t_out, 3): 1 where output frame t's tap k reads a frame of the input, 0 at the padding."""
-        inside = torch.ones(t_out, 3, dtype=like.dtype, device=like.device)
-        inside[0, 0] = 0
-        if self.stride == 1:
-            inside[-1, 2] = 0
-        return inside
+    def _combine_in_place(self, p: torch.Tensor, per_frame: torch.Tensor) -> torch.Tensor:
+        """The taps' sum written straight into the output, for sampling (no autograd):
+        three passes over the output instead of seven, no stack, no shifted copies."""
+        b, t, _, c = p.shape
+        p0, p1, p2 = p.unbind(2)
+        if not self.upsample:
+            y = p1 + per_frame
+            y[:, 1:] += p0[:, :-1]
+            y[:, :-1] += p2[:, 1:]
+            return y
+        y = p.new_empty(b, t, 2, c)
+        per_frame = per_frame.view(t, 2, c)
+        even, odd = y[:, :, 0], y[:, :, 1]
+        torch.add(p1, per_frame[:, 0], out=even)
+        even += p2
+        even[:, 1:] += p0[:, :-1]
+        torch.add(p1, per_frame[:, 1], out=odd)
+        odd += p0
+        odd[:, :-1] += p2[:, 1:]
+        return y.view(b, 2 * t, c)
 
     def extra_repr(self):
         extra = ", upsample x2" if self.upsample else ""

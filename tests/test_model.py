@@ -205,3 +205,14 @@ def test_dataset_errors_name_file_and_place(tmp_path):
     (folder / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(InputFormatError, match=r"takes.parquet: row 0, column positions: expected 1800 values, got 1200"):
         D.load(folder)
+
+
+@pytest.mark.parametrize("kind", [dict(), dict(upsample=True, code_frames=16, cond=6), dict(cond=6, code_frames=8)])
+def test_time_conv_sampling_path_equals_the_training_path(kind):
+    torch.manual_seed(1)
+    conv = TimeConv(7, 5, **kind)
+    x, cond = torch.randn(4, 8, 7), torch.randn(4, 6)
+    trained = conv(x, cond if kind.get("cond") else None)
+    with torch.inference_mode():
+        sampled = conv(x, cond if kind.get("cond") else None)
+    torch.testing.assert_close(sampled, trained, rtol=1e-6, atol=1e-6)
