@@ -1,9 +1,11 @@
 """The paper's generator and critic (its Tables 1 and 2), and the fixed layers between them.
 
 Tensors are channels-last throughout, (batch, frames, channels): a kernel-3 convolution in
-time is then one matrix product over batch x frames rows (im2col), which runs faster on CPU
-than Conv1d's (batch, channels, frames) path forward and backward at these sizes, and the
+time is then one matrix product over batch x frames rows (see TimeConv), which runs faster on
+CPU than Conv1d's (batch, channels, frames) path forward and backward at these sizes, and the
 network output is already laid out as (batch, frames, 25, 3) for rToA, with no transposes.
+The Python layers compute exactly the functions of nn.Conv1d on the concatenated inputs the
+tables describe; tests/test_model.py checks each against it.
 
 Choices where the paper's tables are loose (model.md lists them):
 - Generator upsampling: nearest-neighbour x2, then a kernel-3 convolution that halves the
