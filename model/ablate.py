@@ -239,6 +239,7 @@ def _write_outputs(result: AblationResult, data: E.EvalData, strips: dict, strip
     table = {"variants": {n: {label: lookup(r, path) for label, path in TABLE} for n, r in result.rows.items()},
              "settings": {"iterations": iterations, "seed": seed, "base_preset": base_preset,
                           "dataset": str(data.path), "data": data.kind},
+             "full_model_learned": _learned(result.rows["default"]),
              "claims": result.claims}
     atomic_write_json(out / "table.json", table)
     md = ["| measure | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
@@ -269,6 +270,16 @@ def _report(result: AblationResult, data: E.EvalData, iterations, seed, base_pre
         "does, so each differs from it in one thing. One training run per variant: a difference "
         "smaller than the spread between seeds would not show here, so read small differences "
         f"as no difference (under {MARGIN:.0%} is reported as such).", "",
+    ]
+    full = result.rows.get("default")
+    if full and not _learned(full):
+        lines += [
+            f"**The full model has not learned the task at this budget** (goal success at 10 cm "
+            f"at both goals {full['success_10cm']['both']:.0%}, Frechet {E._fmt(full['frechet']['value'])} "
+            f"against a floor of {E._fmt(full['frechet']['floor'])}): every comparison below is "
+            "between unfinished models and says little about the paper's claims. Train longer "
+            "(--iterations).", ""]
+    lines += [
         "## What the paper saw, measure by measure", "",
         "| ablation | the paper saw | measure | full model | ablation | verdict |",
         "|---|---|---|---|---|---|",
@@ -285,6 +296,12 @@ def _report(result: AblationResult, data: E.EvalData, iterations, seed, base_pre
               "", "Samples of each variant at the same held-out goals: strips/NAME.png; each "
               "variant's full evaluation: runs/NAME/evaluation/report.md.", ""]
     return "\n".join(lines)
+
+
+def _learned(report: dict) -> bool:
+    """The issue's quality bar for a trained model: most samples reach both goals and the
+    distribution sits within twice its floor."""
+    return report["success_10cm"]["both"] >= 0.8 and report["frechet"]["value"] <= 2 * report["frechet"]["floor"]
 
 
 def _versus(default: dict | None, paper: dict | None) -> str:

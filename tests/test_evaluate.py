@@ -271,6 +271,7 @@ def test_ablation_study_measures_each_claim(data, tmp_path):
     assert table["variants"]["paper"]["APD generated (m)"] == 0.0
     report = (out / "report.md").read_text()
     assert "the entire skeleton drifts" in report and "**no clear difference**" in report
+    assert table["full_model_learned"] and "has not learned" not in report
     assert "| measure | default | paper | no-coord | absolute-root | absolute-positions |" in (out / "table.md").read_text()
     for name in table["variants"]:
         assert (out / "strips" / f"{name}.png").stat().st_size > 1000
@@ -365,7 +366,11 @@ def test_ablate_command_trains_and_compares_every_variant(tiny_run):
     assert bones["absolute-positions"] > 100 * max(v for n, v in bones.items() if n != "absolute-positions")
     assert {c["verdict"] for c in table["claims"]} <= {"bears out", "does not bear out", "no clear difference"}
     assert "absolute-positions: bears out" in proc.stdout and "report:" in proc.stdout
-    assert "What the paper saw" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "What the paper saw" in report
+    # One iteration teaches nothing, and the report says so before any verdict.
+    assert not table["full_model_learned"]
+    assert report.index("has not learned the task") < report.index("What the paper saw")
 
 
 # --- simulated data: the noise-free truth -------------------------------------------------
