@@ -299,18 +299,29 @@ def test_verdicts_say_plainly_when_the_measure_disagrees():
     assert verdict(bones, None, 0.04)[0] == "not measured"
 
 
+# --- simulated data: the noise-free truth -------------------------------------------------
+@pytest.fixture(scope="module")
+def sim_dataset(tmp_path_factory):
+    from cli_helpers import reach
+
+    root = tmp_path_factory.mktemp("sim")
+    reach("capture", root / "S1", "--source", "sim", "--takes", 24, "--seed", 4, "--yes", "--speed", "max")
+    reach("label", "auto", root / "S1")
+    reach("build-dataset", root / "S1", "--out", root / "DS", "--val-fraction", 0.25, "--mirror")
+    return root
+
+
 # --- end to end: a real (tiny) trained run through the command line -------------------------
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    import model_fixtures
+def tiny_run(sim_dataset):
+    """A run trained for 4 iterations on a dataset built by the real path from a simulated
+    session (capture, label auto, build-dataset)."""
     from reach.model.config import resolve
     from reach.model.train import train
 
-    root = tmp_path_factory.mktemp("e2e")
-    dataset = model_fixtures.write_dataset(root / "DS", n_takes=40)
-    train(dataset, root / "RUN", resolve(overrides={
+    train(sim_dataset / "DS", sim_dataset / "RUN", resolve(overrides={
         "iterations": 4, "batch_size": 16, "eval_every": 4, "checkpoint_every": 4, "eval_samples": 8}))
-    return root
+    return sim_dataset
 
 
 def test_evaluate_command_on_a_trained_run(tiny_run):
@@ -330,6 +341,7 @@ def test_evaluate_command_on_a_trained_run(tiny_run):
     assert report["bone_length_error"] < 1e-5
     assert report["frechet"]["floor"] > 0 and report["frechet"]["low"] <= report["frechet"]["high"]
     assert report["seeds"]["samples"] == 3 and report["dataset"].endswith("DS")
+    assert report["data"]["kind"] == "simulated" and report["jitter"]["truth"] > 0
     assert json.loads((out / "report.json").read_text()) == report
     assert {"report.md", "samples.png", "jitter.png", "goal_error.png"} <= {p.name for p in out.iterdir()}
     # Deterministic for a seed: the library gives the same report again.
@@ -371,18 +383,6 @@ def test_ablate_command_trains_and_compares_every_variant(tiny_run):
     # One iteration teaches nothing, and the report says so before any verdict.
     assert not table["full_model_learned"]
     assert report.index("has not learned the task") < report.index("What the paper saw")
-
-
-# --- simulated data: the noise-free truth -------------------------------------------------
-@pytest.fixture(scope="module")
-def sim_dataset(tmp_path_factory):
-    from cli_helpers import reach
-
-    root = tmp_path_factory.mktemp("sim")
-    reach("capture", root / "S1", "--source", "sim", "--takes", 24, "--seed", 4, "--yes", "--speed", "max")
-    reach("label", "auto", root / "S1")
-    reach("build-dataset", root / "S1", "--out", root / "DS", "--val-fraction", 0.25, "--mirror")
-    return root
 
 
 def test_simulated_data_is_said_so_and_its_truth_is_resampled_like_the_takes(sim_dataset):
