@@ -56,7 +56,7 @@ def test_train_50_iterations_leaves_model_metrics_and_checkpoint(model_dataset, 
     assert proc.returncode == 1 and "already holds a run" in proc.stderr
 
 
-def test_ctrl_c_then_resume_equals_an_uninterrupted_run(model_dataset, tmp_path):  # noqa: F811
+def test_ctrl_c_or_kill_then_resume_equals_an_uninterrupted_run(model_dataset, tmp_path):  # noqa: F811
     args = ["--iterations", "40", "--batch-size", "8", "--eval-every", "2", "--checkpoint-every", "1000", "--threads", "1"]
     whole = tmp_path / "whole"
     reach("train", model_dataset, "--out", whole, *args)
@@ -86,6 +86,26 @@ def test_ctrl_c_then_resume_equals_an_uninterrupted_run(model_dataset, tmp_path)
     assert worst <= 1e-5, worst
     iterations = [json.loads(x)["iteration"] for x in (cut / "metrics.jsonl").read_text().splitlines()]
     assert iterations == list(range(2, 41, 2))  # no line lost or repeated across the cut
+
+    # kill -9 between checkpoints: the resumed run redoes the lost steps and still ends equal.
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "reach.cli.main", "train", str(model_dataset), "--out", str(killed), *args,
+           "--checkpoint-every", "5"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        lines = (killed / "metrics.jsonl").read_text().count("\n") if (killed / "metrics.jsonl").exists() else 0
+        if (killed / "checkpoint.pt").exists() and lines >= 6:  # iteration 12 done, checkpoint at 10
+            break
+        time.sleep(0.02)
+    proc.kill()
+    proc.wait(timeout=60)
+    assert not (killed / "model.pt").exists()
+    reach("train", model_dataset, "--out", killed, "--resume")
+    c = _generator_weights(killed / "model.pt")
+    assert max(float((a[k].double() - c[k].double()).abs().max()) for k in a) <= 1e-5
+    iterations = [json.loads(x)["iteration"] for x in (killed / "metrics.jsonl").read_text().splitlines()]
+    assert iterations == list(range(2, 41, 2))
 
 
 def test_resume_needs_a_checkpoint(model_dataset, tmp_path):  # noqa: F811
