@@ -9,7 +9,7 @@ counts the generator's forward FLOPs once per motion (no backward). Ratios divid
 2048^3 fp32 matmul timed in the same run, so they compare across machines; absolute rates
 do not.
 
-    python -m reach.model.flops          # prints both figures
+    python -m reach.model.flops [--threads N] [--json]    # prints both figures (reach bench too)
 """
 
 from __future__ import annotations
@@ -169,7 +169,10 @@ def benchmark(out=sys.stdout) -> dict:
 
 
 def main() -> None:
+    """python -m reach.model.flops [--threads N] [--json]"""
     torch.set_flush_denormal(True)
+    if "--threads" in sys.argv:
+        torch.set_num_threads(int(sys.argv[sys.argv.index("--threads") + 1]))
     result = benchmark(sys.stderr if "--json" in sys.argv else sys.stdout)
     if "--json" in sys.argv:
         print(json.dumps(result, indent=2))
