@@ -98,8 +98,11 @@ def blender_positions(bvh_path, tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("blender") is None, reason="blender is not installed (apt-get install blender)")
-def test_blender_imports_every_joint_with_positions_within_1cm(motion, tmp_path):
+@pytest.mark.parametrize("bones", ["rigid", "stretching"])
+def test_blender_imports_every_joint_with_positions_within_1cm(motion, tmp_path, bones):
     positions, lengths, rots = motion
+    if bones == "stretching":  # position channels on every joint
+        positions = positions + np.random.default_rng(1).normal(0, 0.02, positions.shape)
     path = tmp_path / "sample.bvh"
     bvh.write_bvh(path, positions, 0.1, bvh.rest_offsets(lengths, rots))
     bones, world = blender_positions(path, tmp_path)
