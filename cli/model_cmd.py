@@ -182,8 +182,10 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
     """Generate motions from RUN (a run folder or its model.pt) for goal pairs and export them.
 
     Goals are in metres in the dataset's body frame (root at the origin at frame 0, Y up,
-    facing -Z). BVH: one file per sample, numbered when there are several; the six children
-    of joints with several children (hips, shoulders, thumbs) carry position channels.
+    facing -Z). BVH: one file per sample, numbered when there are several, in centimetres;
+    a BVH joint has one rotation for all its children, so the six second children of the
+    joints with several (hips, shoulders, thumbs) carry position channels, and with
+    --ablation absolute-positions (bones free to stretch) every joint does.
     """
     import numpy as np
 
