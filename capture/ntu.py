@@ -26,6 +26,7 @@ from typing import Iterator
 
 import numpy as np
 
+from . import arrowbuf
 from .errors import InputFormatError
 from .frames import Body, BodyFrame
 from .skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
@@ -151,10 +152,10 @@ def _scan_fast(data: bytes) -> _Scan | None:
     lines = pa.LargeStringArray.from_buffers(len(newlines), pa.py_buffer(offsets),
                                              pa.py_buffer(data))
     tokens = pc.split_pattern(pc.ascii_rtrim(lines, characters="\r\n"), pattern=" ")
-    counts = pc.list_value_length(tokens).to_numpy()
+    counts = arrowbuf.values(pc.list_value_length(tokens)).astype(np.int64)
     flat = pc.list_flatten(tokens)
     try:
-        values = pc.cast(flat, pa.float64()).to_numpy()
+        values = arrowbuf.values(pc.cast(flat, pa.float64()), np.float64)
     except pa.ArrowInvalid:  # an empty token (blank line, double space) or a non-number
         return None
     first_token = np.zeros(len(counts) + 1, np.int64)
@@ -206,7 +207,7 @@ def _scan_fast(data: bytes) -> _Scan | None:
     try:
         # from_buffers, not pa.array: pa.array makes pyarrow import pandas (a quarter second).
         index = pa.Array.from_buffers(pa.int64(), len(int_index), [None, pa.py_buffer(int_index)])
-        ints = pc.cast(flat.take(index), pa.int64()).to_numpy()
+        ints = arrowbuf.values(pc.cast(flat.take(index), pa.int64()), np.int64)
     except pa.ArrowInvalid:
         return None
     n_b = len(bl)

@@ -21,6 +21,7 @@ import numpy as np
 import pyarrow as pa
 
 from .. import __version__
+from . import arrowbuf
 from .errors import TakeDamagedError
 from .fileio import atomic_write_json, sha256_file
 from .frames import TICKS_PER_SECOND, Body, BodyFrame
@@ -425,29 +426,10 @@ def read_take(path) -> Take:
     return take
 
 
-def _prim_to_numpy(arr: pa.Array, dtype) -> np.ndarray:
-    """A primitive Arrow array's values straight from its buffer (Array.to_numpy would make
-    pyarrow import pandas)."""
-    buf = arr.buffers()[1]
-    return np.frombuffer(buf, dtype=dtype, count=arr.offset + len(arr))[arr.offset:]
-
-
-def _valid_to_numpy(arr: pa.Array) -> np.ndarray:
-    bitmap = arr.buffers()[0]
-    if bitmap is None or arr.null_count == 0:
-        return np.ones(len(arr), bool)
-    bits = np.unpackbits(np.frombuffer(bitmap, np.uint8), bitorder="little")
-    return bits[arr.offset: arr.offset + len(arr)].astype(bool)
-
-
 def _column(table: pa.Table, name: str, dtype) -> tuple[np.ndarray, np.ndarray]:
     """(values, valid) of a primitive column over all its chunks."""
-    chunks = table.column(name).chunks
-    if not chunks:
-        return np.zeros(0, dtype), np.zeros(0, bool)
-    values = np.concatenate([_prim_to_numpy(c, dtype) for c in chunks])
-    valid = np.concatenate([_valid_to_numpy(c) for c in chunks])
-    return values, valid
+    column = table.column(name)
+    return arrowbuf.values(column, dtype), arrowbuf.valid(column)
 
 
 def _take_from_table(path, metadata, table: pa.Table, sidecar) -> Take:
@@ -482,9 +464,9 @@ def _fixed_to_numpy(column, width: int, dtype, fill=0) -> np.ndarray:
         m = len(chunk)
         if m:
             child = chunk.values  # holds a slot for null parents too
-            values = _prim_to_numpy(child, dtype).reshape(-1, width)[chunk.offset: chunk.offset + m]
+            values = arrowbuf.values(child, dtype).reshape(-1, width)[chunk.offset: chunk.offset + m]
             block = values.copy()
-            nulls = ~_valid_to_numpy(chunk)
+            nulls = ~arrowbuf.valid(chunk)
             if nulls.any():
                 block[nulls] = fill
             out[offset: offset + m] = block

@@ -100,6 +100,18 @@ def test_block_writes_equal_frame_writes(tmp_path):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
+def test_import_command_does_not_import_pandas(tmp_path):
+    import subprocess
+    import sys
+    fixture = __import__("pathlib").Path(__file__).resolve().parents[1] / "fixtures" / "ntu"
+    code = ("import sys; from reach.cli.main import main\n"
+            "sys.argv = ['reach', 'import', %r, *%r, '--format', 'ntu']\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print('pandas' in sys.modules, file=sys.stderr)" % (str(tmp_path / "S"), [str(p) for p in fixture.glob("*.skeleton")]))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stderr.strip().splitlines()[-1] == "False", out.stderr
+
+
 def test_recording_does_not_import_pandas(tmp_path):
     import subprocess
     import sys
