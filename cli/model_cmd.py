@@ -54,12 +54,15 @@ def _metrics_line(m: dict) -> str:
 @click.option("--threads", type=click.IntRange(min=0), default=None,
               help="CPU threads (default 0: every core this process may use, shared among torchrun's local ranks).")
 @click.option("--eval-every", type=click.IntRange(min=1), default=None, help="Iterations between metrics lines.")
+@click.option("--minutes", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Wall-clock budget: stop at this many minutes or --iterations, whichever comes "
+                   "first (the learning-rate schedule follows the budget), and write model.pt.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="TOML file of settings (top level or a [train] table); command-line options win.")
 @click.option("--resume", is_flag=True, help="Continue RUN from its checkpoint with its saved configuration.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary alone on stdout.")
 def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, goal_weight, seed, device,
-          checkpoint_every, threads, eval_every, config_file, resume, as_json):
+          checkpoint_every, threads, eval_every, minutes, config_file, resume, as_json):
     """Train the goal-conditioned WGAN on DATASET (a folder from `reach build-dataset`).
 
     Progress goes to stderr, a metrics line per --eval-every iterations to RUN/metrics.jsonl
@@ -72,7 +75,8 @@ def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, 
 
     overrides = dict(preset=preset, ablation=ablation, iterations=iterations, batch_size=batch_size,
                      n_critic=n_critic, lr=lr, goal_weight=goal_weight, seed=seed, device=device,
-                     checkpoint_every=checkpoint_every, eval_every=eval_every, threads=threads)
+                     checkpoint_every=checkpoint_every, eval_every=eval_every, threads=threads,
+                     time_limit_s=None if minutes is None else minutes * 60.0)
     config = None
     if resume:
         given = [k.replace("_", "-") for k, v in overrides.items() if v is not None]

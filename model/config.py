@@ -54,6 +54,11 @@ class TrainConfig:
     eval_every: int = 100           # metrics.jsonl line every N iterations (and at the end)
     eval_samples: int = 64          # generated samples per metrics line
     threads: int = 0                # torch intra-op threads; 0 = all cores this process may use
+    # Wall-clock budget in seconds (0: none). Training then ends at whichever comes first, the
+    # budget or `iterations`, and the learning-rate schedule follows the larger of the two
+    # fractions done, so a budgeted run still anneals. Runs that stop on time are not
+    # reproducible to the iteration across machines.
+    time_limit_s: float = 0.0
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -78,6 +83,7 @@ class TrainConfig:
             (self.checkpoint_every >= 1 and self.eval_every >= 1, "checkpoint_every and eval_every must be at least 1"),
             (self.eval_samples >= 2, "eval_samples must be at least 2"),
             (self.threads >= 0, "threads must not be negative"),
+            (self.time_limit_s >= 0, "time_limit_s must not be negative"),
         ]
         for ok, message in checks:
             if not ok:

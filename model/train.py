@@ -339,22 +339,37 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
     last_metrics = None
     iteration = start
     interrupted = False
+    budget_start = time.perf_counter()
+    out_of_time = False
+
+    def done_fraction(i: int) -> float:
+        fraction = i / config.iterations
+        if config.time_limit_s > 0:
+            fraction = max(fraction, (time.perf_counter() - budget_start) / config.time_limit_s)
+        return min(fraction, 1.0)
+
     with _StopFlag() as stop:
-        while iteration < config.iterations:
-            lr = config.lr * (1 - (1 - config.lr_decay) * iteration / config.iterations)
+        while iteration < config.iterations and not out_of_time:
+            lr = config.lr * (1 - (1 - config.lr_decay) * done_fraction(iteration))
             losses = stepper.iteration(lr)
             iteration += 1
+            if config.time_limit_s > 0:
+                out_of_time = distributed.any_rank(
+                    time.perf_counter() - budget_start >= config.time_limit_s, ranks, device)
+                if out_of_time and main:
+                    log(f"time budget of {config.time_limit_s:.0f} s reached at iteration {iteration}")
             if main and on_step:
                 on_step(iteration, config.iterations, losses)
-            if main and (iteration % config.eval_every == 0 or iteration == config.iterations):
+            if main and (iteration % config.eval_every == 0 or iteration == config.iterations or out_of_time):
                 last_metrics = evaluate(iteration, losses)
                 _append_line(out / METRICS_FILE, last_metrics)
                 if on_metrics:
                     on_metrics(last_metrics)
             stopping = distributed.any_rank(stop.requested, ranks, device)
-            if stopping or iteration % config.checkpoint_every == 0 or iteration == config.iterations:
+            if (stopping or out_of_time or iteration % config.checkpoint_every == 0
+                    or iteration == config.iterations):
                 write_checkpoint(iteration)
-            if stopping and iteration < config.iterations:
+            if stopping and iteration < config.iterations and not out_of_time:
                 interrupted = True
                 log(f"interrupted: checkpoint at iteration {iteration} in {out / CHECKPOINT_FILE}; "
                     f"continue with --resume")
