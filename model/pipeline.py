@@ -82,7 +82,7 @@ def train_stage(dataset_dir: Path, run_dir: Path, options: DemoOptions, on_step=
     result = train(dataset_dir, run_dir, None if resume else config, resume=resume, on_step=on_step, log=log)
     if result.interrupted:
         raise ReachError(f"training was interrupted; run `reach demo` again to continue it")
-    return {"iterations": result.iterations, "seconds": round(result.seconds, 1)}
+    return {"iterations": result.iteration, "seconds": round(result.seconds, 1)}
 
 
 def evaluate_stage(run_dir: Path, dataset_dir: Path, eval_dir: Path, seed: int, log) -> dict:
