@@ -14,8 +14,9 @@ import click
               show_default=True, help="Folder for the session, dataset, run, evaluation and samples.")
 @click.option("--takes", type=click.IntRange(min=20), default=600, show_default=True,
               help="Simulated takes to capture (the paper captured 600).")
-@click.option("--minutes", type=click.FloatRange(min=0.1), default=None,
-              help="Training time budget in minutes (default: the fast preset's iterations).")
+@click.option("--minutes", type=click.FloatRange(min=0.05), default=11.0, show_default=True,
+              help="Training time budget in minutes (training also ends at the fast preset's "
+                   "iterations); the whole demo takes about 3 minutes more.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON alone on stdout.")
 def demo(out, takes, minutes, seed, as_json):

@@ -18,7 +18,9 @@ from ..capture.errors import ReachError
 @dataclass
 class DemoOptions:
     takes: int = 600          # the paper's size
-    minutes: float | None = None  # training time budget (None: the fast preset's iterations)
+    # Training budget: with capture, labels, build and evaluation around it, the demo ends
+    # within 15 minutes on 2 cores.
+    minutes: float | None = 11.0
     seed: int = 0
     samples_per_pair: int = 4
     sample_pairs: int = 3
