@@ -10,6 +10,15 @@ import tempfile
 from pathlib import Path
 
 
+def _read_umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+
+
 @contextlib.contextmanager
 def atomic_path(path, suffix: str | None = None):
     """Yield a temporary path beside `path`; rename it into place only if the block succeeds."""
@@ -20,6 +29,9 @@ def atomic_path(path, suffix: str | None = None):
     os.close(fd)
     try:
         yield Path(tmp)
+        # mkstemp makes files owner-only; outputs are for the whole lab (as umask allows).
+        if os.path.isfile(tmp):
+            os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -36,7 +48,6 @@ def atomic_write_bytes(path, data: bytes, sync: bool = True) -> None:
             f.flush()
             if sync:
                 os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes files owner-only; outputs are for the whole lab
 
 
 def atomic_write_text(path, text: str, sync: bool = True) -> None:
