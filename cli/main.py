@@ -68,6 +68,11 @@ def cli(ctx, debug):
 def main(argv=None):
     from ..capture.errors import ReachError
 
+    # OpenMP threads that spin while they wait make torch 5-15 times slower whenever another
+    # process holds one of the cores (seen here: 10 training steps in 82 s instead of 6 s on
+    # 2 cores). Sleeping waits cost little when the machine is idle. Set before torch loads.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
     try:
         rv = cli.main(args=argv, prog_name="reach", standalone_mode=False)
