@@ -43,7 +43,7 @@ class TrainConfig:
     latent_dim: int = 200
     latent_distribution: str = "normal"   # "normal" (mean 0, std latent_std) or "uniform" in [-1, 1]
     latent_std: float = 1.0
-    goal_weight: float = 15.0       # auxiliary goal loss, per metre of soft goal error (see docs/training-speed.md)
+    goal_weight: float = 15.0       # auxiliary goal loss, per metre of soft goal error (benchmarks/TRAINING_SPEED.md)
     goal_temperature: float = 0.02  # metres: softness of the minimum over frames
     moment_weight: float = 0.5
     goals_every_level: bool = True  # generator convolutions read the goals too (paper: dense layer only)
