@@ -68,10 +68,12 @@ def cli(ctx, debug):
 def main(argv=None):
     from ..capture.errors import ReachError
 
-    # OpenMP threads that spin while they wait make torch 5-15 times slower whenever another
-    # process holds one of the cores (seen here: 10 training steps in 82 s instead of 6 s on
-    # 2 cores). Sleeping waits cost little when the machine is idle. Set before torch loads.
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    # OpenMP threads spin a long while before they sleep; whenever another process holds one
+    # of the cores that makes torch several times slower (training step measured here: 0.34 s
+    # idle, 2.6-5.7 s beside one busy process). A short spin keeps the idle speed (0.34 s) and
+    # bounds the loss under load (0.86 s); sleeping at once (OMP_WAIT_POLICY=PASSIVE) cost
+    # 1.6x when idle. Set before torch loads; a user's own setting wins.
+    os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
     try:
