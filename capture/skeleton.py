@@ -91,3 +91,13 @@ def bone_lengths(positions: np.ndarray) -> np.ndarray:
     """Bone lengths (..., 25) of positions (..., 25, 3); 0 for the root."""
     parents = np.array([p if p >= 0 else 0 for p in PARENTS])
     return np.linalg.norm(positions - positions[..., parents, :], axis=-1)
+
+
+def hand_point(positions, hands: str):
+    """The carrying hand's position (..., 3): HandLeft, HandRight, or their midpoint for
+    two-handed carries ("both")."""
+    if hands == "left":
+        return positions[..., HAND_LEFT, :]
+    if hands == "right":
+        return positions[..., HAND_RIGHT, :]
+    return 0.5 * (positions[..., HAND_LEFT, :] + positions[..., HAND_RIGHT, :])

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..capture.skeleton import HAND_CLOSED, JOINT
+from ..capture.skeleton import hand_point
 from ..capture.takefile import Take
 from .clean import CleanConfig, CleanTrack, UnusableTake, clean_track
 from .labels import Label
@@ -139,14 +140,6 @@ def median_filter_bool(mask: np.ndarray, half: int = 2) -> np.ndarray:
     padded = np.pad(mask.astype(float), half, mode="edge")
     win = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
     return win.mean(axis=1) > 0.5
-
-
-def hand_point(positions: np.ndarray, hands: str) -> np.ndarray:
-    if hands == "left":
-        return positions[..., HL, :]
-    if hands == "right":
-        return positions[..., HR, :]
-    return 0.5 * (positions[..., HL, :] + positions[..., HR, :])
 
 
 # --- the steps -----------------------------------------------------------------------------

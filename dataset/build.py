@@ -31,6 +31,7 @@ from ..capture.fileio import atomic_write_json, atomic_write_text, sha256_file
 from ..capture.frames import TICKS_PER_SECOND
 from ..capture.session import Session
 from ..capture.skeleton import HAND_LEFT, HAND_RIGHT, FEET, JOINT_NAMES, N_JOINTS, PARENTS, mirror_index
+from ..capture.skeleton import hand_point
 from ..capture.takefile import read_take
 from .clean import CleanConfig, UnusableTake, clean_track
 from .labels import Label, LabelStore
@@ -140,15 +141,6 @@ def resample(times: np.ndarray, values: np.ndarray, t_new: np.ndarray) -> np.nda
     w = np.clip((t_new - times[i]) / np.where(span > 0, span, 1), 0, 1)
     w = w.reshape(-1, *([1] * (values.ndim - 1)))
     return values[i] * (1 - w) + values[i + 1] * w
-
-
-def hand_point(positions: np.ndarray, hands: str) -> np.ndarray:
-    """The carrying hand's position (..., 3), the midpoint of both for two-handed carries."""
-    if hands == "left":
-        return positions[..., HAND_LEFT, :]
-    if hands == "right":
-        return positions[..., HAND_RIGHT, :]
-    return 0.5 * (positions[..., HAND_LEFT, :] + positions[..., HAND_RIGHT, :])
 
 
 def prepare_take(take, label: Label, session: str, options: BuildOptions) -> PreparedTake:
