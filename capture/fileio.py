@@ -64,3 +64,24 @@ def sha256_file(path, chunk: int = 1 << 20) -> str:
         while block := f.read(chunk):
             h.update(block)
     return h.hexdigest()
+
+
+def read_json_object(path, missing: str = "no such file") -> dict:
+    """A JSON object from `path`, or an InputFormatError naming the file (and the line, for
+    invalid JSON). `missing` is the message for a file that is not there."""
+    from .errors import InputFormatError
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputFormatError(path, None, missing) from None
+    except OSError as exc:
+        raise InputFormatError(path, None, f"cannot read ({exc.strerror or exc})") from None
+    except json.JSONDecodeError as exc:
+        raise InputFormatError(path, f"line {exc.lineno}", f"not valid JSON: {exc.msg}") from None
+    except UnicodeDecodeError:
+        raise InputFormatError(path, None, "not a text file") from None
+    if not isinstance(data, dict):
+        raise InputFormatError(path, None, "expected a JSON object")
+    return data

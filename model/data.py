@@ -7,14 +7,13 @@ one tensor instead of going through a per-sample Dataset.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..capture.errors import InputFormatError
-from ..capture.fileio import sha256_file
+from ..capture.fileio import read_json_object, sha256_file
 from ..capture.skeleton import JOINT_NAMES, N_JOINTS, PARENTS
 
 MANIFEST_KEYS = ("frames", "joint_names", "parents", "bone_lengths", "reference_rotations",
@@ -63,14 +62,7 @@ def _array(manifest_path, manifest, key, shape):
 
 def read_manifest(dataset) -> dict:
     path = Path(dataset) / "manifest.json"
-    try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputFormatError(path, None, "no such file (is this a dataset folder from `reach build-dataset`?)") from None
-    except json.JSONDecodeError as exc:
-        raise InputFormatError(path, f"line {exc.lineno}", f"not valid JSON: {exc.msg}") from None
-    if not isinstance(manifest, dict):
-        raise InputFormatError(path, None, "expected a JSON object")
+    manifest = read_json_object(path, "no such file (is this a dataset folder from `reach build-dataset`?)")
     for key in MANIFEST_KEYS:
         if key not in manifest:
             raise InputFormatError(path, key, "missing")

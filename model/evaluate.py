@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..capture.errors import InputFormatError, ReachError
-from ..capture.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
+from ..capture.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json_object
 from . import measures as M
 
 SAMPLES_PER_GOAL = 4
@@ -397,13 +397,8 @@ def _note(progress, message: str) -> None:
 def run_dataset(run_dir: Path) -> Path:
     """The dataset a run was trained on, from RUN/config.json's "dataset"."""
     config_path = run_dir / "config.json"
-    try:
-        config = json.loads(config_path.read_text())
-    except FileNotFoundError:
-        raise InputFormatError(config_path, None, "no such file; pass --dataset") from None
-    except json.JSONDecodeError as exc:
-        raise InputFormatError(config_path, f"line {exc.lineno}", f"not valid JSON: {exc.msg}") from None
-    if not isinstance(config, dict) or not config.get("dataset"):
+    config = read_json_object(config_path, "no such file; pass --dataset")
+    if not config.get("dataset"):
         raise InputFormatError(config_path, "dataset", "missing; pass --dataset")
     recorded = Path(config["dataset"])
     # A relative path was relative to wherever training ran: try there, then beside the run.
