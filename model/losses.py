@@ -7,15 +7,48 @@ import torch
 
 def critic_loss(critic, real: torch.Tensor, fake: torch.Tensor, goals: torch.Tensor,
                 epsilon: torch.Tensor, gp_lambda: float) -> tuple[torch.Tensor, dict]:
-    """E[D(fake)] - E[D(real)] + lambda E[(|grad D(interp)| - 1)^2], with its parts.
+    """E[D(fake)] - E[D(real)] + lambda E[(|grad D(interp)| - 1)^2]: a loss whose gradient with
+    respect to the critic's weights is that of the WGAN-GP loss, and the loss's parts.
 
-    Real and fake motions (B, T, C) go through the critic as one batch of 2B; the
-    interpolates as a batch of their own, so that the penalty's gradient pass (and its
-    double backward) runs over their graph alone rather than over zero gradients of the
-    other 2B rows. The penalty's gradient is taken with respect to the motion only (the goals
-    are the condition), its norm per sample over all frames and channels; epsilon (B,) is
-    U[0, 1] per sample.
+    The penalty's gradient needs the derivative of grad D with respect to the weights. Autograd
+    gets it by a double backward over the interpolates' graph: many small operations and a
+    second pass over every layer. The critic is piecewise linear (leaky ReLU), so with its
+    activation pattern fixed the directional derivative u . grad D(x) is the critic's linear
+    part (no biases, coord code or goals) applied to u, with x's slopes; differentiating the
+    penalty through grad D therefore equals differentiating sum_b D_lin(u_b) with
+    u_b = d(lambda penalty)/d(grad_b) held fixed (the slopes' own derivative is zero almost
+    everywhere, as autograd also takes it). Those directional rows go through the critic in one
+    batch with the real and fake motions, so each layer's weight gradient is one product over
+    3B rows. tests/test_model.py checks the gradient against autograd's double backward.
+
+    The penalty's gradient is taken with respect to the motion only (the goals are the
+    condition), its norm per sample over all frames and channels; epsilon (B,) is U[0, 1] per
+    sample.
     """
+    b = real.shape[0]
+    eps = epsilon.view(b, 1, 1)
+    interp = (eps * real + (1 - eps) * fake).requires_grad_(True)
+    slopes: list = []
+    d_interp = critic(interp, goals, slopes=slopes)
+    (grad,) = torch.autograd.grad(d_interp.sum(), interp)
+    flat = grad.reshape(b, -1)
+    norm = flat.square().sum(1).add(1e-12).sqrt()
+    penalty = (norm - 1).square().mean()
+    direction = (grad * (gp_lambda * 2 / b * (norm - 1) / norm).view(b, 1, 1)).detach()
+    scores = critic(torch.cat([real, fake, direction]), torch.cat([goals, goals, torch.zeros_like(goals)]),
+                    slopes=slopes, n_directions=b)
+    d_real, d_fake, d_direction = scores.split(b)
+    wasserstein = d_real.mean() - d_fake.mean()
+    loss = -wasserstein + d_direction.sum()
+    value = -wasserstein.detach() + gp_lambda * penalty
+    return loss, {"loss_d": value, "wasserstein": wasserstein.detach(),
+                  "gp": penalty.detach(), "critic_real": d_real.mean().detach()}
+
+
+def critic_loss_autograd(critic, real: torch.Tensor, fake: torch.Tensor, goals: torch.Tensor,
+                         epsilon: torch.Tensor, gp_lambda: float) -> tuple[torch.Tensor, dict]:
+    """The same loss by autograd's double backward (Gulrajani et al. 2017): the reference the
+    tests compare critic_loss with."""
     b = real.shape[0]
     eps = epsilon.view(b, 1, 1)
     interp = (eps * real + (1 - eps) * fake).requires_grad_(True)
@@ -44,4 +77,4 @@ def moment_loss(fake: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
     return mean + spread
 
 
-__all__ = ["critic_loss", "generator_adversarial_loss", "moment_loss"]
+__all__ = ["critic_loss", "critic_loss_autograd", "generator_adversarial_loss", "moment_loss"]

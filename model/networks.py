@@ -141,7 +141,10 @@ class TimeConv(nn.Module):
         taps = torch.stack([padded[k:k + self.code.shape[0]:self.stride] for k in range(3)], 1)  # (t_out, tap, code)
         return torch.addmm(self.bias, taps.reshape(t_out, 9), w.transpose(0, 1).reshape(9, self.c_out))
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None,
+                affine: torch.Tensor | None = None) -> torch.Tensor:
+        """affine (B, 1, 1): a per-row factor on the bias and coord code term (0 leaves a row's
+        linear part alone; the gradient penalty's directional rows use it)."""
         b, t, c = x.shape
         wx = self.weight[:c]
         tap_cond = None
@@ -159,12 +162,12 @@ class TimeConv(nn.Module):
             if tap_cond is not None:
                 y = y + tap_cond[:, :, 1] + tap_cond[:, :, 2]
                 odd = odd + tap_cond[:, :, 0]
-            return y + shift(odd, 1) + self._code_term(t_out)
+            return self._add_terms(y + shift(odd, 1), t_out, affine)
         p = torch.mm(x.reshape(b * t, c), wx.reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
         if tap_cond is not None:
             p = p.add_(tap_cond) if not torch.is_grad_enabled() else p + tap_cond
         t_out = 2 * t if self.upsample else t
-        if not torch.is_grad_enabled():
+        if not torch.is_grad_enabled() and affine is None:
             return self._combine_in_place(p, self._code_term(t_out))
         p0, p1, p2 = p.unbind(2)
         if self.upsample:
@@ -173,7 +176,12 @@ class TimeConv(nn.Module):
             y = torch.stack((even, odd), 2).view(b, t_out, self.c_out)
         else:
             y = p1 + shift(p0, 1) + shift(p2, -1)
-        return y + self._code_term(t_out)
+        return self._add_terms(y, t_out, affine)
+
+    def _add_terms(self, y: torch.Tensor, t_out: int, affine: torch.Tensor | None) -> torch.Tensor:
+        if affine is None:
+            return y + self._code_term(t_out)
+        return torch.addcmul(y, affine, self._code_term(t_out))
 
     def _combine_in_place(self, p: torch.Tensor, per_frame: torch.Tensor) -> torch.Tensor:
         """The taps' sum written straight into the output, for sampling (no autograd):
@@ -335,13 +343,41 @@ class Critic(nn.Module):
         self.dense = nn.Linear(c * (frames // 8), CRITIC_DENSE)
         self.out = nn.Linear(CRITIC_DENSE, 1)
 
-    def forward(self, motion: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+    def forward(self, motion: torch.Tensor, goals: torch.Tensor, slopes: list | None = None,
+                n_directions: int = 0) -> torch.Tensor:
+        """Scores (B,) of motions (B, T, 75) at goals (B, 6).
+
+        For the gradient penalty (losses.critic_loss): `slopes`, a list, receives each hidden
+        layer's activation pattern (pre-activation > 0). With n_directions > 0, the last
+        n_directions rows are directions rather than motions: they pass through the critic's
+        linear part only (no biases, coord code or goals) with the slopes of `slopes`, which
+        gives the directional derivative of the critic at the points those slopes came from.
+        """
         b = motion.shape[0]
-        x = F.leaky_relu(self.convs[0](motion, goals), LEAK, inplace=True)
-        for conv in self.convs[1:]:
-            x = F.leaky_relu(conv(x), LEAK, inplace=True)
-        x = F.leaky_relu(self.dense(x.reshape(b, -1)), LEAK, inplace=True)
-        return self.out(x).squeeze(-1)
+        affine = None
+        if n_directions:
+            affine = torch.ones(b, 1, 1, dtype=motion.dtype, device=motion.device)
+            affine[b - n_directions:] = 0
+        record = slopes if not n_directions else None
+
+        def act(a, layer):
+            if not n_directions:
+                if record is not None:
+                    record.append(torch.where(a.detach() > 0, a.new_ones(()), a.new_full((), LEAK)))
+                return F.leaky_relu(a, LEAK, inplace=True)
+            n = b - n_directions
+            return torch.cat([F.leaky_relu(a[:n], LEAK), a[n:] * slopes[layer]])
+
+        x = act(self.convs[0](motion, goals, affine), 0)
+        for layer, conv in enumerate(self.convs[1:], 1):
+            x = act(conv(x, None, affine), layer)
+        x = x.reshape(b, -1)
+        if affine is None:
+            x = act(self.dense(x), len(self.convs))
+            return self.out(x).squeeze(-1)
+        rows = affine.view(b, 1)
+        x = act(torch.addcmul(F.linear(x, self.dense.weight), rows, self.dense.bias), len(self.convs))
+        return torch.addcmul(F.linear(x, self.out.weight), rows, self.out.bias).squeeze(-1)
 
 
 def build(frames: int, ablation: str, latent_dim: int, space_arrays: dict,

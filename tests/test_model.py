@@ -15,7 +15,7 @@ from reach.capture.skeleton import HAND_LEFT, HAND_RIGHT, bone_lengths
 from reach.model import config as C
 from reach.model import data as D
 from reach.model.goals import goal_errors, goal_summary, soft_goal_loss
-from reach.model.losses import critic_loss, moment_loss
+from reach.model.losses import critic_loss, critic_loss_autograd, moment_loss
 from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build, coord_code
 
 from model_fixtures import model_dataset, write_dataset  # noqa: F401  (pytest fixture)
@@ -158,11 +158,34 @@ def test_gradient_penalty_of_a_linear_critic():
 
     real, fake = torch.randn(6, 4, 3, dtype=torch.float64), torch.randn(6, 4, 3, dtype=torch.float64)
     goals = torch.zeros(6, 2, dtype=torch.float64)
-    loss, parts = critic_loss(critic, real, fake, goals, torch.rand(6, dtype=torch.float64), 10.0)
+    loss, parts = critic_loss_autograd(critic, real, fake, goals, torch.rand(6, dtype=torch.float64), 10.0)
     expected_w = float((real * w).sum((1, 2)).mean() - (fake * w).sum((1, 2)).mean())
     assert float(parts["wasserstein"]) == pytest.approx(expected_w)
     assert float(parts["gp"]) == pytest.approx((float(w.norm()) - 1) ** 2)
     assert float(loss.detach()) == pytest.approx(-expected_w + 10 * (float(w.norm()) - 1) ** 2)
+
+
+@pytest.mark.parametrize("coord", [True, False])
+def test_critic_loss_gradient_equals_autograds_double_backward(coord):
+    """The directional-pass penalty gives the critic the weight gradient of WGAN-GP exactly."""
+    torch.manual_seed(3)
+    critic = Critic(16, coord).double()
+    for p in critic.parameters():  # non-zero biases, so that leaving them out is tested
+        p.data.normal_(0, 0.05)
+    real, fake = torch.randn(5, 16, 75, dtype=torch.float64), torch.randn(5, 16, 75, dtype=torch.float64)
+    goals, eps = torch.rand(5, 6, dtype=torch.float64) * 2 - 1, torch.rand(5, dtype=torch.float64)
+    results = []
+    for loss_fn in (critic_loss, critic_loss_autograd):
+        critic.zero_grad(set_to_none=True)
+        loss, parts = loss_fn(critic, real, fake, goals, eps, 10.0)
+        loss.backward()
+        results.append(({n: p.grad.clone() for n, p in critic.named_parameters()}, parts))
+    (fast, fast_parts), (reference, ref_parts) = results
+    assert float(ref_parts["gp"]) > 0.1  # the penalty is far from zero: its gradient matters
+    for name, grad in reference.items():
+        assert torch.allclose(fast[name], grad, rtol=1e-10, atol=1e-12 * float(grad.abs().max())), name
+    for key in ("loss_d", "wasserstein", "gp", "critic_real"):
+        assert float(fast_parts[key]) == pytest.approx(float(ref_parts[key]), rel=1e-12)
 
 
 def test_moment_loss_is_zero_for_the_same_batch_and_grows_with_collapse():
