@@ -95,6 +95,53 @@ def shift(x: torch.Tensor, step: int) -> torch.Tensor:
     return _Shift.apply(x, step)
 
 
+class _Taps(torch.autograd.Function):
+    """The columns of a kernel-3 convolution with padding 1 (im2col), channels last.
+
+    x (B, T, c) -> (B, T_out, 3c + 3e + 1): for each output frame, the three input frames its
+    taps read (zeros past either end), then the extra channels' taps (goals and coord code,
+    zero where the tap falls on the padding), then a column for the bias. Only x is
+    differentiable; the backward adds each tap's block back onto the frame it came from, with
+    ordinary operations, so that autograd can differentiate it again.
+    """
+
+    @staticmethod
+    def forward(ctx, x, stride, extra, bias_column):
+        b, t, c = x.shape
+        t_out = t // stride
+        cols = x.new_empty(b, t_out, 3 * c + extra.shape[-1] + 1)
+        taps = cols[..., :3 * c].view(b, t_out, 3, c)
+        if stride == 1:
+            taps[:, :, 1] = x
+            taps[:, 1:, 0] = x[:, :-1]
+            taps[:, :-1, 2] = x[:, 1:]
+            taps[:, -1, 2] = 0
+        else:
+            taps[:, :, 1] = x[:, 0::2]
+            taps[:, :, 2] = x[:, 1::2]
+            taps[:, 1:, 0] = x[:, 1:-1:2]
+        taps[:, 0, 0] = 0
+        cols[..., 3 * c:-1] = extra
+        cols[..., -1] = bias_column
+        ctx.shape, ctx.stride = (b, t, c), stride
+        return cols
+
+    @staticmethod
+    def backward(ctx, grad):
+        b, t, c = ctx.shape
+        taps = grad[..., :3 * c].view(b, -1, 3, c)
+        if ctx.stride == 1:
+            gx = taps[:, :, 1].clone()
+            gx[:, :-1] += taps[:, 1:, 0]
+            gx[:, 1:] += taps[:, :-1, 2]
+        else:
+            gx = grad.new_empty(b, t, c)
+            gx[:, 0::2] = taps[:, :, 1]
+            gx[:, 1::2] = taps[:, :, 2]
+            gx[:, 1:-1:2] += taps[:, 1:, 0]
+        return gx, None, None, None
+
+
 class TimeConv(nn.Module):
     """Conv1d(kernel 3, padding 1) in time over concat([x, cond repeated over time, coord code]),
     optionally after nearest x2 upsampling of x, on channels-last tensors (batch, frames, channels).
@@ -145,6 +192,8 @@ class TimeConv(nn.Module):
                 affine: torch.Tensor | None = None) -> torch.Tensor:
         """affine (B, 1, 1): a per-row factor on the bias and coord code term (0 leaves a row's
         linear part alone; the gradient penalty's directional rows use it)."""
+        if not self.upsample:
+            return self._forward_taps(x, cond, affine)
         b, t, c = x.shape
         wx = self.weight[:c]
         tap_cond = None
@@ -177,6 +226,32 @@ class TimeConv(nn.Module):
         else:
             y = p1 + shift(p0, 1) + shift(p2, -1)
         return self._add_terms(y, t_out, affine)
+
+    def _forward_taps(self, x, cond, affine):
+        """Without upsampling (the critic): one product of the im2col columns (K = 3 x input
+        channels + bias) with the weights; larger products than the shifted-adds form and no
+        combining passes. The goals and coord code enter as columns, exactly the paper's
+        concatenation; affine scales the bias column (and the goals are the caller's)."""
+        b, t, c = x.shape
+        t_out = t // self.stride
+        extra = x.new_zeros(b, t_out, 3, self.weight.shape[0] - c)
+        if self.cond:
+            extra[..., :self.cond] = cond[:, None, None]
+            # the taps that read the padding see zeros, goals included
+            extra[:, 0, 0, :self.cond] = 0
+            if self.stride == 1:
+                extra[:, -1, 2, :self.cond] = 0
+        if self.code is not None:
+            padded = F.pad(self.code, (0, 0, 1, 1))
+            extra[..., self.cond:] = torch.stack(
+                [padded[k:k + t:self.stride] for k in range(3)], 1).to(x.dtype)
+            if affine is not None:  # the code, like the bias, is left out of directional rows
+                extra[..., self.cond:] *= affine.view(b, 1, 1, 1)
+        bias_column = 1.0 if affine is None else affine.view(b, 1)
+        cols = _Taps.apply(x, self.stride, extra.view(b, t_out, -1), bias_column)
+        weight = torch.cat([self.weight[:c].transpose(0, 1).reshape(3 * c, self.c_out),
+                            self.weight[c:].transpose(0, 1).reshape(-1, self.c_out), self.bias[None]])
+        return torch.mm(cols.view(b * t_out, -1), weight).view(b, t_out, self.c_out)
 
     def _add_terms(self, y: torch.Tensor, t_out: int, affine: torch.Tensor | None) -> torch.Tensor:
         if affine is None:
