@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from .config import TrainConfig, resolve
@@ -87,6 +88,38 @@ def _forward_flops(fn) -> int:
     return int(counter.get_total_flops())
 
 
+class _ProductLog(TorchDispatchMode):
+    """Records the (m, k, n) of every matrix product dispatched, backward passes included."""
+
+    def __init__(self):
+        super().__init__()
+        self.shapes: list[tuple[int, int, int]] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        packet = func._overloadpacket
+        if packet in (torch.ops.aten.mm, torch.ops.aten.addmm):
+            a, b = (args[0], args[1]) if packet is torch.ops.aten.mm else (args[1], args[2])
+            self.shapes.append((int(a.shape[0]), int(a.shape[1]), int(b.shape[1])))
+        return func(*args, **(kwargs or {}))
+
+
+def _products_alone(fn, repeats: int = 5) -> tuple[float, int]:
+    """Seconds that fn's matrix products take alone, each timed at its own shape (best of
+    `repeats`) and summed, and how many there are: the time fn would take if all its other
+    work were free, so flops / this time bounds what any arrangement of the same products
+    can reach."""
+    with _ProductLog() as log:
+        fn()
+    counts: dict = {}
+    for shape in log.shapes:
+        counts[shape] = counts.get(shape, 0) + 1
+    total = 0.0
+    for (m, k, n), count in counts.items():
+        a, b, out = torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)
+        total += count * _best_time(lambda: torch.mm(a, b, out=out), repeats)
+    return total, len(log.shapes)
+
+
 def _setup(config: TrainConfig, frames: int, n_takes: int = 600):
     torch.manual_seed(config.seed)
     generator, critic = build(frames, config.ablation, config.latent_dim, _space_arrays(), config.goals_every_level)
@@ -112,10 +145,13 @@ def train_figures(batch_size: int = 64, n_critic: int = 5, frames: int = 32, rep
         d_fwd_b = _forward_flops(lambda: critic(motion3[:b], goals3[:b]))
     per_iteration = 3 * (n_critic * (g_fwd + d_fwd_3b) + g_fwd + d_fwd_b)
     seconds, mm_seconds = _interleaved(lambda: stepper.iteration(config.lr), repeats)
+    products, n_products = _products_alone(lambda: stepper.iteration(config.lr))
     matmul = _matmul()[1] / mm_seconds / 1e9
     gflops = per_iteration / seconds / 1e9
     return {"train_gflops": gflops, "train_ratio": gflops / matmul, "train_seconds_per_iteration": seconds,
             "train_gflop_per_iteration": per_iteration / 1e9, "train_batch_size": b, "train_n_critic": n_critic,
+            "train_products_seconds": products, "train_products": n_products,
+            "train_ratio_products_alone": per_iteration / products / 1e9 / matmul,
             "matmul_gflops": matmul}
 
 
@@ -139,11 +175,13 @@ def sample_figures(batch_size: int = SAMPLE_BATCH, batches: int = 16, frames: in
     with torch.inference_mode():
         flops = _forward_flops(lambda: generator(z, goals)) * batches
         seconds, mm_seconds = _interleaved(work, repeats)
+        products, _ = _products_alone(work)
     matmul = _matmul()[1] / mm_seconds / 1e9
     rate = batch_size * batches / seconds
     gflops = flops / seconds / 1e9
     return {"sample_motions_per_s": rate, "sample_gflops": gflops, "sample_ratio": gflops / matmul,
             "sample_mflop_per_motion": flops / (batch_size * batches) / 1e6, "sample_batch_size": batch_size,
+            "sample_products_seconds": products, "sample_ratio_products_alone": flops / products / 1e9 / matmul,
             "matmul_gflops": matmul}
 
 
@@ -162,9 +200,13 @@ def benchmark(out=sys.stdout) -> dict:
         print(f"training (batch 64, 5 critic steps): {result['train_gflops']:.1f} GFLOP/s = "
               f"{result['train_ratio']:.0%} of matmul (target {TRAIN_TARGET:.0%}); "
               f"{train['train_seconds_per_iteration']:.3f} s per iteration", file=out)
+        print(f"  its {train['train_products']} matrix products alone, each timed at its shape: "
+              f"{train['train_products_seconds']:.3f} s, so at most {train['train_ratio_products_alone']:.0%} "
+              f"if nothing else took time", file=out)
         print(f"sampling: {result['sample_motions_per_s']:.0f} motions/s = {result['sample_ratio']:.0%} of matmul "
               f"(target {SAMPLE_TARGET:.0%}); {sample['sample_mflop_per_motion']:.2f} MFLOP per motion, "
               f"batches of {sample['sample_batch_size']}", file=out)
+        print(f"  its matrix products alone: at most {sample['sample_ratio_products_alone']:.0%}", file=out)
     return result
 
 
