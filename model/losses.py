@@ -77,4 +77,12 @@ def moment_loss(fake: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
     return mean + spread
 
 
-__all__ = ["critic_loss", "critic_loss_autograd", "generator_adversarial_loss", "moment_loss"]
+def jerk_moment_loss(fake: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
+    """moment_loss of the third differences in time (jerk), in units of the real batch's
+    spread of them, so that its size does not depend on the frame rate or the whitening."""
+    jerk_fake, jerk_real = fake.diff(n=3, dim=1), real.diff(n=3, dim=1)
+    scale = jerk_real.std().detach() + 1e-8
+    return moment_loss(jerk_fake / scale, jerk_real / scale)
+
+
+__all__ = ["jerk_moment_loss", "critic_loss", "critic_loss_autograd", "generator_adversarial_loss", "moment_loss"]

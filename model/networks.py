@@ -147,12 +147,17 @@ class TimeConv(nn.Module):
     optionally after nearest x2 upsampling of x, on channels-last tensors (batch, frames, channels).
 
     The function is exactly that of nn.Conv1d applied to the explicit concatenation (the
-    tests check it); the computation avoids building it. One matrix product of the input with
-    all three taps' weights side by side gives each tap's contribution, and shifted adds
-    combine them: no im2col copy, no repeated goals, no upsampled copy. After nearest
-    upsampling, frames 2s and 2s+1 both read input frame s, so the product runs at the input's
-    resolution: half the arithmetic of upsample-then-convolve, same result. The goal and coord
-    code channels contribute a per-sample and a per-frame term, computed once and added.
+    tests check it). Two computations, by what is cheaper where:
+    - With upsampling (the generator): one matrix product of the input with all three taps'
+      weights side by side gives each tap's contribution, and shifted adds combine them. After
+      nearest upsampling, frames 2s and 2s+1 both read input frame s, so the product runs at
+      the input's resolution: half the arithmetic of upsample-then-convolve, same result. The
+      goal and coord code channels contribute a per-sample and a per-frame term, computed once
+      and added.
+    - Without (the critic): the im2col columns (each output frame's three input frames side by
+      side, then the goals', coord code's and bias's columns) times the weights, one product.
+      Its inputs are narrow (75 to 324 channels), so the columns' K = 3 x channels makes a
+      larger, faster product than the taps-side-by-side form, and no combining pass is left.
 
     weight: (input channels, tap, output channels) with input channels ordered x, cond, code.
     """

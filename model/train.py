@@ -31,7 +31,7 @@ from . import distributed
 from .config import TrainConfig, from_dict
 from .data import MotionData, load
 from .goals import goal_summary, soft_goal_loss
-from .losses import critic_loss, generator_adversarial_loss, moment_loss
+from .losses import critic_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
 from .networks import build
 
 CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, MODEL_FILE = "config.json", "metrics.jsonl", "checkpoint.pt", "model.pt"
@@ -162,6 +162,9 @@ class Stepper:
             if cfg.moment_weight > 0:
                 terms["moment_loss"] = moment_loss(fake, real)
                 loss = loss + cfg.moment_weight * terms["moment_loss"]
+            if cfg.smooth_weight > 0:
+                terms["jerk_loss"] = jerk_moment_loss(fake, real)
+                loss = loss + cfg.smooth_weight * terms["jerk_loss"]
             self.opt_g.zero_grad(set_to_none=True)
             loss.backward()
             self.opt_g.step()
@@ -179,7 +182,7 @@ class Stepper:
         losses = {"loss_d": float(parts["loss_d"]), "loss_g": float(g["loss_g"]),
                   "wasserstein": float(parts["wasserstein"]), "gp": float(parts["gp"]),
                   "loss_adv": float(g["loss_adv"])}
-        for key in ("goal_loss_m", "moment_loss"):
+        for key in ("goal_loss_m", "moment_loss", "jerk_loss"):
             if key in g:
                 losses[key] = float(g[key])
         losses["lr"] = lr

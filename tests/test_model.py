@@ -15,7 +15,7 @@ from reach.capture.skeleton import HAND_LEFT, HAND_RIGHT, bone_lengths
 from reach.model import config as C
 from reach.model import data as D
 from reach.model.goals import goal_errors, goal_summary, soft_goal_loss
-from reach.model.losses import critic_loss, critic_loss_autograd, moment_loss
+from reach.model.losses import critic_loss, critic_loss_autograd, jerk_moment_loss, moment_loss
 from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build, coord_code
 
 from model_fixtures import model_dataset, write_dataset  # noqa: F401  (pytest fixture)
@@ -193,6 +193,18 @@ def test_moment_loss_is_zero_for_the_same_batch_and_grows_with_collapse():
     assert float(moment_loss(x, x)) == 0
     collapsed = x.mean(0, keepdim=True).expand_as(x)
     assert float(moment_loss(collapsed, x)) == pytest.approx(float(x.std(0).square().mean()), rel=1e-5)
+
+
+def test_jerk_moment_loss_sees_frame_to_frame_noise_whatever_the_scale():
+    t = torch.linspace(0, 1, 32)
+    smooth = torch.rand(64, 1, 5) * t[None, :, None] ** 2  # quadratics in time: no jerk
+    assert float(jerk_moment_loss(smooth, smooth)) == 0
+    noisy = smooth + 0.01 * torch.randn_like(smooth)
+    loss = float(jerk_moment_loss(noisy, smooth + 0.001 * torch.randn_like(smooth)))
+    assert loss > 1  # ten times the reference's jerk spread: far from matched
+    # in units of the reference's spread: scaling both batches leaves it unchanged
+    a, b = smooth + 0.01 * torch.randn_like(smooth), smooth + 0.002 * torch.randn_like(smooth)
+    assert float(jerk_moment_loss(100 * a, 100 * b)) == pytest.approx(float(jerk_moment_loss(a, b)), rel=1e-4)
 
 
 def test_config_precedence_and_presets(tmp_path):
