@@ -217,6 +217,9 @@ def test_config_precedence_and_presets(tmp_path):
     assert paper.goal_weight == 0 and paper.moment_weight == 0 and paper.lr_decay == 1.0
     assert not paper.goals_every_level and C.TrainConfig().goals_every_level
     assert C.from_dict(paper.to_dict()) == paper
+    assert paper.smooth_weight == 0 and C.TrainConfig().smooth_weight > 0
+    older = {k: v for k, v in C.TrainConfig().to_dict().items() if k != "smooth_weight"}
+    assert C.from_dict(older).smooth_weight == 0  # a run saved before the setting resumes unchanged
     (tmp_path / "bad.toml").write_text("n_critics = 3\n")
     with pytest.raises(InputFormatError, match="bad.toml: n_critics: unknown setting"):
         C.load_toml(tmp_path / "bad.toml")
