@@ -55,3 +55,15 @@ def test_benchmark_prints_both_figures():
         assert result[key] > 0
     text = out.getvalue()
     assert "training (batch 64, 5 critic steps)" in text and "motions/s" in text and "target 70%" in text
+
+
+def test_product_log_sees_forward_and_backward_products():
+    a = torch.randn(8, 16, requires_grad=True)
+    b, c = torch.randn(16, 4), torch.randn(4)
+    with flops._ProductLog() as log:
+        (a @ b).sum().backward()
+        torch.addmm(c, a.detach(), b)
+    # forward a @ b, its backward for a (grad @ b.T), then the addmm
+    assert log.shapes == [(8, 16, 4), (8, 4, 16), (8, 16, 4)]
+    seconds, count = flops._products_alone(lambda: torch.addmm(c, a.detach(), b), repeats=1)
+    assert count == 1 and seconds > 0
