@@ -18,8 +18,8 @@ from ..capture.errors import ReachError
 @dataclass
 class DemoOptions:
     takes: int = 600          # the paper's size
-    # Training budget: with capture, labels, build and evaluation around it, the demo ends
-    # within 15 minutes on 2 cores.
+    # Training budget, a cap for slower machines: on 2 cores the fast preset's 3000
+    # iterations take about 7 minutes, and the other stages about 15 s; the target is 15.
     minutes: float | None = 11.0
     seed: int = 0
     samples_per_pair: int = 4
