@@ -69,9 +69,9 @@ def coord_code(frames: int, device=None, dtype=torch.float32) -> torch.Tensor:
 class _Shift(torch.autograd.Function):
     """x (B, T, C) moved `step` frames later (step > 0) or earlier, zero-filled.
 
-    A linear map whose adjoint is the opposite shift, so its backward is itself a shift and
-    differentiates again (the gradient penalty's double backward) at the cost of one copy,
-    where sliced in-place adds would leave autograd chains of zero-fills and copies.
+    A linear map whose adjoint is the opposite shift, so its backward is itself a shift (and
+    differentiates again) at the cost of one copy, where sliced in-place adds would leave
+    autograd chains of zero-fills and copies.
     """
 
     @staticmethod
@@ -199,38 +199,26 @@ class TimeConv(nn.Module):
         linear part alone; the gradient penalty's directional rows use it)."""
         if not self.upsample:
             return self._forward_taps(x, cond, affine)
+        if affine is not None:
+            raise ValueError("affine is for the critic's convolutions, which do not upsample")
         b, t, c = x.shape
-        wx = self.weight[:c]
         tap_cond = None
         if self.cond:
             # A per-sample input repeated over time adds the same vector to each tap's product
             # at every frame; the shifts below then drop the taps that read the padding.
             tap_cond = torch.mm(cond, self.weight[c:c + self.cond].reshape(self.cond, 3 * self.c_out))
             tap_cond = tap_cond.view(b, 1, 3, self.c_out)
-        if self.stride == 2:
-            # y[s] = x[2s-1] W0 + x[2s] W1 + x[2s+1] W2; frame pairs (2s, 2s+1) are a free view.
-            t_out = t // 2
-            pairs = x.reshape(b * t_out, 2 * c)
-            y = torch.mm(pairs, wx[:, 1:].transpose(0, 1).reshape(2 * c, self.c_out)).view(b, t_out, self.c_out)
-            odd = torch.mm(pairs[:, c:], wx[:, 0]).view(b, t_out, self.c_out)
-            if tap_cond is not None:
-                y = y + tap_cond[:, :, 1] + tap_cond[:, :, 2]
-                odd = odd + tap_cond[:, :, 0]
-            return self._add_terms(y + shift(odd, 1), t_out, affine)
-        p = torch.mm(x.reshape(b * t, c), wx.reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
+        p = torch.mm(x.reshape(b * t, c), self.weight[:c].reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
         if tap_cond is not None:
             p = p.add_(tap_cond) if not torch.is_grad_enabled() else p + tap_cond
-        t_out = 2 * t if self.upsample else t
-        if not torch.is_grad_enabled() and affine is None:
-            return self._combine_in_place(p, self._code_term(t_out))
+        if not torch.is_grad_enabled():
+            return self._combine_in_place(p, self._code_term(2 * t))
+        # nearest x2 upsampling: y[2s] = x[s-1] W0 + x[s] (W1 + W2), y[2s+1] = x[s] (W0 + W1) + x[s+1] W2
         p0, p1, p2 = p.unbind(2)
-        if self.upsample:
-            even = p1 + p2 + shift(p0, 1)
-            odd = p0 + p1 + shift(p2, -1)
-            y = torch.stack((even, odd), 2).view(b, t_out, self.c_out)
-        else:
-            y = p1 + shift(p0, 1) + shift(p2, -1)
-        return self._add_terms(y, t_out, affine)
+        even = p1 + p2 + shift(p0, 1)
+        odd = p0 + p1 + shift(p2, -1)
+        y = torch.stack((even, odd), 2).view(b, 2 * t, self.c_out)
+        return y + self._code_term(2 * t)
 
     def _forward_taps(self, x, cond, affine):
         """Without upsampling (the critic): one product of the im2col columns (K = 3 x input
@@ -258,21 +246,11 @@ class TimeConv(nn.Module):
                             self.weight[c:].transpose(0, 1).reshape(-1, self.c_out), self.bias[None]])
         return torch.mm(cols.view(b * t_out, -1), weight).view(b, t_out, self.c_out)
 
-    def _add_terms(self, y: torch.Tensor, t_out: int, affine: torch.Tensor | None) -> torch.Tensor:
-        if affine is None:
-            return y + self._code_term(t_out)
-        return torch.addcmul(y, affine, self._code_term(t_out))
-
     def _combine_in_place(self, p: torch.Tensor, per_frame: torch.Tensor) -> torch.Tensor:
-        """The taps' sum written straight into the output, for sampling (no autograd):
-        three passes over the output instead of seven, no stack, no shifted copies."""
+        """The upsampled taps' sum written straight into the output, for sampling (no
+        autograd): three passes over the output instead of seven, no stack, no shifted copies."""
         b, t, _, c = p.shape
         p0, p1, p2 = p.unbind(2)
-        if not self.upsample:
-            y = p1 + per_frame
-            y[:, 1:] += p0[:, :-1]
-            y[:, :-1] += p2[:, 1:]
-            return y
         y = p.new_empty(b, t, 2, c)
         per_frame = per_frame.view(t, 2, c)
         even, odd = y[:, :, 0], y[:, :, 1]
