@@ -13,6 +13,8 @@ minutes on a CPU; each is a field here, and setting it to its paper value turns 
 - smooth_weight > 0: the same moment matching for the third differences in time (jerk), in
   units of the real batch's spread of them. The goal loss rewards reaching at any cost to
   smoothness; this holds the generated motion's frame-to-frame jitter toward the data's.
+- foot_weight > 0: how much more the generated feet slide while on the floor than the real
+  batch's feet do (model/losses.py, foot_slide_loss); zero when they slide no more.
 - goals_every_level: every generator convolution also reads the goals (as a per-sample input
   repeated over time), not only the dense layer: the goal signal reaches the frames that
   must meet it without passing through 600 x 4 dense units first.
@@ -50,6 +52,7 @@ class TrainConfig:
     goal_temperature: float = 0.02  # metres: softness of the minimum over frames
     moment_weight: float = 0.5
     smooth_weight: float = 4.0      # moment matching of third differences in time (jerk)
+    foot_weight: float = 2.0        # excess foot sliding on the floor over the real batch's
     goals_every_level: bool = True  # generator convolutions read the goals too (paper: dense layer only)
     lr_decay: float = 0.1           # final lr as a fraction of lr (linear decay); 1 = constant
     seed: int = 0
@@ -82,7 +85,7 @@ class TrainConfig:
             (self.latent_dim >= 1, "latent_dim must be at least 1"),
             (self.latent_distribution in ("normal", "uniform"), "latent_distribution must be normal or uniform"),
             (self.goal_temperature > 0, "goal_temperature must be positive"),
-            (min(self.goal_weight, self.moment_weight, self.smooth_weight) >= 0, "loss weights must not be negative"),
+            (min(self.goal_weight, self.moment_weight, self.smooth_weight, self.foot_weight) >= 0, "loss weights must not be negative"),
             (0 < self.lr_decay <= 1, "lr_decay must be in (0, 1]"),
             (self.checkpoint_every >= 1 and self.eval_every >= 1, "checkpoint_every and eval_every must be at least 1"),
             (self.eval_samples >= 2, "eval_samples must be at least 2"),
@@ -98,7 +101,7 @@ class TrainConfig:
 # The paper's method: WGAN-GP as Gulrajani et al. give it (their Algorithm 1: lambda 10,
 # 5 critic steps, Adam lr 1e-4, betas (0, 0.9)), batch 64, no additions.
 PAPER = dict(preset="paper", n_critic=5, lr=1e-4, betas=(0.0, 0.9), goal_weight=0.0,
-             moment_weight=0.0, smooth_weight=0.0, goals_every_level=False, lr_decay=1.0, latent_distribution="normal", latent_std=1.0,
+             moment_weight=0.0, smooth_weight=0.0, foot_weight=0.0, goals_every_level=False, lr_decay=1.0, latent_distribution="normal", latent_std=1.0,
              batch_size=64, gp_lambda=10.0)
 FAST = dict(preset="fast")
 
@@ -183,7 +186,7 @@ def resolve(file_settings: dict | None = None, overrides: dict | None = None) ->
 
 
 # Settings added after runs were first saved, with the value that reproduces those runs.
-_ABSENT_IN_OLDER_RUNS = {"smooth_weight": 0.0}
+_ABSENT_IN_OLDER_RUNS = {"smooth_weight": 0.0, "foot_weight": 0.0}
 
 
 def from_dict(d: dict, source: str = "config") -> TrainConfig:

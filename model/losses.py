@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import torch
 
+from ..capture.skeleton import FEET
+
 
 def critic_loss(critic, real: torch.Tensor, fake: torch.Tensor, goals: torch.Tensor,
                 epsilon: torch.Tensor, gp_lambda: float) -> tuple[torch.Tensor, dict]:
@@ -85,4 +87,26 @@ def jerk_moment_loss(fake: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
     return moment_loss(jerk_fake / scale, jerk_real / scale)
 
 
-__all__ = ["jerk_moment_loss", "critic_loss", "critic_loss_autograd", "generator_adversarial_loss", "moment_loss"]
+def _contact_slide(positions: torch.Tensor, floor_y: torch.Tensor, feet, height: float, softness: float):
+    """Mean squared horizontal step of the feet, weighted by a soft 'near the floor at both
+    frames' (a sigmoid of the height below `height`, `softness` wide), metres^2."""
+    f = positions[:, :, feet]                                        # (B, T, feet, 3)
+    near = torch.sigmoid((floor_y + height - f[..., 1]) / softness)  # (B, T, feet)
+    step = (f[:, 1:, :, 0::2] - f[:, :-1, :, 0::2]).square().sum(-1)  # x and z: (B, T-1, feet)
+    return (near[:, 1:] * near[:, :-1] * step).mean()
+
+
+def foot_slide_loss(fake_m: torch.Tensor, real_m: torch.Tensor, feet=FEET, height: float = 0.05,
+                    softness: float = 0.01) -> torch.Tensor:
+    """How much more the generated feet slide while on the floor than the real batch's do,
+    as a fraction of the real batch's sliding (0 when no more); positions in metres
+    (B, T, 25, 3), y up. The floor is the real batch's 5th percentile of foot heights, as
+    the evaluation's (measures.floor_height) is of the held-out takes'."""
+    feet = list(feet)
+    with torch.no_grad():
+        floor_y = torch.quantile(real_m[:, :, feet, 1].flatten(), 0.05)
+        reference = _contact_slide(real_m, floor_y, feet, height, softness) + 1e-10
+    return torch.relu(_contact_slide(fake_m, floor_y, feet, height, softness) / reference - 1)
+
+
+__all__ = ["foot_slide_loss", "jerk_moment_loss", "critic_loss", "critic_loss_autograd", "generator_adversarial_loss", "moment_loss"]

@@ -337,6 +337,11 @@ class MotionSpace(nn.Module):
         b, t = positions.shape[:2]
         return normalise(positions.reshape(b, t, MOTION_CHANNELS), self.positions_mean, self.positions_std)
 
+    def unwhiten_positions(self, motion: torch.Tensor) -> torch.Tensor:
+        """The critic's motion input (B, T, 75) -> positions (B, T, 25, 3) metres."""
+        b, t = motion.shape[:2]
+        return denormalise(motion, self.positions_mean, self.positions_std).view(b, t, N_JOINTS, 3)
+
     def scale_goals(self, goals_m: torch.Tensor) -> torch.Tensor:
         return 2 * (goals_m - self.goal_min) / (self.goal_max - self.goal_min) - 1
 

@@ -31,7 +31,7 @@ from . import distributed
 from .config import TrainConfig, from_dict
 from .data import MotionData, load
 from .goals import goal_summary, soft_goal_loss
-from .losses import critic_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
+from .losses import critic_loss, foot_slide_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
 from .networks import build
 
 CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, MODEL_FILE = "config.json", "metrics.jsonl", "checkpoint.pt", "model.pt"
@@ -165,6 +165,10 @@ class Stepper:
             if cfg.smooth_weight > 0:
                 terms["jerk_loss"] = jerk_moment_loss(fake, real)
                 loss = loss + cfg.smooth_weight * terms["jerk_loss"]
+            if cfg.foot_weight > 0:
+                real_m = self.space.unwhiten_positions(real)
+                terms["foot_loss"] = foot_slide_loss(positions, real_m)
+                loss = loss + cfg.foot_weight * terms["foot_loss"]
             self.opt_g.zero_grad(set_to_none=True)
             loss.backward()
             self.opt_g.step()
@@ -182,7 +186,7 @@ class Stepper:
         losses = {"loss_d": float(parts["loss_d"]), "loss_g": float(g["loss_g"]),
                   "wasserstein": float(parts["wasserstein"]), "gp": float(parts["gp"]),
                   "loss_adv": float(g["loss_adv"])}
-        for key in ("goal_loss_m", "moment_loss", "jerk_loss"):
+        for key in ("goal_loss_m", "moment_loss", "jerk_loss", "foot_loss"):
             if key in g:
                 losses[key] = float(g[key])
         losses["lr"] = lr

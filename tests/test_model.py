@@ -11,11 +11,11 @@ import torch
 from torch.nn import functional as F
 
 from reach.capture.errors import InputFormatError, ReachError
-from reach.capture.skeleton import HAND_LEFT, HAND_RIGHT, bone_lengths
+from reach.capture.skeleton import FEET, HAND_LEFT, HAND_RIGHT, bone_lengths
 from reach.model import config as C
 from reach.model import data as D
 from reach.model.goals import goal_errors, goal_summary, soft_goal_loss
-from reach.model.losses import critic_loss, critic_loss_autograd, jerk_moment_loss, moment_loss
+from reach.model.losses import critic_loss, critic_loss_autograd, foot_slide_loss, jerk_moment_loss, moment_loss
 from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build, coord_code
 
 from model_fixtures import model_dataset, write_dataset  # noqa: F401  (pytest fixture)
@@ -207,6 +207,24 @@ def test_jerk_moment_loss_sees_frame_to_frame_noise_whatever_the_scale():
     assert float(jerk_moment_loss(100 * a, 100 * b)) == pytest.approx(float(jerk_moment_loss(a, b)), rel=1e-4)
 
 
+def test_foot_slide_loss_counts_sliding_on_the_floor_beyond_the_real_batch():
+    torch.manual_seed(0)
+    real = torch.zeros(16, 12, 25, 3, dtype=torch.float64)
+    real[:, :, :, 1] = 0.5                                   # the body well above the floor
+    real[:, :, list(FEET), 1] = 0.0                          # feet on the floor (y = 0)
+    real[:, :, list(FEET), 0] = 0.01 * torch.arange(12.0, dtype=torch.float64)[None, :, None]  # 1 cm a frame
+    assert float(foot_slide_loss(real, real)) == 0
+    fake = real.clone()
+    fake[:, :, list(FEET), 0] *= 3                           # slides 3 cm a frame: 9x the squared step
+    assert float(foot_slide_loss(fake, real)) == pytest.approx(8, rel=1e-5)
+    lifted = fake.clone()
+    lifted[:, :, list(FEET), 1] = 0.3                        # the same motion 30 cm up: not on the floor
+    assert float(foot_slide_loss(lifted, real)) == 0
+    still = real.clone()
+    still[:, :, list(FEET), 0] = 0                           # sliding less than the data is not penalised
+    assert float(foot_slide_loss(still, real)) == 0
+
+
 def test_config_precedence_and_presets(tmp_path):
     f = tmp_path / "t.toml"
     f.write_text('[train]\nn_critic = 3\nlr = 0.002\nbatch-size = 16\n')
@@ -218,8 +236,10 @@ def test_config_precedence_and_presets(tmp_path):
     assert not paper.goals_every_level and C.TrainConfig().goals_every_level
     assert C.from_dict(paper.to_dict()) == paper
     assert paper.smooth_weight == 0 and C.TrainConfig().smooth_weight > 0
-    older = {k: v for k, v in C.TrainConfig().to_dict().items() if k != "smooth_weight"}
-    assert C.from_dict(older).smooth_weight == 0  # a run saved before the setting resumes unchanged
+    assert paper.foot_weight == 0 and C.TrainConfig().foot_weight > 0
+    older = {k: v for k, v in C.TrainConfig().to_dict().items() if k not in ("smooth_weight", "foot_weight")}
+    assert C.from_dict(older).smooth_weight == 0  # a run saved before the settings resumes unchanged
+    assert C.from_dict(older).foot_weight == 0
     (tmp_path / "bad.toml").write_text("n_critics = 3\n")
     with pytest.raises(InputFormatError, match="bad.toml: n_critics: unknown setting"):
         C.load_toml(tmp_path / "bad.toml")
