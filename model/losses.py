@@ -1,10 +1,12 @@
-"""WGAN-GP losses (Gulrajani et al. 2017) and the fast preset's moment-matching term."""
+"""WGAN-GP losses (Gulrajani et al. 2017) and the fast preset's extra generator terms: moment
+matching of positions and of jerk, and foot sliding."""
 
 from __future__ import annotations
 
 import torch
 
 from ..capture.skeleton import FEET
+from .measures import CONTACT_HEIGHT_M, FLOOR_PERCENTILE
 
 
 def critic_loss(critic, real: torch.Tensor, fake: torch.Tensor, goals: torch.Tensor,
@@ -96,17 +98,19 @@ def _contact_slide(positions: torch.Tensor, floor_y: torch.Tensor, feet, height:
     return (near[:, 1:] * near[:, :-1] * step).mean()
 
 
-def foot_slide_loss(fake_m: torch.Tensor, real_m: torch.Tensor, feet=FEET, height: float = 0.05,
+def foot_slide_loss(fake_m: torch.Tensor, real_m: torch.Tensor, feet=FEET, height: float = CONTACT_HEIGHT_M,
                     softness: float = 0.01) -> torch.Tensor:
     """How much more the generated feet slide while on the floor than the real batch's do,
     as a fraction of the real batch's sliding (0 when no more); positions in metres
-    (B, T, 25, 3), y up. The floor is the real batch's 5th percentile of foot heights, as
-    the evaluation's (measures.floor_height) is of the held-out takes'."""
+    (B, T, 25, 3), y up. Contact height and floor follow the evaluation's skating measure:
+    the floor is the real batch's low percentile of foot heights, as measures.estimate_floor
+    takes it over the held-out takes."""
     feet = list(feet)
     with torch.no_grad():
-        floor_y = torch.quantile(real_m[:, :, feet, 1].flatten(), 0.05)
+        floor_y = torch.quantile(real_m[:, :, feet, 1].flatten(), FLOOR_PERCENTILE / 100)
         reference = _contact_slide(real_m, floor_y, feet, height, softness) + 1e-10
     return torch.relu(_contact_slide(fake_m, floor_y, feet, height, softness) / reference - 1)
 
 
-__all__ = ["foot_slide_loss", "jerk_moment_loss", "critic_loss", "critic_loss_autograd", "generator_adversarial_loss", "moment_loss"]
+__all__ = ["critic_loss", "critic_loss_autograd", "generator_adversarial_loss", "moment_loss", "jerk_moment_loss",
+           "foot_slide_loss"]
