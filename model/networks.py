@@ -320,7 +320,7 @@ class MotionSpace(nn.Module):
         """Generator output (B, T, 75), whitened -> positions (B, T, 25, 3) in metres."""
         b, t, _ = out.shape
         if self.representation == "absolute-positions":
-            return denormalise(out, self.positions_mean, self.positions_std).view(b, t, N_JOINTS, 3)
+            return self.unwhiten_positions(out)
         rel = torch.addcmul(self.relative_mean, out, self.relative_std).view(b, t, N_JOINTS, 3)
         directions = unit(rel[:, :, 1:]).reshape(b * t, 72)
         body = torch.mm(directions, self.bone_map()).view(b, t, N_JOINTS, 3)
