@@ -47,7 +47,8 @@ def test_train_50_iterations_leaves_model_metrics_and_checkpoint(model_dataset, 
     assert ckpt["iteration"] == 50 and {"opt_g", "opt_d", "rng", "critic", "generator"} <= set(ckpt)
     lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert [m["iteration"] for m in lines] == [10, 20, 30, 40, 50]
-    for key in ("loss_d", "loss_g", "critic_val", "critic_train", "goal_error_pick_cm", "goal_success_both"):
+    for key in ("loss_d", "loss_g", "critic_val", "critic_train", "goal_error_pick_cm", "goal_success_both",
+                "goal_loss_m", "moment_loss", "jerk_loss", "foot_loss"):  # the fast preset's extra terms are logged
         assert all(np.isfinite(m[key]) for m in lines), key
     config = json.loads((run / "config.json").read_text())
     assert config["iterations"] == 50 and config["batch_size"] == 8 and config["preset"] == "fast"
@@ -132,7 +133,8 @@ def test_every_ablation_trains_and_samples(model_dataset, tmp_path, ablation):  
 def test_paper_preset_trains(model_dataset, tmp_path):  # noqa: F811
     result = train(model_dataset, tmp_path / "paper", resolve(overrides=dict(preset="paper", iterations=2,
                                                                              batch_size=8, eval_every=2, threads=1)))
-    assert "goal_loss_m" not in result.last_metrics and "moment_loss" not in result.last_metrics
+    for key in ("goal_loss_m", "moment_loss", "jerk_loss", "foot_loss"):  # the paper's loss alone
+        assert key not in result.last_metrics, key
     assert json.loads((tmp_path / "paper" / "config.json").read_text())["n_critic"] == 5
 
 
