@@ -159,7 +159,7 @@ def sample_figures(batch_size: int = SAMPLE_BATCH, batches: int = 16, frames: in
     """Motions per second of batched sampling (generator forward under inference_mode).
 
     Each timed unit samples `batches` batches of `batch_size`, as ReachModel.generate does
-    for a large request.
+    for a large request, with the sampling weights prepared once, as ReachModel does.
     """
     config = resolve()
     generator, _, _ = _setup(config, frames, n_takes=8)
@@ -170,10 +170,11 @@ def sample_figures(batch_size: int = SAMPLE_BATCH, batches: int = 16, frames: in
 
     def work():
         for _ in range(batches):
-            generator(z, goals)
+            generator.sample(z, goals, prepared)
 
     with torch.inference_mode():
-        flops = _forward_flops(lambda: generator(z, goals)) * batches
+        prepared = generator.prepare_sampling()  # once per model, as ReachModel does on loading
+        flops = _forward_flops(lambda: generator.sample(z, goals, prepared)) * batches
         seconds, mm_seconds = _interleaved(work, repeats)
         products, _ = _products_alone(work)
     matmul = _matmul()[1] / mm_seconds / 1e9

@@ -56,6 +56,8 @@ class ReachModel:
             raise InputFormatError(source, "generator", f"weights do not fit this reach's network "
                                                         f"(made by another version?): {detail}") from None
         self.generator.to(self.device).eval()
+        # A loaded model's weights stay fixed: what sampling multiplies by is made once.
+        self._prepared = self.generator.prepare_sampling()
 
     # --- latent codes --------------------------------------------------------------------
     def latents(self, n: int, seed: int) -> torch.Tensor:
@@ -110,7 +112,8 @@ class ReachModel:
         with torch.inference_mode():
             for s in range(0, n, batch_size):
                 zz = z[s:s + batch_size].to(self.device)
-                out[s:s + batch_size] = self.generator(zz, space.scale_goals(goals[s:s + batch_size])).cpu().numpy()
+                scaled = space.scale_goals(goals[s:s + batch_size])
+                out[s:s + batch_size] = self.generator.sample(zz, scaled, self._prepared).cpu().numpy()
         return out
 
     def sample(self, pick, place, n: int = 8, seed: int = 0) -> np.ndarray:

@@ -48,6 +48,10 @@ from ..capture.skeleton import N_JOINTS
 from ..dataset.representation import denormalise, normalise, r_to_a, unit
 
 LEAK = 0.2
+UNIT_EPS = 1e-9  # added to a bone's length before dividing by it
+# The relative representation's bone channels (joint j's axis k is channel 3 j + k) grouped by
+# axis: the 24 bones' x, then their y, then their z (the sampling path's layout).
+BONES_BY_AXIS = [3 * j + k for k in range(3) for j in range(1, N_JOINTS)]
 GOAL_DIM = 6
 MOTION_CHANNELS = N_JOINTS * 3
 GENERATOR_WIDTHS = (600, 300, 150)   # dense width, then each upsampling level's conv output
@@ -153,7 +157,8 @@ class TimeConv(nn.Module):
       nearest upsampling, frames 2s and 2s+1 both read input frame s, so the product runs at
       the input's resolution: half the arithmetic of upsample-then-convolve, same result. The
       goal and coord code channels contribute a per-sample and a per-frame term, computed once
-      and added.
+      and added. Without autograd (sampling), sample() combines them in three strided passes
+      with weights that the generator prepares once (sample_weights).
     - Without (the critic): the im2col columns (each output frame's three input frames side by
       side, then the goals', coord code's and bias's columns) times the weights, one product.
       Its inputs are narrow (75 to 324 channels), so the columns' K = 3 x channels makes a
@@ -184,14 +189,17 @@ class TimeConv(nn.Module):
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
 
-    def _code_term(self, t_out: int) -> torch.Tensor:
+    def _code_term(self, t_out: int, weight: torch.Tensor | None = None,
+                   bias: torch.Tensor | None = None) -> torch.Tensor:
         """(t_out, c_out): the coord code's contribution plus the bias (an explicit tiny conv)."""
+        weight = self.weight if weight is None else weight
+        bias = self.bias if bias is None else bias
         if self.code is None:
-            return self.bias.expand(t_out, -1)
-        w = self.weight[self.c_in + self.cond:]  # (3 code channels, 3 taps, c_out)
+            return bias.expand(t_out, -1)
+        w = weight[self.c_in + self.cond:]  # (3 code channels, 3 taps, c_out)
         padded = F.pad(self.code, (0, 0, 1, 1))
         taps = torch.stack([padded[k:k + self.code.shape[0]:self.stride] for k in range(3)], 1)  # (t_out, tap, code)
-        return torch.addmm(self.bias, taps.reshape(t_out, 9), w.transpose(0, 1).reshape(9, self.c_out))
+        return torch.addmm(bias, taps.reshape(t_out, 9), w.transpose(0, 1).reshape(9, self.c_out))
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None,
                 affine: torch.Tensor | None = None) -> torch.Tensor:
@@ -201,24 +209,77 @@ class TimeConv(nn.Module):
             return self._forward_taps(x, cond, affine)
         if affine is not None:
             raise ValueError("affine is for the critic's convolutions, which do not upsample")
+        if not torch.is_grad_enabled():
+            return self.sample(x, cond)
         b, t, c = x.shape
-        tap_cond = None
+        p = torch.mm(x.reshape(b * t, c), self.weight[:c].reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
         if self.cond:
             # A per-sample input repeated over time adds the same vector to each tap's product
             # at every frame; the shifts below then drop the taps that read the padding.
             tap_cond = torch.mm(cond, self.weight[c:c + self.cond].reshape(self.cond, 3 * self.c_out))
-            tap_cond = tap_cond.view(b, 1, 3, self.c_out)
-        p = torch.mm(x.reshape(b * t, c), self.weight[:c].reshape(c, 3 * self.c_out)).view(b, t, 3, self.c_out)
-        if tap_cond is not None:
-            p = p.add_(tap_cond) if not torch.is_grad_enabled() else p + tap_cond
-        if not torch.is_grad_enabled():
-            return self._combine_in_place(p, self._code_term(2 * t))
+            p = p + tap_cond.view(b, 1, 3, self.c_out)
         # nearest x2 upsampling: y[2s] = x[s-1] W0 + x[s] (W1 + W2), y[2s+1] = x[s] (W0 + W1) + x[s+1] W2
         p0, p1, p2 = p.unbind(2)
         even = p1 + p2 + shift(p0, 1)
         odd = p0 + p1 + shift(p2, -1)
         y = torch.stack((even, odd), 2).view(b, 2 * t, self.c_out)
         return y + self._code_term(2 * t)
+
+    def sample_weights(self, t: int, scale: torch.Tensor | None = None, shift: torch.Tensor | None = None,
+                       order: list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """What sample() multiplies by, for inputs of t frames: the taps' weights (c_in,
+        3 c_out) laid out [W1 | W2 | W0], the goals' weights (cond, 3 c_out) as [all three
+        taps summed | tap 0 | tap 2] (or None), and the per-frame term (t, 2, c_out) of the
+        bias and coord code. Optionally for y * scale + shift per output channel, and with
+        the output channels in `order` (y[..., j] is channel order[j])."""
+        weight, bias = self.weight, self.bias
+        if scale is not None:
+            weight = weight * scale
+            bias = torch.addcmul(shift, bias, scale)
+        per_frame = self._code_term(2 * t, weight, bias)
+        if order is not None:
+            weight, per_frame = weight[..., order], per_frame[..., order]
+        c, co = self.c_in, self.c_out
+        taps = weight[:c][:, [1, 2, 0]].reshape(c, 3 * co)
+        cond = None
+        if self.cond:
+            w = weight[c:c + self.cond]
+            cond = torch.cat([w.sum(1), w[:, 0], w[:, 2]], 1)
+        return taps, cond, per_frame.reshape(t, 2, co)
+
+    def sample(self, x: torch.Tensor, cond: torch.Tensor | None = None, weights: tuple | None = None) -> torch.Tensor:
+        """The upsampling convolution without autograd (sampling), with sample_weights()
+        (computed here when not given).
+
+        The same three tap products as the autograd path, laid out so that the output (B, t,
+        even/odd, c_out) takes them in three passes with no intermediate: the middle tap's
+        product broadcast to both parities plus the per-frame term, then the two same-frame
+        taps as one strided block, then the two neighbouring-frame taps as one strided view of
+        the products (interior frames; the end frames are small fix-ups). The goals'
+        per-sample term is added once, to the middle tap's block, as the sum of all three
+        taps' shares, and the shares of the taps that read the padding are taken back at the
+        two ends.
+        """
+        b, t, c = x.shape
+        taps, cond_weight, per_frame = self.sample_weights(t) if weights is None else weights
+        co = per_frame.shape[-1]
+        p = torch.mm(x.reshape(b * t, c), taps).view(b, t, 3, co)
+        if self.cond:
+            tap_cond = torch.mm(cond, cond_weight).view(b, 3, co)
+            p[:, :, 0] += tap_cond[:, None, 0]
+        y = p[:, :, :1] + per_frame
+        y += p[:, :, 1:]  # even frames: x[s] W2; odd frames: x[s] W0
+        # even s: + x[s-1] W0 (block 2 of frame s-1); odd s: + x[s+1] W2 (block 1 of frame s+1)
+        if t >= 3:
+            y[:, 1:-1] += p.as_strided((b, t - 2, 2, co), (3 * co * t, 3 * co, 5 * co, 1),
+                                       p.storage_offset() + 2 * co)
+        if t >= 2:
+            y[:, 0, 1] += p[:, 1, 1]
+            y[:, -1, 0] += p[:, -2, 2]
+        if self.cond:  # the taps that read the padding see no goals
+            y[:, 0, 0] -= tap_cond[:, 1]
+            y[:, -1, 1] -= tap_cond[:, 2]
+        return y.view(b, 2 * t, co)
 
     def _forward_taps(self, x, cond, affine):
         """Without upsampling (the critic): one product of the im2col columns (K = 3 x input
@@ -245,22 +306,6 @@ class TimeConv(nn.Module):
         weight = torch.cat([self.weight[:c].transpose(0, 1).reshape(3 * c, self.c_out),
                             self.weight[c:].transpose(0, 1).reshape(-1, self.c_out), self.bias[None]])
         return torch.mm(cols.view(b * t_out, -1), weight).view(b, t_out, self.c_out)
-
-    def _combine_in_place(self, p: torch.Tensor, per_frame: torch.Tensor) -> torch.Tensor:
-        """The upsampled taps' sum written straight into the output, for sampling (no
-        autograd): three passes over the output instead of seven, no stack, no shifted copies."""
-        b, t, _, c = p.shape
-        p0, p1, p2 = p.unbind(2)
-        y = p.new_empty(b, t, 2, c)
-        per_frame = per_frame.view(t, 2, c)
-        even, odd = y[:, :, 0], y[:, :, 1]
-        torch.add(p1, per_frame[:, 0], out=even)
-        even += p2
-        even[:, 1:] += p0[:, :-1]
-        torch.add(p1, per_frame[:, 1], out=odd)
-        odd += p0
-        odd[:, :-1] += p2[:, 1:]
-        return y.view(b, 2 * t, c)
 
     def extra_repr(self):
         extra = ", upsample x2" if self.upsample else ""
@@ -322,7 +367,7 @@ class MotionSpace(nn.Module):
         if self.representation == "absolute-positions":
             return self.unwhiten_positions(out)
         rel = torch.addcmul(self.relative_mean, out, self.relative_std).view(b, t, N_JOINTS, 3)
-        directions = unit(rel[:, :, 1:]).reshape(b * t, 72)
+        directions = unit(rel[:, :, 1:], UNIT_EPS).reshape(b * t, 72)
         body = torch.mm(directions, self.bone_map()).view(b, t, N_JOINTS, 3)
         if self.representation == "relative":
             # Frame 0's displacement is zero by definition: the root starts at the origin.
@@ -331,6 +376,52 @@ class MotionSpace(nn.Module):
         else:
             root = torch.addcmul(self.positions_mean[:3], out[..., :3], self.positions_std[:3])
         return body + root[:, :, None, :]
+
+    def sampling_layout(self) -> tuple[torch.Tensor, torch.Tensor, list[int] | None]:
+        """(scale, shift, order) for the generator's last convolution when sampling: decode's
+        unwhitening, out * scale + shift per channel, and the channel order decode_sampled
+        reads (None: as it is)."""
+        if self.representation == "absolute-positions":
+            return self.positions_std, self.positions_mean, None
+        if self.representation == "relative":
+            scale, shift = self.relative_std, self.relative_mean
+        else:
+            scale = torch.cat([self.positions_std[:3], self.relative_std[3:]])
+            shift = torch.cat([self.positions_mean[:3], self.relative_mean[3:]])
+        return scale, shift, list(range(3)) + BONES_BY_AXIS
+
+    def sampling_map(self) -> torch.Tensor:
+        """(75, 75): rows for the root's 3 channels, which add it to every joint, then
+        bone_map's rows in decode_sampled's order: from its columns straight to positions."""
+        root = torch.eye(3, dtype=self.bone_lengths.dtype, device=self.bone_lengths.device).repeat(1, N_JOINTS)
+        return torch.cat([root, self.bone_map()[[i - 3 for i in BONES_BY_AXIS]]])
+
+    def decode_sampled(self, rel: torch.Tensor, sampling_map: torch.Tensor | None = None) -> torch.Tensor:
+        """decode() for sampling (no autograd), from the last convolution's output with
+        sampling_layout() folded in: unwhitened, and for the bone representations laid out
+        [root (3) | the 24 bones' x | their y | their z]. rel (B, T, 75) is consumed.
+
+        The same function as decode, in fewer passes over memory: with each axis's 24 bones
+        side by side, the squared lengths are three multiply-adds over contiguous rows, the
+        unit directions are written beside the root's path into one buffer, and one product
+        with sampling_map places the bones and adds the root.
+        """
+        b, t, _ = rel.shape
+        if self.representation == "absolute-positions":
+            return rel.view(b, t, N_JOINTS, 3)
+        bones = rel[:, :, 3:].view(b, t, 3, N_JOINTS - 1)
+        inverse = bones[:, :, 0] * bones[:, :, 0]
+        inverse.addcmul_(bones[:, :, 1], bones[:, :, 1]).addcmul_(bones[:, :, 2], bones[:, :, 2])
+        inverse.sqrt_().add_(UNIT_EPS).reciprocal_()
+        columns = rel.new_empty(b, t, MOTION_CHANNELS)
+        torch.mul(bones, inverse[:, :, None], out=columns[:, :, 3:].view(b, t, 3, N_JOINTS - 1))
+        if self.representation == "relative":
+            rel[:, 0, :3] = 0  # frame 0's displacement: the root starts at the origin
+            torch.cumsum(rel[:, :, :3], 1, out=columns[:, :, :3])
+        else:
+            columns[:, :, :3] = rel[:, :, :3]
+        sampling_map = self.sampling_map() if sampling_map is None else sampling_map
+        return torch.mm(columns.view(b * t, MOTION_CHANNELS), sampling_map).view(b, t, N_JOINTS, 3)
 
     def whiten_positions(self, positions: torch.Tensor) -> torch.Tensor:
         """Positions (B, T, 25, 3) metres -> the critic's motion input (B, T, 75)."""
@@ -385,8 +476,33 @@ class Generator(nn.Module):
         return x
 
     def forward(self, z: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        if not torch.is_grad_enabled():
+            return self.sample(z, goals)
         return self.space.decode(self.raw(z, goals))
 
+    def sample(self, z: torch.Tensor, goals: torch.Tensor, prepared: tuple | None = None) -> torch.Tensor:
+        """forward() without autograd: each convolution's sampling path, the unwhitening and
+        decode's channel order folded into the last one, then the space's decode_sampled (the
+        same function, fewer passes). `prepared`: prepare_sampling()'s weights, for a
+        generator whose weights no longer change (made here when not given)."""
+        weights, sampling_map = self.prepare_sampling() if prepared is None else prepared
+        x = self.dense(torch.cat([z, goals], -1)).view(z.shape[0], self.t0, GENERATOR_WIDTHS[0])
+        x = F.leaky_relu(x, LEAK, inplace=True)
+        cond = goals if self.goals_every_level else None
+        for conv, w in zip(self.convs[:-1], weights):
+            x = F.leaky_relu(conv.sample(x, cond, w), LEAK, inplace=True)
+        return self.space.decode_sampled(self.convs[-1].sample(x, cond, weights[-1]), sampling_map)
+
+    def prepare_sampling(self) -> tuple[list, torch.Tensor]:
+        """Each convolution's sample_weights and the space's sampling_map: what sample()
+        multiplies by, from the current weights. Kept by whoever knows the weights are fixed
+        (a loaded model file); an optimiser step does not mark its change (the fused Adam
+        leaves tensors' version counters alone), so nothing here caches it."""
+        with torch.no_grad():
+            scale, shift, order = self.space.sampling_layout()
+            weights = [conv.sample_weights(self.t0 * 2 ** level) for level, conv in enumerate(self.convs[:-1])]
+            weights.append(self.convs[-1].sample_weights(self.t0 * 4, scale, shift, order))
+            return weights, self.space.sampling_map()
 
 class Critic(nn.Module):
     """Whitened positions (B, frames, 75) and scaled goals (B, 6) -> a score (B,)."""
@@ -452,4 +568,4 @@ def build(frames: int, ablation: str, latent_dim: int, space_arrays: dict,
 
 
 __all__ = ["coord_code", "TimeConv", "MotionSpace", "Generator", "Critic", "build", "REPRESENTATIONS",
-           "GOAL_DIM", "MOTION_CHANNELS", "LEAK"]
+           "GOAL_DIM", "MOTION_CHANNELS", "LEAK", "UNIT_EPS", "BONES_BY_AXIS"]

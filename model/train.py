@@ -122,6 +122,7 @@ class Stepper:
         self.opt_g = _adam(generator.parameters(), config)
         self.opt_d = _adam(critic.parameters(), config)
         self.space = generator.space
+        self._sampling = None  # the generator's prepare_sampling(), until its next step
 
     def batch(self):
         idx = torch.randint(self.motion.shape[0], (self.batch_size,), generator=self.draws).to(self.device)
@@ -137,7 +138,9 @@ class Stepper:
         real, goals, _, z = self.batch()
         eps = torch.rand(self.batch_size, generator=self.draws).to(self.device)
         with torch.no_grad():  # the generator only supplies samples here
-            fake = self.space.whiten_positions(self.generator(z, goals))
+            if self._sampling is None:
+                self._sampling = self.generator.prepare_sampling()
+            fake = self.space.whiten_positions(self.generator.sample(z, goals, self._sampling))
         loss, parts = critic_loss(self.d_train, real, fake, goals, eps, self.config.gp_lambda)
         self.opt_d.zero_grad(set_to_none=True)
         loss.backward()
@@ -172,6 +175,7 @@ class Stepper:
             self.opt_g.zero_grad(set_to_none=True)
             loss.backward()
             self.opt_g.step()
+            self._sampling = None
         finally:
             for p in critic_params:
                 p.requires_grad_(True)

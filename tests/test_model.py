@@ -274,3 +274,43 @@ def test_time_conv_sampling_path_equals_the_training_path(kind):
     with torch.inference_mode():
         sampled = conv(x, cond if kind.get("cond") else None)
     torch.testing.assert_close(sampled, trained, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("frames", [1, 2, 3, 8])  # no interior frames, end frames only, one interior, many
+@pytest.mark.parametrize("extras", [dict(), dict(cond=6), dict(code=True), dict(cond=6, code=True)])
+def test_upsampling_sample_path_with_folded_affine_and_order_is_the_conv(frames, extras):
+    torch.manual_seed(2)
+    conv = TimeConv(7, 5, upsample=True, cond=extras.get("cond", 0),
+                    code_frames=2 * frames if extras.get("code") else None).double()
+    x, cond = torch.randn(3, frames, 7, dtype=torch.float64), torch.randn(3, 6, dtype=torch.float64)
+    cond = cond if extras.get("cond") else None
+    scale, shift = torch.rand(5, dtype=torch.float64) + 0.5, torch.randn(5, dtype=torch.float64)
+    order = [3, 0, 4, 1, 2]
+    expected = _explicit_conv(conv, x, cond) * scale + shift
+    with torch.no_grad():
+        plain = conv.sample(x, cond)
+        folded = conv.sample(x, cond, conv.sample_weights(frames, scale, shift, order))
+    torch.testing.assert_close(plain, _explicit_conv(conv, x, cond), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(folded, expected[..., order], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("ablation", ["none", "no-coord", "absolute-root", "absolute-positions"])
+@pytest.mark.parametrize("goals_every_level", [False, True])
+def test_generator_sampling_path_equals_decode_of_raw_and_follows_weight_changes(data, ablation, goals_every_level):
+    torch.manual_seed(3)
+    g, _ = build(data.frames, ablation, 200, data.space_arrays(), goals_every_level)
+    g.double()
+    z, goals = torch.randn(6, 200, dtype=torch.float64), torch.rand(6, 6, dtype=torch.float64) * 2 - 1
+    optimiser = torch.optim.Adam(g.parameters(), lr=0.01, fused=True)  # training's; it bumps no versions
+    for step in range(2):
+        reference = g.space.decode(g.raw(z, goals))
+        with torch.inference_mode():
+            sampled = g(z, goals)
+            prepared = g.sample(z, goals, g.prepare_sampling())
+        torch.testing.assert_close(sampled, reference.detach(), rtol=1e-10, atol=1e-10)
+        torch.testing.assert_close(prepared, sampled, rtol=0, atol=0)
+        if ablation in ("none", "no-coord"):
+            assert sampled[:, 0, 0].abs().max() == 0  # the root starts exactly at the origin
+        reference.square().mean().backward()  # a training step: the next samples must use its weights
+        optimiser.step()
+        optimiser.zero_grad()
