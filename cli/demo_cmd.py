@@ -16,7 +16,7 @@ import click
               help="Simulated takes to capture (the paper captured 600).")
 @click.option("--minutes", type=click.FloatRange(min=0.05), default=11.0, show_default=True,
               help="Training time budget in minutes (training also ends at the fast preset's "
-                   "iterations, about 7 minutes on 2 cores); the other stages add about 15 s.")
+                   "iterations, 7 to 10 minutes on 2 cores); the other stages add about 15 s.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON alone on stdout.")
 def demo(out, takes, minutes, seed, as_json):
