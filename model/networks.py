@@ -260,6 +260,8 @@ class TimeConv(nn.Module):
         taps' shares, and the shares of the taps that read the padding are taken back at the
         two ends.
         """
+        if not self.upsample:
+            raise ValueError("sample() is the upsampling convolutions' path; the critic's convolutions use forward()")
         b, t, c = x.shape
         taps, cond_weight, per_frame = self.sample_weights(t) if weights is None else weights
         co = per_frame.shape[-1]
