@@ -17,21 +17,21 @@ def _err(message: str) -> None:
 
 
 def _headline(r: dict) -> list[str]:
-    from ..model.evaluate import _fmt
+    from ..model.charts import fmt
 
     f = r["frechet"]
     jit = r["jitter"]
     return [
         f"data: {r['data']['kind']}",
-        f"goal error (median): pick {_fmt(r['goal_error_cm']['pick'])} cm, place {_fmt(r['goal_error_cm']['place'])} cm",
+        f"goal error (median): pick {fmt(r['goal_error_cm']['pick'])} cm, place {fmt(r['goal_error_cm']['place'])} cm",
         f"success at 10 cm: pick {r['success_10cm']['pick']:.0%}, place {r['success_10cm']['place']:.0%}, "
         f"both {r['success_10cm']['both']:.0%}",
-        f"bone-length error {_fmt(r['bone_length_error'])}, foot skating ratio {_fmt(r['foot_skating_ratio'])}",
-        "jitter (m/s^3): generated " + _fmt(jit["generated"]) + ", real " + _fmt(jit["real"])
-        + (f", truth {_fmt(jit['truth'])}" if "truth" in jit else ""),
-        f"APD (m): generated {_fmt(r['apd']['generated'])}, real {_fmt(r['apd']['real'])}",
-        f"Frechet {_fmt(f['value'])} ({_fmt(f['low'])} to {_fmt(f['high'])}), floor {_fmt(f['floor'])}",
-        f"precision {_fmt(r['precision'])}, recall {_fmt(r['recall'])}",
+        f"bone-length error {fmt(r['bone_length_error'])}, foot skating ratio {fmt(r['foot_skating_ratio'])}",
+        "jitter (m/s^3): generated " + fmt(jit["generated"]) + ", real " + fmt(jit["real"])
+        + (f", truth {fmt(jit['truth'])}" if "truth" in jit else ""),
+        f"APD (m): generated {fmt(r['apd']['generated'])}, real {fmt(r['apd']['real'])}",
+        f"Frechet {fmt(f['value'])} ({fmt(f['low'])} to {fmt(f['high'])}), floor {fmt(f['floor'])}",
+        f"precision {fmt(r['precision'])}, recall {fmt(r['recall'])}",
     ]
 
 

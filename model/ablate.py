@@ -29,6 +29,7 @@ import numpy as np
 from ..capture.errors import ReachError
 from ..capture.fileio import atomic_write_json, atomic_write_text
 from . import evaluate as E
+from .charts import fmt
 
 ABLATIONS = ("no-coord", "absolute-root", "absolute-positions")
 MARGIN = 0.10   # a difference under 10 % of the full model's figure is called no clear difference
@@ -112,7 +113,7 @@ def verdict(claim: Claim, full: float | None, ablated: float | None) -> tuple[st
     scale = max(abs(full), 1e-12)
     change = (ablated - full) / scale
     said = "higher" if claim.direction > 0 else "lower"
-    figures = f"{claim.label} {E._fmt(ablated)} against {E._fmt(full)} for the full model"
+    figures = f"{claim.label} {fmt(ablated)} against {fmt(full)} for the full model"
     if full == 0 and ablated == 0:
         return "no clear difference", f"{figures}: both zero, so the measure cannot tell them apart"
     if abs(change) < MARGIN and not (full == 0 and ablated != 0):
@@ -180,7 +181,7 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
     data = E.read_dataset(dataset, search)
     E.load_truth(data, search)
     rows, timings = {}, {}
-    strip_goals = E._goal_pairs_for_diversity(len(data.val), 3)
+    strip_goals = E.goal_pairs_for_diversity(len(data.val), 3)
     strips = {}
     for k, variant in enumerate(variants(base_preset), start=1):
         run_dir = out / "runs" / variant.name
@@ -244,7 +245,7 @@ def _write_outputs(result: AblationResult, data: E.EvalData, strips: dict, strip
     atomic_write_json(out / "table.json", table)
     md = ["| measure | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for label, path in TABLE:
-        md.append(f"| {label} | " + " | ".join(E._fmt(lookup(result.rows[n], path)) for n in names) + " |")
+        md.append(f"| {label} | " + " | ".join(fmt(lookup(result.rows[n], path)) for n in names) + " |")
     atomic_write_text(out / "table.md", "\n".join(md) + "\n")
     files = [out / "table.json", out / "table.md"]
     (out / "strips").mkdir(parents=True, exist_ok=True)
@@ -261,7 +262,7 @@ def _write_outputs(result: AblationResult, data: E.EvalData, strips: dict, strip
 
 
 def _report(result: AblationResult, data: E.EvalData, iterations, seed, base_preset, table_md) -> str:
-    statement = E._data_note(data.kind)
+    statement = E.data_note(data.kind)
     lines = [
         "# Ablation study", "",
         f"**Data: {statement}.**", "",
@@ -275,8 +276,8 @@ def _report(result: AblationResult, data: E.EvalData, iterations, seed, base_pre
     if full and not _learned(full):
         lines += [
             f"**The full model has not learned the task at this budget** (goal success at 10 cm "
-            f"at both goals {full['success_10cm']['both']:.0%}, Frechet {E._fmt(full['frechet']['value'])} "
-            f"against a floor of {E._fmt(full['frechet']['floor'])}): every comparison below is "
+            f"at both goals {full['success_10cm']['both']:.0%}, Frechet {fmt(full['frechet']['value'])} "
+            f"against a floor of {fmt(full['frechet']['floor'])}): every comparison below is "
             "between unfinished models and says little about the paper's claims. Train longer "
             "(--iterations).", ""]
     lines += [
@@ -285,8 +286,8 @@ def _report(result: AblationResult, data: E.EvalData, iterations, seed, base_pre
         "|---|---|---|---|---|---|",
     ]
     for c in result.claims:
-        lines.append(f"| {c['variant']} | {c['paper_saw']} | {c['measure']} | {E._fmt(c['full'])} | "
-                     f"{E._fmt(c['ablation'])} | **{c['verdict']}** |")
+        lines.append(f"| {c['variant']} | {c['paper_saw']} | {c['measure']} | {fmt(c['full'])} | "
+                     f"{fmt(c['ablation'])} | **{c['verdict']}** |")
     lines += [""]
     for c in result.claims:
         lines.append(f"- **{c['variant']}** ({c['paper_saw']}): {c['sentence']}.")
@@ -307,10 +308,10 @@ def _learned(report: dict) -> bool:
 def _versus(default: dict | None, paper: dict | None) -> str:
     if not default or not paper:
         return "not run."
-    return (f"goal success at 10 cm (both) {E._fmt(paper['success_10cm']['both'])} against "
-            f"{E._fmt(default['success_10cm']['both'])}, Frechet {E._fmt(paper['frechet']['value'])} "
-            f"against {E._fmt(default['frechet']['value'])} (floor {E._fmt(default['frechet']['floor'])}), "
-            f"APD {E._fmt(paper['apd']['generated'])} against {E._fmt(default['apd']['generated'])}.")
+    return (f"goal success at 10 cm (both) {fmt(paper['success_10cm']['both'])} against "
+            f"{fmt(default['success_10cm']['both'])}, Frechet {fmt(paper['frechet']['value'])} "
+            f"against {fmt(default['frechet']['value'])} (floor {fmt(default['frechet']['floor'])}), "
+            f"APD {fmt(paper['apd']['generated'])} against {fmt(default['apd']['generated'])}.")
 
 
 __all__ = ["Variant", "variants", "Claim", "CLAIMS", "verdict", "run_ablation", "AblationResult", "lookup"]
