@@ -10,7 +10,6 @@ from pathlib import Path
 
 import click
 
-from ..capture.errors import ReachError
 
 
 def _err(msg: str) -> None:

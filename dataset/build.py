@@ -30,7 +30,7 @@ from ..capture.errors import ReachError, SessionError, TakeDamagedError
 from ..capture.fileio import atomic_write_json, atomic_write_text, sha256_file
 from ..capture.frames import TICKS_PER_SECOND
 from ..capture.session import Session
-from ..capture.skeleton import HAND_LEFT, HAND_RIGHT, FEET, JOINT_NAMES, N_JOINTS, PARENTS, mirror_index
+from ..capture.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, mirror_index
 from ..capture.skeleton import hand_point
 from ..capture.takefile import read_take
 from .clean import CleanConfig, UnusableTake, clean_track

@@ -83,7 +83,7 @@ def train_stage(dataset_dir: Path, run_dir: Path, options: DemoOptions, on_step=
     resume = (run_dir / "checkpoint.pt").exists() and not (run_dir / "model.pt").exists()
     result = train(dataset_dir, run_dir, None if resume else config, resume=resume, on_step=on_step, log=log)
     if result.interrupted:
-        raise ReachError(f"training was interrupted; run `reach demo` again to continue it")
+        raise ReachError("training was interrupted; run `reach demo` again to continue it")
     return {"iterations": result.iteration, "seconds": round(result.seconds, 1)}
 
 

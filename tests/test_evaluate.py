@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from reach.capture.errors import InputFormatError
-from reach.capture.skeleton import HAND_RIGHT, JOINT, PARENTS
+from reach.capture.skeleton import HAND_RIGHT, JOINT
 from reach.dataset.representation import bone_vectors, reference_rotations, retarget, unit
 from reach.model import evaluate as E
 
