@@ -109,6 +109,19 @@ def test_ctrl_c_or_kill_then_resume_equals_an_uninterrupted_run(model_dataset, t
     assert iterations == list(range(2, 41, 2))
 
 
+def test_config_file_is_applied_and_command_line_options_win(model_dataset, tmp_path):  # noqa: F811
+    (tmp_path / "t.toml").write_text("batch_size = 4\nlr = 0.002\nn_critic = 3\n")
+    run = tmp_path / "RUN"
+    reach("train", model_dataset, "--out", run, "--config", tmp_path / "t.toml", "--iterations", "2",
+          "--lr", "0.0007", "--eval-every", "2", "--threads", "1")
+    saved = json.loads((run / "config.json").read_text())
+    assert (saved["batch_size"], saved["n_critic"], saved["lr"], saved["iterations"]) == (4, 3, 0.0007, 2)
+    (tmp_path / "bad.toml").write_text("batch_sise = 4\n")
+    proc = reach("train", model_dataset, "--out", tmp_path / "bad", "--config", tmp_path / "bad.toml", check=False)
+    assert proc.returncode == 1 and "bad.toml: batch_sise: unknown setting" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()
+
+
 def test_resume_needs_a_checkpoint(model_dataset, tmp_path):  # noqa: F811
     with pytest.raises(InputFormatError, match="checkpoint.pt: no such file"):
         train(model_dataset, tmp_path / "none", resume=True)
