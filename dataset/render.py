@@ -173,13 +173,9 @@ def render_strip(motions, goals=None, highlight=None, out_png=None, *,
     motion the frames to draw (default `columns` evenly spaced plus the highlighted ones).
     Returns the image (BGR, uint8) and writes it to `out_png` if given.
     """
-    motions = _as_list(motions)
+    motions, goals, highlight, inferred, titles, floor_y = _per_motion_inputs(
+        motions, goals, highlight, inferred, titles, floor_y)
     n = len(motions)
-    goals = [_goal_pair(g) for g in _per_motion(goals, n, "goals")]
-    highlight = _per_motion(highlight, n, "highlight")
-    inferred = _per_motion(inferred, n, "inferred")
-    titles = _per_motion(titles, n, "titles")
-    floor_y = _per_motion(floor_y, n, "floor_y")
     chosen = [list(f) for f in frames] if frames is not None else [
         _columns(len(m), h, columns) for m, h in zip(motions, highlight)]
     width = style.margin + max(len(c) for c in chosen) * style.cell
@@ -214,6 +210,14 @@ def render_strip(motions, goals=None, highlight=None, out_png=None, *,
     return img
 
 
+def _per_motion_inputs(motions, goals, highlight, inferred, titles, floor_y):
+    """The drawing functions' inputs as one list entry per motion (goals as (pick, place))."""
+    motions = _as_list(motions)
+    n = len(motions)
+    return (motions, [_goal_pair(g) for g in _per_motion(goals, n, "goals")], _per_motion(highlight, n, "highlight"),
+            _per_motion(inferred, n, "inferred"), _per_motion(titles, n, "titles"), _per_motion(floor_y, n, "floor_y"))
+
+
 def write_image(path, img: np.ndarray) -> None:
     import cv2
 
@@ -230,13 +234,9 @@ def animation_frames(motions, goals=None, highlight=None, *, inferred=None, titl
     """One picture per frame: each motion as a front and a side view, side by side."""
     import cv2
 
-    motions = _as_list(motions)
+    motions, goals, highlight, inferred, titles, floor_y = _per_motion_inputs(
+        motions, goals, highlight, inferred, titles, floor_y)
     n = len(motions)
-    goals = [_goal_pair(g) for g in _per_motion(goals, n, "goals")]
-    highlight = _per_motion(highlight, n, "highlight")
-    inferred = _per_motion(inferred, n, "inferred")
-    titles = _per_motion(titles, n, "titles")
-    floor_y = _per_motion(floor_y, n, "floor_y")
     projs = [_Projector(m, g, style.cell, fy) for m, g, fy in zip(motions, goals, floor_y)]
     width, height = n * 2 * style.cell, style.margin + style.cell + 16
     width, height = width + width % 2, height + height % 2  # codecs want even sizes
