@@ -66,6 +66,16 @@ def sha256_file(path, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
+def read_input_bytes(path) -> bytes:
+    """An input file's bytes, or an InputFormatError naming the file and why it cannot be read."""
+    from .errors import InputFormatError
+
+    try:
+        return Path(path).read_bytes()
+    except OSError as exc:
+        raise InputFormatError(Path(path), None, f"cannot read file ({exc.strerror or exc})") from None
+
+
 def read_json_object(path, missing: str = "no such file") -> dict:
     """A JSON object from `path`, or an InputFormatError naming the file (and the line, for
     invalid JSON). `missing` is the message for a file that is not there."""

@@ -20,7 +20,8 @@ from typing import Callable, Iterator, Protocol
 
 import numpy as np
 
-from .errors import InputFormatError, ReachError
+from .errors import ReachError
+from .fileio import read_input_bytes
 from .session import Session, now_iso
 from .takefile import TakeWriter, sidecar_path
 
@@ -43,10 +44,7 @@ def parse_file(path, fmt: str) -> tuple[Recording, str]:
     """Read and parse one file; returns the recording and the file's sha256."""
     path = Path(path)
     parser = _parser(fmt)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputFormatError(path, None, f"cannot read file ({exc.strerror or exc})") from None
+    data = read_input_bytes(path)
     return parser(data, path), hashlib.sha256(data).hexdigest()
 
 

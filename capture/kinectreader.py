@@ -16,6 +16,7 @@ from typing import Iterator
 import numpy as np
 
 from .errors import InputFormatError
+from .fileio import read_input_bytes
 from .frames import Body, BodyFrame
 from .ntu import (UTF8_BOM, check_text, first_implausible, implausible_message, parse_integer,
                   parse_number)
@@ -55,10 +56,7 @@ class KinectReaderRecording:
 
 def read_kinectreader_csv(path) -> KinectReaderRecording:
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputFormatError(path, None, f"cannot read file ({exc.strerror or exc})") from None
+    data = read_input_bytes(path)
     return parse_kinectreader_csv(data, path)
 
 

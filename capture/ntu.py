@@ -28,6 +28,7 @@ import numpy as np
 
 from . import arrowbuf
 from .errors import InputFormatError
+from .fileio import read_input_bytes
 from .frames import Body, BodyFrame
 from .skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
 
@@ -96,10 +97,7 @@ def ntu_file_code(name: str) -> dict | None:
 
 def read_ntu_skeleton(path) -> NtuRecording:
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputFormatError(path, None, f"cannot read file ({exc.strerror or exc})") from None
+    data = read_input_bytes(path)
     return parse_ntu_skeleton(data, path)
 
 
