@@ -11,7 +11,6 @@ from pathlib import Path
 import click
 
 
-
 def _err(msg: str) -> None:
     click.echo(msg, err=True)
 

@@ -214,8 +214,9 @@ def _per_motion_inputs(motions, goals, highlight, inferred, titles, floor_y):
     """The drawing functions' inputs as one list entry per motion (goals as (pick, place))."""
     motions = _as_list(motions)
     n = len(motions)
-    return (motions, [_goal_pair(g) for g in _per_motion(goals, n, "goals")], _per_motion(highlight, n, "highlight"),
-            _per_motion(inferred, n, "inferred"), _per_motion(titles, n, "titles"), _per_motion(floor_y, n, "floor_y"))
+    goals = [_goal_pair(g) for g in _per_motion(goals, n, "goals")]
+    return (motions, goals, _per_motion(highlight, n, "highlight"), _per_motion(inferred, n, "inferred"),
+            _per_motion(titles, n, "titles"), _per_motion(floor_y, n, "floor_y"))
 
 
 def write_image(path, img: np.ndarray) -> None:

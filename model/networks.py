@@ -506,6 +506,7 @@ class Generator(nn.Module):
             weights.append(self.convs[-1].sample_weights(self.t0 * 4, scale, shift, order))
             return weights, self.space.sampling_map()
 
+
 class Critic(nn.Module):
     """Whitened positions (B, frames, 75) and scaled goals (B, 6) -> a score (B,)."""
 
