@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from .errors import ReachError
+from ..errors import ReachError
 from .frames import Body, BodyFrame, TakePlan
 from .skeleton import INFERRED, N_JOINTS, NOT_TRACKED, TRACKED
 

@@ -20,8 +20,8 @@ from typing import Callable, Iterator, Protocol
 
 import numpy as np
 
-from .errors import ReachError
-from .fileio import read_input_bytes
+from ..errors import ReachError
+from ..fileio import read_input_bytes
 from .session import Session, now_iso
 from .takefile import TakeWriter, sidecar_path
 

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from .errors import ReachError
+from ..errors import ReachError
 from .frames import Body, BodyFrame, TakePlan
 from .skeleton import N_JOINTS
 

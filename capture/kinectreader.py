@@ -15,8 +15,8 @@ from typing import Iterator
 
 import numpy as np
 
-from .errors import InputFormatError
-from .fileio import read_input_bytes
+from ..errors import InputFormatError
+from ..fileio import read_input_bytes
 from .frames import Body, BodyFrame
 from .ntu import (UTF8_BOM, check_text, first_implausible, implausible_message, parse_integer,
                   parse_number)

@@ -27,8 +27,8 @@ from typing import Iterator
 import numpy as np
 
 from . import arrowbuf
-from .errors import InputFormatError
-from .fileio import read_input_bytes
+from ..errors import InputFormatError
+from ..fileio import read_input_bytes
 from .frames import Body, BodyFrame
 from .skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
 

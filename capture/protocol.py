@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import GoalError, InputFormatError
-from .fileio import atomic_path
+from ..errors import GoalError, InputFormatError
+from ..fileio import atomic_path
 from .frames import TakePlan
 
 SENSOR_HEIGHT_M = 0.8

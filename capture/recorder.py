@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 
 from .. import __version__
-from .fileio import atomic_path
+from ..fileio import atomic_path
 from .frames import TICKS_PER_SECOND, BodyFrame, TakePlan
 from .session import Session, now_iso
 from .takefile import TakeWriter

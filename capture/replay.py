@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import SessionError
+from ..errors import SessionError
 from .frames import TakePlan
 from .session import TAKE_RE, Session
 from .takefile import Take, read_take

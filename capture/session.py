@@ -15,8 +15,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from .. import __version__
-from .errors import SessionError, TakeDamagedError
-from .fileio import atomic_write_json
+from ..errors import SessionError, TakeDamagedError
+from ..fileio import atomic_write_json
 from .takefile import Take, read_metadata, read_take, sidecar_path
 
 SESSION_FILE = "session.json"

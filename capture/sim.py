@@ -22,20 +22,19 @@ from typing import Iterator
 
 import numpy as np
 
-from .errors import GoalError
+from ..errors import GoalError
 from .frames import Body, BodyFrame, TakePlan
 from .protocol import FLOOR_Y, SENSOR_HEIGHT_M, STAND_SPOT, WORKSPACE
 from .sim_body import (
     UP, BodyDims, Pose, draw_body, forward, forward_kinematics, hang_target, leftward, shoulder, trunk, unit,
 )
 from .sim_noise import KinectNoise, dropped_frames, frame_times, sensor_view
-from .skeleton import HAND_CLOSED, HAND_LEFT, HAND_OPEN, HAND_RIGHT, HAND_UNKNOWN, JOINT, N_JOINTS, TRACKED
+from .skeleton import HANDS, HAND_CLOSED, HAND_LEFT, HAND_OPEN, HAND_RIGHT, HAND_UNKNOWN, JOINT, N_JOINTS, TRACKED
 
 FPS = 30.0
 # Kinect v2 tracking ids seen in real files sit just above 2**56 (e.g. 72057594037931101).
 TRACKING_ID_BASE = 72_057_594_037_927_936
 MIN_FRAMES, MAX_FRAMES = 62, 195
-HANDS = ("left", "right", "both")
 _SIDES = {"left": 1.0, "right": -1.0}
 
 

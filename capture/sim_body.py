@@ -17,6 +17,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ..geometry import unit
 from .skeleton import JOINT, N_JOINTS
 
 # Segment ratios of body height H from Winter, D. A. (2009), "Biomechanics and Motor Control
@@ -186,10 +187,6 @@ def leftward(yaw) -> np.ndarray:
     """The actor's left at this yaw: up x forward."""
     yaw = np.asarray(yaw, float)
     return np.stack([-np.cos(yaw), np.zeros_like(yaw), np.sin(yaw)], -1)
-
-
-def unit(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
 
 
 def _dot(a, b):

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..geometry import rotate_about
 from .skeleton import INFERRED, JOINT, JOINT_NAMES, N_JOINTS, NOT_TRACKED, PARENTS, TRACKED
 
 REFERENCE_DEPTH_M = 2.5  # the distance the per-joint figures below hold at
@@ -146,12 +147,6 @@ def _runs(rng, hazard: np.ndarray, mean_length: float, max_length: int) -> list[
     return runs
 
 
-def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    c, s = np.cos(angle), np.sin(angle)
-    return v * c + np.cross(axis, v) * s + axis * (v @ axis)[..., None] * (1 - c)
-
-
 def _limb_flip(rng, out: np.ndarray, frames: slice, chain: tuple[int, ...]) -> None:
     """Record a limb in a wrong orientation: the middle joint mirrored across the limb's
     axis (elbow up, knee out), or the whole limb swung about its root."""
@@ -168,7 +163,7 @@ def _limb_flip(rng, out: np.ndarray, frames: slice, chain: tuple[int, ...]) -> N
         axis = np.cross(seg[:, chain[0]].mean(0) - base.mean(0), rng.standard_normal(3))
         angle = rng.uniform(0.4, 1.0) * rng.choice([-1, 1])
         for j in chain:
-            seg[:, j] = base + _rotate(seg[:, j] - base, axis, angle)
+            seg[:, j] = base + rotate_about(seg[:, j] - base, axis, angle)
     out[frames] = seg
 
 

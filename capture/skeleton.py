@@ -85,6 +85,8 @@ HAND_UNKNOWN, HAND_NOT_TRACKED, HAND_OPEN, HAND_CLOSED, HAND_LASSO = 0, 1, 2, 3,
 MAX_BODIES = 6
 HAND_LEFT, HAND_RIGHT = JOINT["HandLeft"], JOINT["HandRight"]
 FEET = (JOINT["FootLeft"], JOINT["FootRight"])
+# Which hand carries the object: the left, the right, or both (their midpoint is the carried point).
+HANDS = ("left", "right", "both")
 
 
 def bone_lengths(positions: np.ndarray) -> np.ndarray:

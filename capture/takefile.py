@@ -22,8 +22,8 @@ import pyarrow as pa
 
 from .. import __version__
 from . import arrowbuf
-from .errors import TakeDamagedError
-from .fileio import atomic_write_json
+from ..errors import TakeDamagedError
+from ..fileio import atomic_write_json
 from .frames import TICKS_PER_SECOND, Body, BodyFrame
 from .skeleton import N_JOINTS, NOT_TRACKED
 

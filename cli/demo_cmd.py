@@ -25,7 +25,7 @@ def demo(out, takes, minutes, seed, as_json):
     A demo stopped part-way continues where it was when run again with the same --out.
     Every figure is measured on data from reach's own simulated actor, not on people.
     """
-    from ..model.pipeline import DemoOptions, run_demo
+    from ..pipeline import DemoOptions, run_demo
 
     def log(message):
         click.echo(message, err=True)

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import click
 
-from ..capture.errors import ReachError
+from ..capture.skeleton import HANDS
+from ..errors import ReachError
 
-HANDS = ("left", "right", "both")
 
 
 def _session(path):
@@ -226,7 +226,7 @@ def list_cmd(session, status, as_json):
 
 def label_rows(session) -> list[dict]:
     """Every take of the session with its label, as `label list --json` prints them."""
-    from ..capture.errors import TakeDamagedError
+    from ..errors import TakeDamagedError
     from ..capture.takefile import read_metadata
     from ..dataset.labels import Label, LabelStore
 
@@ -260,7 +260,7 @@ def review(session, all_, previews, by):
     frames; confirms), s (skip), q (quit). Confirmed and rejected takes are done, so a later
     review resumes where this one stopped.
     """
-    from ..capture.errors import TakeDamagedError
+    from ..errors import TakeDamagedError
     from ..capture.session import now_iso
     from ..dataset.labels import Label, LabelStore, labeller_name, with_changes
 

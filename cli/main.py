@@ -66,7 +66,7 @@ def cli(ctx, debug):
 
 
 def main(argv=None):
-    from ..capture.errors import ReachError
+    from ..errors import ReachError
 
     # OpenMP threads spin a long while before they sleep; whenever another process holds one
     # of the cores that makes torch several times slower (training step measured here: 0.34 s

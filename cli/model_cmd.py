@@ -141,7 +141,7 @@ def read_goals_csv(path: Path):
     """(m, 6) goals in metres from a CSV with columns pick_x ... place_z (others ignored)."""
     import numpy as np
 
-    from ..capture.errors import InputFormatError
+    from ..errors import InputFormatError
 
     try:
         f = open(path, newline="")

@@ -419,7 +419,7 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
                   progress=None, by: str = "auto") -> dict:
     """Propose labels for a session's unlabeled takes (and, with redo, re-propose automatic
     ones). Confirmed and rejected labels are never touched. Returns counts."""
-    from ..capture.errors import TakeDamagedError
+    from ..errors import TakeDamagedError
     from ..capture.session import now_iso
     from ..capture.takefile import read_take
 

@@ -26,8 +26,9 @@ from typing import Callable
 import numpy as np
 
 from .. import __version__
-from ..capture.errors import ReachError, SessionError, TakeDamagedError
-from ..capture.fileio import atomic_write_json, atomic_write_text, sha256_file
+from ..geometry import unit_and_length
+from ..errors import ReachError, SessionError, TakeDamagedError
+from ..fileio import atomic_write_json, atomic_write_text, sha256_file
 from ..capture.frames import TICKS_PER_SECOND
 from ..capture.session import Session
 from ..capture.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, mirror_index
@@ -234,11 +235,6 @@ def split_takes(keys: list[tuple[str, str]], val_fraction: float, seed: int) -> 
     return {keys[i] for i in order[:n_val]}
 
 
-def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(norm > 0, norm, 1), norm[..., 0]
-
-
 def dataset_shape(train_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean bone lengths (25,) over training takes and frames, and reference directions
     (25, 3): the mean frame-0 bone directions (unit; the root's is +Z)."""
@@ -246,8 +242,8 @@ def dataset_shape(train_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     bones = train_positions - train_positions[..., parents, :]
     lengths = np.linalg.norm(bones, axis=-1).mean(axis=(0, 1))
     lengths[0] = 0.0
-    dirs, _ = unit_rows(bones[:, 0])
-    ref, norm = unit_rows(dirs.mean(axis=0))
+    dirs, _ = unit_and_length(bones[:, 0])
+    ref, norm = unit_and_length(dirs.mean(axis=0))
     ref[(norm < 1e-6) | (np.arange(N_JOINTS) == 0)] = (0.0, 0.0, 1.0)
     return lengths, ref
 
@@ -256,7 +252,7 @@ def to_relative(positions: np.ndarray, rotations: np.ndarray, reference: np.ndar
     """aToR with exactly unit bone directions; a degenerate (zero-length) bone takes the
     reference direction, which is +z in its own frame."""
     rel = a_to_r(positions, rotations)
-    dirs, norm = unit_rows(rel[..., 1:, :])
+    dirs, norm = unit_and_length(rel[..., 1:, :])
     dirs[norm < 1e-6] = (0.0, 0.0, 1.0)
     rel[..., 1:, :] = dirs
     return rel
@@ -511,7 +507,7 @@ def read_manifest(dataset) -> dict:
     except OSError as exc:
         raise ReachError(f"{path}: cannot read the dataset manifest ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
-        from ..capture.errors import InputFormatError
+        from ..errors import InputFormatError
         raise InputFormatError(path, f"line {exc.lineno}", "not valid JSON") from None
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..capture.errors import ReachError
+from ..errors import ReachError
 from ..capture.protocol import STAND_SPOT
 from ..capture.skeleton import INFERRED, JOINT, JOINT_NAMES, LEFT_RIGHT, NOT_TRACKED
 from ..capture.takefile import Take

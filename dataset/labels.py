@@ -15,14 +15,14 @@ import os
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from ..capture.errors import InputFormatError, ReachError
-from ..capture.fileio import atomic_write_text
+from ..errors import InputFormatError, ReachError
+from ..fileio import atomic_write_text
 from ..capture.session import normalise_take_id, now_iso
+from ..capture.skeleton import HANDS
 
 LABELS_FILE = "labels.csv"
 LOG_FILE = "labels.log.jsonl"
 STATUSES = ("unlabeled", "auto", "confirmed", "rejected")
-HANDS = ("left", "right", "both")
 COLUMNS = [
     "take", "status", "pick_frame", "place_frame", "pick_x", "pick_y", "pick_z",
     "place_x", "place_y", "place_z", "segment_start", "segment_end", "hands",

@@ -22,8 +22,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ..capture.errors import ReachError
-from ..capture.fileio import atomic_path
+from ..errors import ReachError
+from ..fileio import atomic_path
 from ..capture.skeleton import BONES, JOINT_NAMES, N_JOINTS
 
 PICK_RGB = (255, 0, 200)

@@ -15,13 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import is_torch as _is_torch, rotation_between, unit
 from ..capture.skeleton import N_JOINTS, PARENTS, TOPOLOGICAL_ORDER
 
 _PARENT_INDEX = np.array([max(p, 0) for p in PARENTS])
-
-
-def _is_torch(x) -> bool:
-    return type(x).__module__.startswith("torch")
 
 
 def _like(x, array: np.ndarray):
@@ -51,25 +48,9 @@ def bone_vectors(positions):
     return positions - positions[..., _PARENT_INDEX, :]
 
 
-def unit(v, eps: float = 1e-9):
-    norm = (v * v).sum(-1)[..., None] ** 0.5
-    return v / (norm + eps)
-
-
 def rotation_to_z(direction: np.ndarray) -> np.ndarray:
     """The smallest rotation R with R @ direction = +z (Rodrigues)."""
-    d = np.asarray(direction, np.float64)
-    d = d / np.linalg.norm(d)
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.cross(d, z)
-    c = float(d @ z)
-    s = np.linalg.norm(v)
-    if s < 1e-12:
-        # Parallel (identity) or antiparallel (half turn about x).
-        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    k = v / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+    return rotation_between(direction, np.array([0.0, 0.0, 1.0]))
 
 
 def reference_rotations(reference_directions: np.ndarray) -> np.ndarray:
@@ -171,5 +152,5 @@ def unscale_goals(scaled, goal_min, goal_max):
 
 __all__ = [
     "a_to_r", "r_to_a", "retarget", "reference_rotations", "rotation_to_z", "bone_vectors",
-    "unit", "normalise", "denormalise", "scale_goals", "unscale_goals", "TOPOLOGICAL_ORDER",
+    "normalise", "denormalise", "scale_goals", "unscale_goals", "TOPOLOGICAL_ORDER",
 ]

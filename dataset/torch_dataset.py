@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.errors import ReachError
+from ..errors import ReachError
 from ..capture.skeleton import N_JOINTS
 from .build import read_manifest
 from .representation import normalise, scale_goals

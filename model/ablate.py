@@ -26,8 +26,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..capture.errors import ReachError
-from ..capture.fileio import atomic_write_json, atomic_write_text
+from ..errors import ReachError
+from ..fileio import atomic_write_json, atomic_write_text
 from . import evaluate as E
 from .charts import fmt
 

@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.errors import InputFormatError
-from ..capture.fileio import atomic_path
+from ..errors import InputFormatError
+from ..fileio import atomic_path
 from ..capture.skeleton import JOINT_NAMES, PARENTS
+from ..geometry import rotation_between as _between, unit as _unit
 
 MAIN_CHILD = {"SpineBase": "SpineMid", "SpineShoulder": "Neck", "WristLeft": "HandLeft", "WristRight": "HandRight"}
 UNITS_PER_METRE = 100.0
@@ -59,25 +60,6 @@ def _children(parents) -> list[list[int]]:
 def _ordered_children(j, kids, names) -> list[int]:
     main = MAIN_CHILD.get(names[j])
     return sorted(kids[j], key=lambda c: (names[c] != main, c))
-
-
-def _unit(v):
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
-def _between(a, b):
-    """(F, 3, 3): the smallest rotation taking unit vectors a to b (F, 3)."""
-    v = np.cross(a, b)
-    c = np.einsum("fi,fi->f", a, b)
-    k = np.zeros(a.shape[:-1] + (3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    r = np.eye(3) + k + k @ k / np.maximum(1 + c, 1e-12)[:, None, None]
-    opposite = c < -1 + 1e-9
-    if opposite.any():  # a half turn about any axis perpendicular to a
-        axis = _unit(np.cross(a[opposite], np.where(np.abs(a[opposite, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
-        r[opposite] = 2 * axis[:, :, None] * axis[:, None, :] - np.eye(3)
-    return r
 
 
 def _frame(a, b):

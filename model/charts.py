@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.errors import ReachError
-from ..capture.fileio import atomic_write_bytes
+from ..errors import ReachError
+from ..fileio import atomic_write_bytes
 
 GENERATED_BGR = (0, 130, 245)   # orange
 REAL_BGR = (180, 110, 30)       # blue

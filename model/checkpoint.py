@@ -13,8 +13,8 @@ import numpy as np
 import torch
 
 from .. import __version__
-from ..capture.errors import InputFormatError
-from ..capture.fileio import atomic_path
+from ..errors import InputFormatError
+from ..fileio import atomic_path
 from ..capture.skeleton import JOINT_NAMES, PARENTS
 
 CHECKPOINT_FORMAT = "reach-checkpoint"

@@ -28,7 +28,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..capture.errors import InputFormatError, ReachError
+from ..errors import InputFormatError, ReachError
 
 ABLATIONS = ("none", "no-coord", "absolute-root", "absolute-positions")
 PRESETS = ("fast", "paper")

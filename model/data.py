@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.errors import InputFormatError
-from ..capture.fileio import read_json_object, sha256_file
+from ..errors import InputFormatError
+from ..fileio import read_json_object, sha256_file
 from ..capture.skeleton import JOINT_NAMES, N_JOINTS, PARENTS
 
 MANIFEST_KEYS = ("frames", "joint_names", "parents", "bone_lengths", "reference_rotations",

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..capture.errors import ReachError
+from ..errors import ReachError
 
 
 @dataclass

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.errors import InputFormatError, ReachError
-from ..capture.fileio import atomic_write_json, atomic_write_text, read_json_object
+from ..errors import InputFormatError, ReachError
+from ..fileio import atomic_write_json, atomic_write_text, read_json_object
 from . import measures as M
 from .charts import (GENERATED_BGR, REAL_BGR, TRUTH_BGR, bar_chart, fmt, headroom, histogram_chart, scatter_chart,
                      write_png)
@@ -177,7 +177,7 @@ def find_sessions(manifest: dict, dataset_path: Path, search=()) -> dict[str, Pa
     session folder or a folder holding sessions), beside the dataset and in the working
     directory; a candidate counts only if its take files hash as the manifest recorded.
     """
-    from ..capture.fileio import sha256_file
+    from ..fileio import sha256_file
 
     wanted: dict[str, list[dict]] = {}
     for entry in manifest.get("inputs", []):

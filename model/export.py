@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.errors import ReachError
-from ..capture.fileio import atomic_path
+from ..errors import ReachError
+from ..fileio import atomic_path
 from ..capture.skeleton import JOINT_NAMES, PARENTS
 
 FORMATS = (".npz", ".csv", ".parquet", ".bvh", ".mp4", ".gif", ".webm", ".png")

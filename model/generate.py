@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..capture.errors import GoalError, InputFormatError
+from ..errors import GoalError, InputFormatError
 from . import checkpoint as ckpt
 from .networks import REPRESENTATIONS, Generator, MotionSpace
 

@@ -45,10 +45,11 @@ from torch import nn
 from torch.nn import functional as F
 
 from ..capture.skeleton import N_JOINTS
-from ..dataset.representation import denormalise, normalise, r_to_a, unit
+from ..dataset.representation import denormalise, normalise, r_to_a, scale_goals, unscale_goals
+from ..geometry import unit
 
 LEAK = 0.2
-UNIT_EPS = 1e-9  # added to a bone's length before dividing by it
+UNIT_EPS = 1e-9  # a bone shorter than this is not divided by its length (geometry.unit)
 # The relative representation's bone channels (joint j's axis k is channel 3 j + k) grouped by
 # axis: the 24 bones' x, then their y, then their z (the sampling path's layout).
 BONES_BY_AXIS = [3 * j + k for k in range(3) for j in range(1, N_JOINTS)]
@@ -414,7 +415,7 @@ class MotionSpace(nn.Module):
         bones = rel[:, :, 3:].view(b, t, 3, N_JOINTS - 1)
         inverse = bones[:, :, 0] * bones[:, :, 0]
         inverse.addcmul_(bones[:, :, 1], bones[:, :, 1]).addcmul_(bones[:, :, 2], bones[:, :, 2])
-        inverse.sqrt_().add_(UNIT_EPS).reciprocal_()
+        inverse.sqrt_().clamp_min_(UNIT_EPS).reciprocal_()
         columns = rel.new_empty(b, t, MOTION_CHANNELS)
         torch.mul(bones, inverse[:, :, None], out=columns[:, :, 3:].view(b, t, 3, N_JOINTS - 1))
         if self.representation == "relative":
@@ -436,10 +437,10 @@ class MotionSpace(nn.Module):
         return denormalise(motion, self.positions_mean, self.positions_std).view(b, t, N_JOINTS, 3)
 
     def scale_goals(self, goals_m: torch.Tensor) -> torch.Tensor:
-        return 2 * (goals_m - self.goal_min) / (self.goal_max - self.goal_min) - 1
+        return scale_goals(goals_m, self.goal_min, self.goal_max)
 
     def unscale_goals(self, goals: torch.Tensor) -> torch.Tensor:
-        return (goals + 1) / 2 * (self.goal_max - self.goal_min) + self.goal_min
+        return unscale_goals(goals, self.goal_min, self.goal_max)
 
 
 class Generator(nn.Module):

@@ -24,8 +24,8 @@ from typing import Callable
 import numpy as np
 import torch
 
-from ..capture.errors import ReachError
-from ..capture.fileio import atomic_path, atomic_write_json
+from ..errors import ReachError
+from ..fileio import atomic_path, atomic_write_json
 from . import checkpoint as ckpt
 from . import distributed
 from .config import TrainConfig, from_dict

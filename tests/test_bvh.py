@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from reach.capture.skeleton import JOINT_NAMES, PARENTS
-from reach.dataset.representation import reference_rotations, retarget, unit
+from reach.dataset.representation import reference_rotations, retarget
+from reach.geometry import unit
 from reach.model import bvh
 
 from model_fixtures import make_takes

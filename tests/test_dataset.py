@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from cli_helpers import reach, reach_json
-from reach.capture.errors import TakeDamagedError
+from reach.errors import TakeDamagedError
 from reach.capture.session import Session
 from reach.capture.skeleton import HAND_LEFT, HAND_RIGHT, JOINT_NAMES, PARENTS, bone_lengths
 from reach.capture.takefile import read_take, sidecar_path

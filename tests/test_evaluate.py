@@ -10,9 +10,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from reach.capture.errors import InputFormatError
+from reach.errors import InputFormatError
 from reach.capture.skeleton import HAND_RIGHT, JOINT
-from reach.dataset.representation import bone_vectors, reference_rotations, retarget, unit
+from reach.dataset.representation import bone_vectors, reference_rotations, retarget
+from reach.geometry import unit
 from reach.model import evaluate as E
 
 from test_measures import rest_pose

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from reach.capture import ntu
-from reach.capture.errors import InputFormatError, ReachError
+from reach.errors import InputFormatError, ReachError
 from reach.capture.importer import (bench_ntu_import, import_files, synthetic_ntu_recording,
                                     _load_baseline)
 from reach.capture.kinectreader import (TRACKING_ID, format_kinectreader_csv,

@@ -63,7 +63,7 @@ def test_kinect2_detects_missed_and_repeated_frames(tmp_path):
 def test_kinect2_without_runtime_says_what_to_install(monkeypatch):
     import builtins
 
-    from reach.capture.errors import ReachError
+    from reach.errors import ReachError
     real_import = builtins.__import__
 
     def no_pykinect(name, *a, **k):

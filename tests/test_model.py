@@ -10,7 +10,7 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from reach.capture.errors import InputFormatError, ReachError
+from reach.errors import InputFormatError, ReachError
 from reach.capture.skeleton import FEET, HAND_LEFT, HAND_RIGHT, bone_lengths
 from reach.model import config as C
 from reach.model import data as D

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from reach.capture.errors import InputFormatError, ReachError
+from reach.errors import InputFormatError, ReachError
 from reach.capture.skeleton import bone_lengths
 from reach.model.config import resolve
 from reach.model.generate import load_model

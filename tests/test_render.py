@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from reach.capture.errors import ReachError
+from reach.errors import ReachError
 from reach.capture.skeleton import JOINT, JOINT_NAMES, N_JOINTS, PARENTS, TOPOLOGICAL_ORDER
 from reach.dataset.render import (PICK_RGB, PLACE_RGB, animation_frames, render_animation,
                                   render_strip)

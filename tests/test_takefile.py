@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from reach.capture.errors import SessionError, TakeDamagedError
+from reach.errors import SessionError, TakeDamagedError
 from reach.capture.frames import Body, BodyFrame
 from reach.capture.session import Session
 from reach.capture.skeleton import BONES, CHILDREN, JOINT_NAMES, N_JOINTS, PARENTS, TOPOLOGICAL_ORDER, mirror_index
@@ -71,7 +71,7 @@ def test_round_trip_keeps_every_field(tmp_path):
     side = json.loads(sidecar_path(tmp_path / "0001.arrows").read_text())
     assert side["status"] == "complete" and side["frames"] == len(frames)
     assert side["duration_s"] == pytest.approx((len(frames) - 1) * 333_333 / 1e7)
-    from reach.capture.fileio import sha256_file
+    from reach.fileio import sha256_file
     assert side["sha256"] == sha256_file(tmp_path / "0001.arrows")
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..capture.errors import ReachError
+from .errors import ReachError
 
 
 @dataclass
@@ -32,10 +32,10 @@ def _log_default(message: str) -> None:
 
 
 def capture_stage(session_dir: Path, options: DemoOptions, log, progress=None) -> dict:
-    from ..capture.protocol import make_protocol, write_protocol
-    from ..capture.recorder import record_take
-    from ..capture.session import Session
-    from ..capture.sim import SimSource
+    from .capture.protocol import make_protocol, write_protocol
+    from .capture.recorder import record_take
+    from .capture.session import Session
+    from .capture.sim import SimSource
 
     session = Session.create_or_open(session_dir, subject=f"sim-actor-{options.seed}", operator="reach demo",
                                      consent=False, sensor_kind="sim", protocol="protocol.csv")
@@ -52,9 +52,9 @@ def capture_stage(session_dir: Path, options: DemoOptions, log, progress=None) -
 
 
 def label_stage(session_dir: Path) -> dict:
-    from ..capture.session import Session
-    from ..dataset.autolabel import label_session, session_truth_errors
-    from ..dataset.labels import LabelStore
+    from .capture.session import Session
+    from .dataset.autolabel import label_session, session_truth_errors
+    from .dataset.labels import LabelStore
 
     session = Session.open(session_dir)
     store = LabelStore(session.root)
@@ -64,7 +64,7 @@ def label_stage(session_dir: Path) -> dict:
 
 
 def build_stage(session_dir: Path, dataset_dir: Path, seed: int) -> dict:
-    from ..dataset.build import BuildOptions, build_dataset
+    from .dataset.build import BuildOptions, build_dataset
 
     result = build_dataset([session_dir], dataset_dir, BuildOptions(seed=seed))
     if result.exit_code == 1:
@@ -73,8 +73,8 @@ def build_stage(session_dir: Path, dataset_dir: Path, seed: int) -> dict:
 
 
 def train_stage(dataset_dir: Path, run_dir: Path, options: DemoOptions, on_step=None, log=None) -> dict:
-    from .config import resolve
-    from .train import train
+    from .model.config import resolve
+    from .model.train import train
 
     overrides = {"seed": options.seed}
     if options.minutes is not None:
@@ -88,7 +88,7 @@ def train_stage(dataset_dir: Path, run_dir: Path, options: DemoOptions, on_step=
 
 
 def evaluate_stage(run_dir: Path, dataset_dir: Path, eval_dir: Path, seed: int, log) -> dict:
-    from .evaluate import EvalConfig, evaluate_run
+    from .model.evaluate import EvalConfig, evaluate_run
 
     result = evaluate_run(run_dir, dataset_dir, eval_dir, EvalConfig(seed=seed), progress=log)
     return result.report
@@ -99,8 +99,8 @@ def samples_stage(run_dir: Path, dataset_dir: Path, samples_dir: Path, options: 
     import numpy as np
     import pandas as pd
 
-    from .export import export
-    from .generate import load_model
+    from .model.export import export
+    from .model.generate import load_model
 
     model = load_model(run_dir / "model.pt")
     takes = pd.read_parquet(dataset_dir / "takes.parquet", columns=["split", "pick", "place"])
@@ -164,7 +164,7 @@ def run_demo(out, options: DemoOptions = DemoOptions(), log: Callable[[str], Non
         "stages": stages, "seconds": round(time.perf_counter() - started, 1),
         "headline": headline(report),
     }
-    from ..capture.fileio import atomic_write_json
+    from .fileio import atomic_write_json
     atomic_write_json(out / "demo.json", summary)
     return summary
 
