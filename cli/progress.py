@@ -1,0 +1,125 @@
+"""Progress of long work on stderr: a live bar with rate and time left on a terminal, plain
+lines (every 5 %, also with rate and time left) in logs and pipes.
+
+    with Progress(total=60, label="capture", unit="takes") as bar:
+        for ...:
+            bar.update(1)
+
+Library code never prints: it takes a callback (`on_step`, `progress`), and the command line
+passes `bar.update` (or `bar.set`).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+def format_duration(seconds: float) -> str:
+    """Whole seconds as m:ss or h:mm:ss."""
+    if seconds != seconds or seconds == float("inf"):
+        return "?"
+    s = int(round(max(seconds, 0.0)))
+    h, rem = divmod(s, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+
+
+class Progress:
+    """Counts `done` of `total` items and shows rate and estimated time left."""
+
+    BAR_WIDTH = 24
+    REDRAW_S = 0.1
+
+    def __init__(self, total: float, label: str, unit: str = "", stream=None, tty: bool | None = None,
+                 clock=time.monotonic):
+        self.total = max(float(total), 0.0)
+        self.label, self.unit = label, unit
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.clock = clock
+        self.started = clock()
+        self.done = 0.0
+        self._last_draw = float("-inf")
+        self._last_step = -1
+        self._note = ""
+        self._open = True
+
+    # what is shown
+    def rate(self) -> float:
+        elapsed = self.clock() - self.started
+        return self.done / elapsed if elapsed > 0 else 0.0
+
+    def eta_s(self) -> float:
+        r = self.rate()
+        return (self.total - self.done) / r if r > 0 else float("inf")
+
+    def line(self) -> str:
+        frac = min(self.done / self.total, 1.0) if self.total else 1.0
+        unit = f" {self.unit}" if self.unit else ""
+        count = f"{self.done:g}/{self.total:g}{unit}"
+        rate = self.rate()
+        rate_s = f"{rate:.3g}{unit}/s" if rate >= 1 or rate == 0 else f"{1 / rate:.3g} s each"
+        tail = f"{count}, {rate_s}, {format_duration(self.clock() - self.started)} elapsed, " \
+               f"{format_duration(self.eta_s())} left"
+        note = f" ({self._note})" if self._note else ""
+        if self.tty:
+            filled = int(round(frac * self.BAR_WIDTH))
+            bar = "#" * filled + "-" * (self.BAR_WIDTH - filled)
+            return f"{self.label} [{bar}] {frac * 100:3.0f}% {tail}{note}"
+        return f"{self.label}: {frac * 100:.0f}% {tail}{note}"
+
+    # updates
+    def update(self, n: float = 1, note: str | None = None) -> None:
+        self.set(self.done + n, note)
+
+    def set(self, done: float, note: str | None = None) -> None:
+        self.done = min(float(done), self.total) if self.total else float(done)
+        if note is not None:
+            self._note = note
+        self._draw()
+
+    def _draw(self, final: bool = False) -> None:
+        if self.tty:
+            now = self.clock()
+            if final or now - self._last_draw >= self.REDRAW_S:
+                self._last_draw = now
+                self.stream.write("\r\x1b[K" + self.line())
+                self.stream.flush()
+            return
+        step = int(self.done / self.total * 20) if self.total else 20  # 5 % steps
+        if step > self._last_step or final:
+            if final and step == self._last_step:
+                return
+            self._last_step = step
+            self.stream.write(self.line() + "\n")
+            self.stream.flush()
+
+    def message(self, text: str) -> None:
+        """A line of its own that does not break the bar."""
+        if self.tty:
+            self.stream.write("\r\x1b[K" + text + "\n")
+            self._last_draw = float("-inf")
+            self._draw()
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if not self._open:
+            return
+        self._open = False
+        self._draw(final=True)
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+__all__ = ["Progress", "format_duration"]
