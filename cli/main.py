@@ -23,6 +23,7 @@ COMMANDS = {
     "evaluate": ("reach.cli.evaluate_cmd", "evaluate", "Measure a trained model against held-out takes."),
     "ablate": ("reach.cli.evaluate_cmd", "ablate", "Train and evaluate the paper's ablations side by side."),
     "demo": ("reach.cli.demo_cmd", "demo", "Run the whole pipeline end to end on a simulated lab session."),
+    "studio": ("reach.cli.studio_cmd", "studio", "Label and review takes in a browser."),
     "bench": ("reach.cli.bench_cmd", "bench", "Print speed and memory figures."),
 }
 

@@ -1,0 +1,1 @@
+"""The studio: a local web page to label and review takes (`reach studio`)."""

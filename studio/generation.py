@@ -1,0 +1,50 @@
+"""Generate motions for goals typed or dragged in the studio, beside the real takes nearest
+those goals (from the dataset opened with --dataset, or the one the run was trained on)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..checks import finite_number, position
+from ..errors import ReachError
+from .catalogue import encode_arrays
+
+MAX_SAMPLES = 16
+NEAREST_REAL = 2
+
+
+def parse_request(req) -> tuple[np.ndarray, np.ndarray, int, int]:
+    if not isinstance(req, dict):
+        raise ReachError("the body must be a JSON object")
+    try:
+        pick = position(req.get("pick"), "pick")
+        place = position(req.get("place"), "place")
+    except (TypeError, ValueError):
+        raise ReachError("pick and place must be lists of three numbers") from None
+    if pick.shape != (3,) or place.shape != (3,):
+        raise ReachError("pick and place must be lists of three numbers")
+    n = int(finite_number(req.get("n", 4), "n", low=1, high=MAX_SAMPLES))
+    seed = int(finite_number(req.get("seed", 0), "seed", low=0, high=2**31 - 1))
+    return pick, place, n, seed
+
+
+def generate_message(model, dataset, pick, place, n: int, seed: int) -> bytes:
+    """n samples at (pick, place), then up to NEAREST_REAL real takes, as one frames message
+    whose bodies are the motions side by side (body frame, metres)."""
+    samples = model.sample(pick, place, n=n, seed=seed)  # (n, F, 25, 3)
+    motions = [m for m in samples]
+    kinds = ["sample"] * n
+    nearest = []
+    if dataset is not None and dataset.arrays["positions"].shape[1] == samples.shape[1]:
+        for i in dataset.nearest(pick, place, NEAREST_REAL):
+            motions.append(dataset.arrays["positions"][i])
+            kinds.append("real")
+            nearest.append({"index": i, "take_id": str(dataset.arrays["take_id"][i]),
+                            "pick": dataset.arrays["pick"][i].tolist(),
+                            "place": dataset.arrays["place"][i].tolist()})
+    joints = np.stack(motions, axis=1).astype(np.float32)  # (F, B, 25, 3)
+    times = np.arange(joints.shape[0]) / model.fps
+    return encode_arrays(times, joints, None, {
+        "id": "generated", "status": "generated", "frame_space": "body", "kinds": kinds,
+        "nearest": nearest, "floor": None,
+        "label": {"pick": [float(v) for v in pick], "place": [float(v) for v in place]}})

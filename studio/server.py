@@ -1,0 +1,86 @@
+"""Serve the studio: bind, print the address with its token, open the browser, stop on Ctrl-C."""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import secrets
+import socket
+import sys
+from pathlib import Path
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def bind(host: str, port: int) -> socket.socket:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    sock.listen(128)
+    return sock
+
+
+def build(sessions, model_path=None, dataset_path=None, by: str = "", token: str | None = None):
+    """(app, token, catalogue): everything the server needs, before anything listens."""
+    from .app import create_app
+    from .catalogue import Catalogue
+
+    catalogue = Catalogue(sessions)
+    model = dataset = None
+    if model_path is not None:
+        from ..model.generate import load_model
+
+        model = load_model(model_path)
+        model.path = Path(model_path)
+        if dataset_path is None:
+            run = Path(model_path) if Path(model_path).is_dir() else Path(model_path).parent
+            config = run / "config.json"
+            if config.is_file():
+                from ..fileio import read_json_object
+
+                trained_on = read_json_object(config).get("dataset")
+                if trained_on and (Path(trained_on) / "manifest.json").is_file():
+                    dataset_path = trained_on
+    if dataset_path is not None:
+        from .datasets import DatasetView
+
+        dataset = DatasetView(dataset_path)
+    token = token or secrets.token_urlsafe(24)
+    return create_app(catalogue, token, by, model=model, dataset=dataset), token, catalogue
+
+
+def serve(sessions, model_path=None, dataset_path=None, host: str = "127.0.0.1", port: int = 0,
+          by: str = "", open_browser: bool = True, as_json: bool = False, log=None) -> None:
+    import uvicorn
+
+    say = log or (lambda m: print(m, file=sys.stderr, flush=True))
+    app, token, _ = build(sessions, model_path, dataset_path, by)
+    if not is_loopback(host):
+        say(f"warning: serving on {host}, reachable from other machines; anyone with the token "
+            "can edit labels")
+    sock = bind(host, port)
+    bound_port = sock.getsockname()[1]
+    shown = "localhost" if host in ("127.0.0.1", "localhost") else (f"[{host}]" if ":" in host else host)
+    url = f"http://{shown}:{bound_port}/?token={token}"
+    say(url)
+    if as_json:
+        print(json.dumps({"url": url, "token": token, "port": bound_port}), flush=True)
+    if open_browser:
+        import webbrowser
+
+        webbrowser.open(url)
+    config = uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
+    server = uvicorn.Server(config)
+    try:
+        server.run(sockets=[sock])
+    finally:
+        sock.close()
+    say("studio stopped")
