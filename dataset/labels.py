@@ -3,20 +3,24 @@ SESSION/labels.log.jsonl (every change ever made, old and new row, so no label i
 
 The CSV is the readable, diffable state; it is rewritten atomically on every change, after the
 change has been appended (and synced) to the log. A take without a row is unlabeled. Frame
-numbers index the take's recorded frames; goals are camera space, metres.
+numbers index the take's recorded frames; goals are camera space, metres. Each label carries a
+`version`, bumped by every change, so an editor can say which version its change is based on
+and have a stale one refused (compare-and-set); files written before versions read as 0.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import json
 import os
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from ..checks import ValueRangeError, finite_number, position
 from ..errors import InputFormatError, ReachError
-from ..fileio import atomic_write_text
+from ..fileio import (append_line, atomic_write_text, check_inside, open_regular,
+                      parse_json_strict, to_json)
+from ..locking import locked
 from ..capture.session import normalise_take_id, now_iso
 from ..capture.skeleton import HANDS
 
@@ -26,7 +30,7 @@ STATUSES = ("unlabeled", "auto", "confirmed", "rejected")
 COLUMNS = [
     "take", "status", "pick_frame", "place_frame", "pick_x", "pick_y", "pick_z",
     "place_x", "place_y", "place_z", "segment_start", "segment_end", "hands",
-    "labelled_by", "labelled_at", "review", "confidence", "reason", "notes",
+    "labelled_by", "labelled_at", "review", "confidence", "reason", "notes", "version",
 ]
 # Labels an automatic pass must leave alone: a person decided them.
 HUMAN_STATUSES = ("confirmed", "rejected")
@@ -50,6 +54,7 @@ class Label:
     confidence: float | None = None
     reason: str = ""
     notes: str = ""
+    version: int = 0
 
     @property
     def usable(self) -> bool:
@@ -74,6 +79,7 @@ class Label:
             "hands": self.hands or "", "labelled_by": self.labelled_by,
             "labelled_at": self.labelled_at, "review": "true" if self.review else "false",
             "confidence": num(self.confidence, ".3f"), "reason": self.reason, "notes": self.notes,
+            "version": str(self.version),
         }
 
     def to_json(self) -> dict:
@@ -98,14 +104,14 @@ class Label:
             except ValueError:
                 raise InputFormatError(path, where, f"{key} must be a whole number, not {v!r}") from None
 
-        def real(key):
+        def real(key, **bounds):
             v = text(key)
             if not v:
                 return None
             try:
-                return float(v)
-            except ValueError:
-                raise InputFormatError(path, where, f"{key} must be a number, not {v!r}") from None
+                return finite_number(v, key, **bounds)
+            except ValueRangeError as exc:
+                raise InputFormatError(path, where, str(exc)) from None
 
         def vec(prefix):
             vals = [real(f"{prefix}_{a}") for a in "xyz"]
@@ -113,6 +119,10 @@ class Label:
                 return None
             if any(v is None for v in vals):
                 raise InputFormatError(path, where, f"{prefix} needs all of x, y and z")
+            try:
+                position(vals, f"{prefix} goal")
+            except ValueRangeError as exc:
+                raise InputFormatError(path, where, str(exc)) from None
             return tuple(vals)
 
         take = text("take")
@@ -127,6 +137,9 @@ class Label:
         review = text("review").lower()
         if review not in ("", "true", "false", "1", "0", "yes", "no"):
             raise InputFormatError(path, where, f"review must be true or false, not {review!r}")
+        version = integer("version") or 0
+        if version < 0:
+            raise InputFormatError(path, where, f"version must be 0 or more, not {version}")
         start, end = integer("segment_start"), integer("segment_end")
         if (start is None) != (end is None):
             raise InputFormatError(path, where, "segment needs both segment_start and segment_end")
@@ -136,26 +149,59 @@ class Label:
             pick=vec("pick"), place=vec("place"),
             segment=None if start is None else (start, end), hands=hands,
             labelled_by=text("labelled_by"), labelled_at=text("labelled_at"),
-            review=review in ("true", "1", "yes"), confidence=real("confidence"),
-            reason=text("reason"), notes=text("notes"),
+            review=review in ("true", "1", "yes"), confidence=real("confidence", low=0.0, high=1.0),
+            reason=text("reason"), notes=text("notes"), version=version,
         )
 
 
+class StaleLabel(ReachError):
+    """A compare-and-set change was based on a label version that is no longer current:
+    someone else changed the take meanwhile. Carries the current label; nothing was written."""
+
+    def __init__(self, take: str, expected: int, current: Label):
+        self.take, self.expected, self.current = take, expected, current
+        super().__init__(f"take {take}: label is at version {current.version}, not {expected} "
+                         f"(changed meanwhile by {current.labelled_by or 'someone'} at "
+                         f"{current.labelled_at or '?'}); nothing written, look again and retry")
+
+
 class LabelStore:
-    """A session's labels. Every write goes through `apply`, which logs before it rewrites."""
+    """A session's labels. Every write goes through `apply`, which logs before it rewrites.
+
+    Every read-modify-write holds `locking.locked(labels.csv)`, which excludes other processes
+    and other threads, so two people labelling different takes at once both keep their work.
+    The log is the truth: a change the CSV lacks (a crash between the append and the rewrite)
+    is replayed into it by the next load, and a torn last line (a full disk) is skipped with a
+    warning. Warnings are collected in `self.warnings` for the caller to show (library code
+    never prints).
+    """
 
     def __init__(self, session_root):
         self.root = Path(session_root)
         self.path = self.root / LABELS_FILE
         self.log_path = self.root / LOG_FILE
+        self.warnings: list[str] = []
+        self._log_ends_open = False  # the log's last line lacks its newline (a torn append)
 
-    def load(self) -> dict[str, Label]:
-        if not self.path.exists():
+    def _warn(self, text: str) -> None:
+        if text not in self.warnings:
+            self.warnings.append(text)
+
+    def _lock(self):
+        return locked(self.path, what="labels being changed")
+
+    # --- reading ------------------------------------------------------------------------
+    def _read_csv(self) -> dict[str, Label]:
+        if not self.path.exists() and not self.path.is_symlink():
             return {}
+        check_inside(self.path, self.root)
         try:
-            text = self.path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
+            with open_regular(self.path, "labels file") as f:
+                text = f.read().decode("utf-8")
+        except OSError as exc:
             raise InputFormatError(self.path, None, f"cannot read labels ({exc})") from None
+        except UnicodeDecodeError:
+            raise InputFormatError(self.path, None, "not a UTF-8 text file") from None
         reader = csv.DictReader(io.StringIO(text))
         header = reader.fieldnames or []
         missing = [c for c in ("take", "status") if c not in header]
@@ -174,34 +220,110 @@ class LabelStore:
             labels[label.take] = label
         return labels
 
+    def _read_log(self) -> list[dict]:
+        """The log's records, oldest first. A line that is not a whole JSON record (an append
+        cut short by a full disk or a crash) is skipped with a warning."""
+        self._log_ends_open = False
+        if not self.log_path.exists() and not self.log_path.is_symlink():
+            return []
+        check_inside(self.log_path, self.root)
+        with open_regular(self.log_path, "label log") as f:
+            raw = f.read()
+        self._log_ends_open = bool(raw) and not raw.endswith(b"\n")
+        records = []
+        for n, line in enumerate(raw.split(b"\n"), 1):
+            if not line.strip():
+                continue
+            try:
+                rec = parse_json_strict(line.decode("utf-8"))
+                if not isinstance(rec, dict) or not isinstance(rec.get("new"), dict):
+                    raise ValueError("not a label record")
+                Label.from_row(rec["new"], self.log_path, f"line {n}")
+            except (ValueError, UnicodeDecodeError, ReachError) as exc:
+                self._warn(f"{self.log_path}: line {n}: skipped, not a whole label record "
+                           f"(a torn or damaged line: {str(exc)[:80]})")
+                continue
+            rec["_line"] = n
+            records.append(rec)
+        return records
+
+    def _replayed(self, labels: dict[str, Label], records: list[dict]) -> list[Label]:
+        """The labels the log holds that the CSV lacks: each take's last logged label where
+        its version is newer than the CSV's (or, for logs from before versions, differs)."""
+        last: dict[str, dict] = {}
+        for rec in records:
+            last[normalise_take_id(rec["new"]["take"])] = rec
+        missing = []
+        for tid, rec in last.items():
+            logged = Label.from_row(rec["new"], self.log_path, f"line {rec['_line']}")
+            have = labels.get(tid)
+            if have is None or logged.version > have.version or (
+                    logged.version == have.version == 0 and logged != have):
+                missing.append(logged)
+        return missing
+
+    def load(self) -> dict[str, Label]:
+        """Every take's current label. Changes the log holds and the CSV lacks are replayed
+        into the CSV first (with a warning)."""
+        with self._lock():
+            labels = self._read_csv()
+            missing = self._replayed(labels, self._read_log())
+            if missing:
+                for label in missing:
+                    labels[label.take] = label
+                self._warn(f"{self.path}: lacked {len(missing)} change(s) recorded in "
+                           f"{self.log_path.name} (takes {', '.join(l.take for l in missing)}); "
+                           "replayed them from the log")
+                self._write(labels)
+            return labels
+
     def get(self, take_id) -> Label:
         tid = normalise_take_id(take_id)
         return self.load().get(tid, Label(tid))
 
-    def apply(self, changes: list[Label], action: str, by: str = "") -> list[Label]:
-        """Store the given labels (replacing each take's row); returns those that changed."""
-        labels = self.load()
-        changed = []
-        records = []
-        at = now_iso()
+    # --- writing ------------------------------------------------------------------------
+    def apply(self, changes: list[Label], action: str, by: str = "",
+              expected_version: int | dict[str, int] | None = None) -> list[Label]:
+        """Store the given labels (replacing each take's row, the version bumped); returns
+        those that changed, as stored.
+
+        `expected_version` makes it a compare-and-set: an int for a single change, or a
+        {take: version} mapping; when a take's current version differs, StaleLabel is raised
+        and nothing at all is written (a stale edit is refused, never merged).
+        """
+        if isinstance(expected_version, int) and len(changes) != 1:
+            raise ValueError("an int expected_version needs exactly one change")
         for new in changes:
-            old = labels.get(new.take)
-            if old == new:
-                continue
-            records.append({"at": at, "action": action, "by": by, "take": new.take,
-                            "old": None if old is None else old.to_row(), "new": new.to_row()})
-            labels[new.take] = new
-            changed.append(new)
-        if not records:
-            return []
-        # The log first: if the rewrite below fails, the change is still on record.
-        with open(self.log_path, "a", encoding="utf-8") as f:
-            for rec in records:
-                f.write(json.dumps(rec, sort_keys=True) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        self._write(labels)
-        return changed
+            check_label(new)
+        with self._lock():
+            labels = self.load()
+            changed, records = [], []
+            at = now_iso()
+            for new in changes:
+                tid = new.take
+                old = labels.get(tid)
+                current = old or Label(tid)
+                want = (expected_version if isinstance(expected_version, int)
+                        else (expected_version or {}).get(tid))
+                if want is not None and want != current.version:
+                    raise StaleLabel(tid, want, current)
+                if replace(new, version=current.version) == current and old is not None:
+                    continue
+                new = replace(new, version=current.version + 1)
+                records.append({"at": at, "action": action, "by": by, "take": tid,
+                                "old": None if old is None else old.to_row(), "new": new.to_row()})
+                labels[tid] = new
+                changed.append(new)
+            if not records:
+                return []
+            # The log first (one write, synced): if the rewrite below fails, the change is
+            # still on record and the next load replays it. After a torn line the new records
+            # start on a line of their own.
+            text = "\n".join(to_json(r, what=str(self.log_path), sort_keys=True) for r in records)
+            append_line(self.log_path, ("\n" if self._log_ends_open else "") + text, root=self.root)
+            self._log_ends_open = False
+            self._write(labels)
+            return changed
 
     def _write(self, labels: dict[str, Label]) -> None:
         buf = io.StringIO()
@@ -209,30 +331,50 @@ class LabelStore:
         w.writeheader()
         for tid in sorted(labels, key=int):
             w.writerow(labels[tid].to_row())
+        check_inside(self.path, self.root)
         atomic_write_text(self.path, buf.getvalue())
-        os.chmod(self.path, 0o644)  # readable like any other session file (mkstemp made it private)
 
-    def propose(self, proposals: list[Label], by: str = "auto") -> list[Label]:
-        """Store automatic proposals, never over a label a person confirmed or rejected."""
-        current = self.load()
-        allowed = [p for p in proposals
-                   if current.get(p.take, Label(p.take)).status not in HUMAN_STATUSES]
-        return self.apply(allowed, "auto", by)
+    def propose(self, proposals: list[Label], by: str = "auto",
+                based_on: dict[str, int] | None = None) -> list[Label]:
+        """Store automatic proposals, never over a label a person confirmed or rejected, nor
+        over one changed since the proposal was made (its version differs from `based_on`)."""
+        with self._lock():
+            current = self.load()
+            allowed = []
+            for p in proposals:
+                now = current.get(p.take, Label(p.take))
+                if now.status in HUMAN_STATUSES:
+                    continue
+                if based_on is not None and based_on.get(p.take, 0) != now.version:
+                    self._warn(f"take {p.take}: label changed while it was being proposed; "
+                               "kept the change, not the proposal")
+                    continue
+                allowed.append(p)
+            return self.apply(allowed, "auto", by)
 
     def history(self, take_id=None) -> list[dict]:
-        if not self.log_path.exists():
-            return []
+        """The logged changes (of one take, given its id), oldest first."""
+        tid = None if take_id is None else normalise_take_id(take_id)
         out = []
-        for n, line in enumerate(self.log_path.read_text(encoding="utf-8").splitlines(), 1):
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise InputFormatError(self.log_path, f"line {n}", f"not JSON ({exc})") from None
-            if take_id is None or rec.get("take") == normalise_take_id(take_id):
+        for rec in self._read_log():
+            rec.pop("_line")
+            if tid is None or rec.get("take") == tid:
                 out.append(rec)
         return out
+
+
+def check_label(label: Label) -> None:
+    """Refuse a label that could not be stored and read back: a take id that is not one, a
+    non-finite or far-off goal, a confidence outside 0..1."""
+    normalise_take_id(label.take)
+    if label.take != normalise_take_id(label.take):
+        raise ReachError(f"take id {label.take!r} is not in its normal form "
+                         f"({normalise_take_id(label.take)})")
+    for name, goal in (("pick", label.pick), ("place", label.place)):
+        if goal is not None:
+            position(goal, f"take {label.take}: {name} goal")
+    if label.confidence is not None:
+        finite_number(label.confidence, f"take {label.take}: confidence", low=0.0, high=1.0)
 
 
 def labeller_name(explicit: str | None = None) -> str:
