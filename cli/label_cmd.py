@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import json
-import sys
 from pathlib import Path
 
 import click
 
 from ..capture.skeleton import HANDS
 from ..errors import ReachError
-
+from ..fileio import to_json
+from .progress import Progress
 
 
 def _session(path):
@@ -26,8 +25,17 @@ def _vec3(text: str, name: str):
     if len(vals) != 3:
         raise click.BadParameter(f"expected X,Y,Z in metres, got {text!r}", param_hint=name)
     from ..capture.protocol import check_goal
+    from ..checks import position
+    position(vals, f"{name} {text}")
     check_goal(vals, name, text)
     return tuple(vals)
+
+
+def _show_warnings(holder) -> None:
+    """The warnings a library step collected (a torn log line skipped, a replayed change, a
+    take whose embedded id differs from its file name), on stderr."""
+    for text in holder.warnings:
+        click.echo(f"warning: {text}", err=True)
 
 
 def _segment(text: str | None):
@@ -78,8 +86,11 @@ def auto(session, check_truth, redo, as_json):
     s = _session(session)
     store = LabelStore(s.root)
     n = len(s.take_paths())
-    with click.progressbar(length=n, label="Labelling", file=sys.stderr) as bar:
+    with Progress(n, "Labelling", "takes") as bar:
         summary = label_session(s, store, redo=redo, progress=bar.update)
+    _show_warnings(store)
+    for text in summary["warnings"]:
+        click.echo(f"warning: {text}", err=True)
     result = {"session": s.name, **summary}
     if check_truth:
         truth = session_truth_errors(s, store)
@@ -88,7 +99,7 @@ def auto(session, check_truth, redo, as_json):
                              "(takes/NNNN.truth.npz) to check against")
         result["check_truth"] = truth
     if as_json:
-        click.echo(json.dumps(result, indent=2))
+        click.echo(to_json(result, indent=2, what="label auto summary"))
         return
     click.echo(f"{s.name}: {summary['proposed']} proposed ({summary['review']} marked for "
                f"review), {summary['no_proposal']} without a proposal (marked for review), "
@@ -123,16 +134,21 @@ def auto(session, check_truth, redo, as_json):
 @click.option("--reject", "reject_reason", metavar="REASON", help="Reject the take, with the reason.")
 @click.option("--note", help="Add a note to the label.")
 @click.option("--by", "by", help="Who is labelling (a pseudonym; default $REACH_LABELLER or the login name).")
+@click.option("--expect-version", type=click.IntRange(min=0),
+              help="Refuse the change unless the label is still at this version (as `label list "
+                   "--json` showed it): nobody changed it meanwhile.")
 def set_cmd(session, take, pick_frame, place_frame, pick_xyz, place_xyz, segment_text, hands,
-            confirm, reject_reason, note, by):
+            confirm, reject_reason, note, by, expect_version):
     """Set, confirm or reject one take's label.
 
     Frames or goals set here are a person's decision: the label becomes confirmed. From
     frames the goals are measured from the hands; from goals the frames are where the hands
-    came nearest them.
+    came nearest them. The change is refused, not merged, when someone else changed the label
+    since it was read here (or since --expect-version).
     """
-    from ..dataset.labels import LabelStore, check_frames, labeller_name, with_changes
     from ..capture.session import normalise_take_id, now_iso
+    from ..dataset.labels import LabelStore, StaleLabel, check_frames, labeller_name, with_changes
+    from ..dataset.review import relabel
 
     s = _session(session)
     tid = normalise_take_id(take)
@@ -143,14 +159,19 @@ def set_cmd(session, take, pick_frame, place_frame, pick_xyz, place_xyz, segment
         raise click.UsageError("give both --pick and --place")
     if confirm and reject_reason:
         raise click.UsageError("--confirm and --reject exclude each other")
+    pick = _vec3(pick_xyz, "--pick") if pick_xyz else None
+    place = _vec3(place_xyz, "--place") if place_xyz else None
+    segment = _segment(segment_text)
     store = LabelStore(s.root)
     old = store.get(tid)
+    _show_warnings(store)
+    if expect_version is not None and expect_version != old.version:
+        raise StaleLabel(tid, expect_version, old)
     new = old
     by = labeller_name(by)
-    segment = _segment(segment_text)
-    relabelled = pick_frame is not None or pick_xyz is not None or bool(hands) or bool(segment)
+    relabelled = pick_frame is not None or pick is not None or bool(hands) or bool(segment)
     if relabelled:
-        new = _relabel(s, tid, old, pick_frame, place_frame, pick_xyz, place_xyz, segment, hands)
+        new = relabel(s, tid, old, pick_frame, place_frame, pick, place, segment, hands)
     if reject_reason:
         new = with_changes(new, status="rejected", reason=reject_reason, review=False)
     elif confirm or relabelled:
@@ -165,35 +186,10 @@ def set_cmd(session, take, pick_frame, place_frame, pick_xyz, place_xyz, segment
         return
     new = with_changes(new, labelled_by=by, labelled_at=now_iso())
     if new.status in ("auto", "confirmed"):
-        take_ = s.read_take(tid)
-        check_frames(new, take_.n_frames)
-    store.apply([new], "set", by)
-    click.echo(_describe(new))
-
-
-def _relabel(s, tid, old, pick_frame, place_frame, pick_xyz, place_xyz, segment, hands):
-    """The label with a person's frames, goals, segment or hands, the rest measured."""
-    from ..dataset.autolabel import frames_from_goals, label_from_frames
-    from ..dataset.labels import check_frames, with_changes
-
-    take = s.read_take(tid)
-    pick = _vec3(pick_xyz, "--pick") if pick_xyz else None
-    place = _vec3(place_xyz, "--place") if place_xyz else None
-    hands = hands or old.hands
-    if pick_frame is None and pick is not None:
-        pick_frame, place_frame, hands = frames_from_goals(take, pick, place, hands)
-    if pick_frame is None:
-        pick_frame, place_frame = old.pick_frame, old.place_frame
-    if pick_frame is None:
-        raise ReachError(f"take {tid}: has no frames yet; give --pick-frame/--place-frame or --pick/--place")
-    probe = with_changes(old, pick_frame=pick_frame, place_frame=place_frame, segment=segment)
-    check_frames(probe, take.n_frames)
-    p = label_from_frames(take, pick_frame, place_frame, hands, segment)
-    return with_changes(
-        old, pick_frame=p.pick_frame, place_frame=p.place_frame,
-        pick=pick or tuple(float(v) for v in p.pick),
-        place=place or tuple(float(v) for v in p.place),
-        segment=p.segment, hands=p.hands, confidence=None)
+        check_frames(new, s.read_take(tid).n_frames)
+    # Compare-and-set against the version read above: a change made meanwhile is refused.
+    stored = store.apply([new], "set", by, expected_version=old.version)
+    click.echo(_describe(stored[0] if stored else new))
 
 
 @label.command("list")
@@ -202,14 +198,20 @@ def _relabel(s, tid, old, pick_frame, place_frame, pick_xyz, place_xyz, segment,
               help="Only takes with this status ('review': marked for review).")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list on stdout.")
 def list_cmd(session, status, as_json):
-    """List every take's label."""
-    rows = label_rows(session)
+    """List every take's label (with its version, which `label set --expect-version` takes)."""
+    from ..dataset.labels import LabelStore
+    from ..dataset.review import label_rows
+
+    s = _session(session)
+    store = LabelStore(s.root)
+    rows = label_rows(s, store)
+    _show_warnings(store)
     if status == "review":
         rows = [r for r in rows if r["review"] and r["status"] not in ("confirmed", "rejected")]
     elif status:
         rows = [r for r in rows if r["status"] == status]
     if as_json:
-        click.echo(json.dumps(rows, indent=2))
+        click.echo(to_json(rows, indent=2, what="label list"))
         return
     click.echo(f"{'take':6} {'status':9} {'review':6} {'pick':>5} {'place':>5} {'segment':>9} "
                f"{'hands':5} {'conf':>5} {'source':7} pick / place (m)")
@@ -222,29 +224,6 @@ def list_cmd(session, status, as_json):
                    f"{r['hands'] or '-':5} {conf:>5} {r['source']:7} "
                    f"{_fmt_vec(r['pick'])} / {_fmt_vec(r['place'])}"
                    + (f"  [{r['reason']}]" if r["reason"] else ""))
-
-
-def label_rows(session) -> list[dict]:
-    """Every take of the session with its label, as `label list --json` prints them."""
-    from ..errors import TakeDamagedError
-    from ..capture.takefile import read_metadata
-    from ..dataset.labels import Label, LabelStore
-
-    s = _session(session)
-    labels = LabelStore(s.root).load()
-    rejected = s.info.get("takes_rejected", {})
-    rows = []
-    for path in s.take_paths():
-        tid = path.stem
-        try:
-            source = read_metadata(path).get("source", "?")
-        except TakeDamagedError:
-            source = "?"
-        d = labels.get(tid, Label(tid)).to_json()
-        d["source"] = source
-        d["rejected_at_capture"] = rejected.get(tid)
-        rows.append(d)
-    return rows
 
 
 @label.command("review")
@@ -262,21 +241,17 @@ def review(session, all_, previews, by):
     """
     from ..errors import TakeDamagedError
     from ..capture.session import now_iso
-    from ..dataset.labels import Label, LabelStore, labeller_name, with_changes
+    from ..dataset.labels import LabelStore, StaleLabel, labeller_name, with_changes
+    from ..dataset.preview import draw_take
+    from ..dataset.review import check_not_input, relabel, review_queue, session_inputs
 
     s = _session(session)
     store = LabelStore(s.root)
     by = labeller_name(by)
     previews = Path(previews) if previews else s.root / "previews"
-    rejected = s.info.get("takes_rejected", {})
-    labels = store.load()
-    todo = []
-    for path in s.take_paths():
-        lab = labels.get(path.stem, Label(path.stem))
-        if path.stem in rejected or lab.status in ("confirmed", "rejected"):
-            continue
-        if all_ or lab.review or lab.status == "unlabeled":
-            todo.append(path.stem)
+    inputs = session_inputs(s)
+    todo = review_queue(s, store.load(), everything=all_)
+    _show_warnings(store)
     if not todo:
         click.echo("nothing to review")
         return
@@ -288,8 +263,8 @@ def review(session, all_, previews, by):
         except TakeDamagedError as exc:
             click.echo(f"[{i}/{len(todo)}] {tid}: damaged, skipped ({exc})")
             continue
-        preview = previews / f"{tid}.png"
-        show_take(s, tid, preview, take=take, label=lab)
+        preview = check_not_input(previews / f"{tid}.png", inputs, "--previews folder")
+        draw_take(take, lab, preview, f"{s.name} take {tid}: {lab.status}")
         click.echo(f"[{i}/{len(todo)}] {_describe(lab)}")
         click.echo(f"  {take.n_frames} frames; preview {preview}")
         while True:
@@ -316,58 +291,22 @@ def review(session, all_, previews, by):
             else:
                 try:
                     pf, qf = (int(v) for v in answer.replace(" ", "").split(","))
-                    new = _relabel(s, tid, lab, pf, qf, None, None, None, None)
+                    new = relabel(s, tid, lab, pf, qf, take=take)
                 except (ValueError, ReachError) as exc:
                     msg = str(exc) if isinstance(exc, ReachError) else f"not understood: {answer!r}"
                     click.echo(f"  {msg}")
                     continue
                 new = with_changes(new, status="confirmed", review=False, reason="",
                                    labelled_by=by, labelled_at=now_iso())
-            store.apply([new], "review", by)
-            click.echo(f"  -> {_describe(new)}")
+            try:
+                stored = store.apply([new], "review", by, expected_version=lab.version)
+            except StaleLabel as exc:
+                click.echo(f"  not saved: {exc}")
+                break
+            click.echo(f"  -> {_describe(stored[0] if stored else new)}")
             done += 1
             break
     click.echo(f"review finished: {done} decided")
-
-
-def show_take(s, tid, out, take=None, label=None) -> Path:
-    """Draw a take's actor with its label: a strip picture, or an animation by extension."""
-    import numpy as np
-
-    from ..dataset.clean import UnusableTake, clean_track, select_actor
-    from ..dataset.labels import LabelStore
-    from ..dataset.render import ANIMATED, STILL, VIDEO_CODECS, render_animation, render_strip
-
-    take = take if take is not None else s.read_take(tid)
-    label = label if label is not None else LabelStore(s.root).get(tid)
-    try:
-        track = clean_track(take)
-        positions, inferred = track.positions, track.inferred
-    except UnusableTake:
-        joints, states, _, _ = take.track(select_actor(take))
-        positions, inferred = joints, states == 1
-    goals = (label.pick, label.place)
-    highlight = (label.pick_frame, label.place_frame)
-    floor = take.floor[np.isfinite(take.floor).all(axis=1)]
-    floor_y = None
-    if len(floor):
-        nx, ny, nz, w = np.median(floor, axis=0)
-        root = np.nanmedian(positions[:, 0], axis=0)
-        floor_y = float(-(w + nx * root[0] + nz * root[2]) / ny)
-    title = f"{s.name} take {tid}: {label.status}"
-    out = Path(out)
-    ext = out.suffix.lower()
-    if ext not in ANIMATED + tuple(VIDEO_CODECS) + STILL:
-        raise ReachError(f"{out}: unknown picture format {ext!r} (use "
-                         f"{', '.join(STILL + ANIMATED + tuple(VIDEO_CODECS))})")
-    if ext in ANIMATED or ext in VIDEO_CODECS:
-        fps = 1.0 / float(np.median(np.diff(take.times_s))) if take.n_frames > 1 else 30.0
-        render_animation([positions], [goals], out, fps=fps, highlight=[highlight],
-                         inferred=[inferred], titles=[title], floor_y=[floor_y])
-    else:
-        render_strip([positions], [goals], highlight=[highlight], out_png=out,
-                     inferred=[inferred], titles=[title], floor_y=[floor_y], columns=10)
-    return out
 
 
 @label.command("show")
@@ -378,7 +317,16 @@ def show_take(s, tid, out, take=None, label=None) -> Path:
 def show(session, take, out):
     """Draw a take as the paper's figures do: front and side views, goals and labelled frames."""
     from ..capture.session import normalise_take_id
+    from ..dataset.labels import LabelStore
+    from ..dataset.preview import check_format, draw_take
+    from ..dataset.review import check_not_input, session_inputs
 
     s = _session(session)
-    path = show_take(s, normalise_take_id(take), out)
+    tid = normalise_take_id(take)
+    check_not_input(out, session_inputs(s, tid), "--out file")
+    check_format(out)
+    store = LabelStore(s.root)
+    lab = store.get(tid)
+    _show_warnings(store)
+    path = draw_take(s.read_take(tid), lab, out, f"{s.name} take {tid}: {lab.status}")
     click.echo(f"wrote {path}")

@@ -26,8 +26,8 @@ from ..capture.takefile import Take
 from .clean import CleanConfig, CleanTrack, UnusableTake, clean_track
 from .labels import Label
 
-HL, HR = JOINT["HandLeft"], JOINT["HandRight"]
-SL, SR = JOINT["ShoulderLeft"], JOINT["ShoulderRight"]
+HAND_LEFT, HAND_RIGHT = JOINT["HandLeft"], JOINT["HandRight"]
+SHOULDER_LEFT, SHOULDER_RIGHT = JOINT["ShoulderLeft"], JOINT["ShoulderRight"]
 MOTION_JOINTS = tuple(JOINT[n] for n in ("Head", "SpineShoulder", "SpineBase", "HandLeft", "HandRight"))
 
 
@@ -162,7 +162,7 @@ def closed_runs(track: CleanTrack, max_gap: int = 8) -> list[tuple[int, int] | N
 def arm_extension(track: CleanTrack, times: np.ndarray, sigma_s: float) -> np.ndarray:
     """Per hand, how far it moved away from its rest place relative to its shoulder (m)."""
     out = []
-    for hand, shoulder in ((HL, SL), (HR, SR)):
+    for hand, shoulder in ((HAND_LEFT, SHOULDER_LEFT), (HAND_RIGHT, SHOULDER_RIGHT)):
         rel = smooth(times, track.positions[:, hand] - track.positions[:, shoulder], sigma_s)
         rest = np.median(rel[: max(3, len(rel) // 10)], axis=0)
         out.append(float(np.linalg.norm(rel - rest, axis=1).max()))
@@ -171,14 +171,14 @@ def arm_extension(track: CleanTrack, times: np.ndarray, sigma_s: float) -> np.nd
 
 def choose_hands(track: CleanTrack, times: np.ndarray, config: AutoConfig) -> tuple[str, list[str]]:
     ext = arm_extension(track, times, config.smooth_s)
-    runs_ = closed_runs(track)
-    long_enough = [r is not None and r[1] - r[0] >= 5 for r in runs_]
+    closed = closed_runs(track)
+    long_enough = [r is not None and r[1] - r[0] >= 5 for r in closed]
     moved = ext >= 0.4 * ext.max()
     carrying = [long_enough[h] and moved[h] for h in range(2)]
     notes = []
     if any(carrying):
         if all(carrying):
-            (a0, a1), (b0, b1) = runs_
+            (a0, a1), (b0, b1) = closed
             overlap = min(a1, b1) - max(a0, b0)
             if overlap >= 0.5 * min(a1 - a0, b1 - b0):
                 return "both", notes
@@ -241,15 +241,34 @@ def _moments_from_pauses(minima, s, times, h, far, peak, config) -> tuple[int, i
     return None if best is None else (best[1], best[2])
 
 
+def take_id_of(take: Take) -> str:
+    """A take's id is its file name (takes/NNNN.arrows), never the id written inside the
+    stream: a copied or renamed take keeps its label on itself."""
+    return take.path.stem
+
+
+def kinematic_times(take: Take) -> tuple[np.ndarray, int]:
+    """The take's times (s) for differentiating, and how many frames' timestamps do not
+    increase. A clock that runs backwards or stalls would make speeds infinite, so such a take
+    is measured on evenly spaced frames over its median frame interval instead."""
+    times = take.times_s
+    stuck = int((np.diff(times) <= 0).sum()) if len(times) > 1 else 0
+    if not stuck:
+        return times, 0
+    steps = np.diff(times)
+    dt = float(np.median(steps[steps > 0])) if (steps > 0).any() else 1 / 30
+    return np.arange(len(times)) * dt, stuck
+
+
 def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
     """A label proposal for one take (no frames, review flag set, when it cannot find one)."""
-    p = Proposal(take.take_id, review_below=config.review_below)
+    p = Proposal(take_id_of(take), review_below=config.review_below)
     try:
         track = clean_track(take, config=config.clean)
     except UnusableTake as exc:
         p.reasons.append(f"cannot clean the take: {exc}")
         return p
-    times = take.times_s
+    times, stuck = kinematic_times(take)
     n = len(times)
     if n < 10:
         p.reasons.append(f"only {n} frames")
@@ -269,9 +288,9 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
 
     minima = local_minima(s)
     minima = minima[s[minima] < 0.6 * peak]
-    runs_ = [r for r, side in zip(closed_runs(track), ("left", "right"))
+    closed = [r for r, side in zip(closed_runs(track), ("left", "right"))
              if hands in (side, "both") and r]
-    state_run = (min(r[0] for r in runs_), max(r[1] for r in runs_)) if runs_ else None
+    state_run = (min(r[0] for r in closed), max(r[1] for r in closed)) if closed else None
 
     moments = None
     if state_run is not None:
@@ -287,7 +306,10 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
 
     still = s <= config.still_fraction * peak
     trusted = ~(track.inferred | track.repaired)
-    trusted_hand = trusted[:, HL] & trusted[:, HR] if hands == "both" else trusted[:, HL if hands == "left" else HR]
+    if hands == "both":
+        trusted_hand = trusted[:, HAND_LEFT] & trusted[:, HAND_RIGHT]
+    else:
+        trusted_hand = trusted[:, HAND_LEFT if hands == "left" else HAND_RIGHT]
     p.pick_frame, p.place_frame = int(pick), int(place)
     p.pick = goal_at(track.positions, pick, hands, still, config.goal_half_window, trusted_hand)
     p.place = goal_at(track.positions, place, hands, still, config.goal_half_window, trusted_hand)
@@ -306,8 +328,10 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
     if slow > 0.2:
         conf *= max(0.3, 1 - 1.5 * (slow - 0.2))
         p.reasons.append(f"hand not still at a goal ({slow:.0%} of peak speed)")
-    lo = lambda f: slice(max(0, f - config.goal_half_window), f + config.goal_half_window + 1)  # noqa: E731
-    tracked = min(trusted_hand[lo(pick)].mean(), trusted_hand[lo(place)].mean())
+    def around(frame):
+        return slice(max(0, frame - config.goal_half_window), frame + config.goal_half_window + 1)
+
+    tracked = min(trusted_hand[around(pick)].mean(), trusted_hand[around(place)].mean())
     if tracked < 0.6:
         conf *= 0.5 + 0.5 * tracked
         p.reasons.append(f"hand inferred or repaired in {1 - tracked:.0%} of frames at a goal")
@@ -317,6 +341,11 @@ def propose(take: Take, config: AutoConfig = AutoConfig()) -> Proposal:
     if np.linalg.norm(p.pick - p.place) < 0.05:
         conf *= 0.6
         p.reasons.append("pick and place less than 5 cm apart")
+    if stuck:
+        # The recorded timing cannot be trusted, so neither can the speeds the moments rest on.
+        conf = min(conf * 0.5, 0.5 * config.review_below)
+        p.reasons.append(f"timestamps do not increase at {stuck} frame(s); measured on evenly "
+                         "spaced frames")
     p.confidence = float(conf)
     return p
 
@@ -345,7 +374,8 @@ def segment(times, positions, pick: int, place: int, config: AutoConfig) -> tupl
     n = len(times)
     joints = list(MOTION_JOINTS)
     smoothed = smooth(times, positions[:, joints], config.segment_smooth_s)
-    thr = np.array([config.onset_hand_m if j in (HL, HR) else config.onset_body_m for j in joints])
+    thr = np.array([config.onset_hand_m if j in (HAND_LEFT, HAND_RIGHT) else config.onset_body_m
+                    for j in joints])
 
     def first_departure(pos: np.ndarray, limit: int) -> int:
         k = max(2, int(np.searchsorted(pos_times, pos_times[0] + config.rest_s)))
@@ -373,13 +403,13 @@ def label_from_frames(take: Take, pick_frame: int, place_frame: int, hands: str 
                       config: AutoConfig = AutoConfig()) -> Proposal:
     """Goals (and, unless given, hands and segment) for frames a person chose."""
     track = clean_track(take, config=config.clean)
-    times = take.times_s
+    times, _ = kinematic_times(take)
     if hands is None:
         hands, _ = choose_hands(track, times, config)
     smoothed = smooth(times, track.positions, config.smooth_s)
     s = speed(times, hand_point(smoothed, hands))
     still = s <= config.still_fraction * max(float(s.max()), 1e-6)
-    p = Proposal(take.take_id, int(pick_frame), int(place_frame), hands=hands, confidence=1.0)
+    p = Proposal(take_id_of(take), int(pick_frame), int(place_frame), hands=hands, confidence=1.0)
     p.pick = goal_at(track.positions, p.pick_frame, hands, still, config.goal_half_window)
     p.place = goal_at(track.positions, p.place_frame, hands, still, config.goal_half_window)
     p.segment = segment_ or segment(times, track.positions, p.pick_frame, p.place_frame, config)
@@ -390,7 +420,7 @@ def frames_from_goals(take: Take, pick, place, hands: str | None = None,
                       config: AutoConfig = AutoConfig()) -> tuple[int, int, str]:
     """The frames where the hand(s) came nearest the given goals, the place after the pick."""
     track = clean_track(take, config=config.clean)
-    times = take.times_s
+    times, _ = kinematic_times(take)
     if hands is None:
         hands, _ = choose_hands(track, times, config)
     h = hand_point(smooth(times, track.positions, config.smooth_s), hands)
@@ -405,10 +435,10 @@ def frames_from_goals(take: Take, pick, place, hands: str | None = None,
     i = int(arg_before[j - 1])
     # The hand dwells at a goal, so the closest approach can lie anywhere in the dwell; where
     # the sensor saw the hand close and open nearby, those moments are the grasp and release.
-    runs_ = [r for r, side in zip(closed_runs(track), ("left", "right"))
+    closed = [r for r, side in zip(closed_runs(track), ("left", "right"))
              if r is not None and hands in (side, "both")]
-    if runs_:
-        a, b = min(r[0] for r in runs_), min(max(r[1] for r in runs_) + 1, n - 1)
+    if closed:
+        a, b = min(r[0] for r in closed), min(max(r[1] for r in closed) + 1, n - 1)
         near = config.state_match_s
         if abs(times[a] - times[i]) <= near and abs(times[b] - times[j]) <= near and a < b:
             i, j = int(a), int(b)
@@ -426,7 +456,7 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
     current = store.load()
     rejected_at_capture = session.info.get("takes_rejected", {})
     summary = {"takes": 0, "proposed": 0, "review": 0, "no_proposal": 0, "kept": 0,
-               "damaged": 0, "rejected_at_capture": 0}
+               "damaged": 0, "rejected_at_capture": 0, "warnings": []}
     proposals = []
     at = now_iso()
     for path in session.take_paths():
@@ -453,6 +483,12 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
             proposals.append(Label(tid, "unlabeled", labelled_by=by, labelled_at=at,
                                    reason=f"damaged: {str(exc).split(': ', 1)[-1]}", notes=old.notes))
             continue
+        embedded = take.metadata.get("take_id")
+        if embedded is not None and str(embedded) != tid:
+            # A copied or renamed take: the file name decides where the label goes.
+            summary["warnings"].append(
+                f"{path}: the stream calls itself take {str(embedded)[:40]!r}; labelled as "
+                f"take {tid}, its file name")
         p = propose(take, config)
         label = p.to_label(by=by, at=at, notes=old.notes)
         proposals.append(label)
@@ -461,12 +497,16 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
             summary["review"] += int(label.review)
         else:
             summary["no_proposal"] += 1
-    # A proposal that only differs in when it was made is no change (and no log line).
+    # A proposal that only differs in when it was made is no change (and no log line); the
+    # version is the store's to set.
     def same(a: Label, b: Label) -> bool:
-        return {**a.to_row(), "labelled_at": ""} == {**b.to_row(), "labelled_at": ""}
+        def key(label):
+            return {**label.to_row(), "labelled_at": "", "version": ""}
+        return key(a) == key(b)
 
     fresh = [p for p in proposals if p.take not in current or not same(p, current[p.take])]
-    store.propose(fresh, by=by)
+    # Proposals took a while: a label a person changed meanwhile keeps their change.
+    store.propose(fresh, by=by, based_on={tid: label.version for tid, label in current.items()})
     return summary
 
 
