@@ -1,18 +1,25 @@
 """Labels: the store and its log, automatic proposals against simulated truth, the label
-commands (auto, set, list, review, show) on real simulated sessions, and cleaning."""
+commands (auto, set, list, review, show) on real simulated sessions, and cleaning.
+
+Every test builds its own session: a copy of the recorded fixture session fixtures/sim/lab1
+(7 takes, 0007 cut short by a crash), or a small fresh simulated capture."""
 
 import csv
+import shutil
+from dataclasses import replace
+
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from cli_helpers import reach, reach_json
+from cli_helpers import FIXTURES, reach, reach_json
 from reach.capture.frames import Body, BodyFrame, TakePlan
 from reach.capture.session import Session
 from reach.capture.skeleton import JOINT, NOT_TRACKED, TRACKED
 from reach.capture.takefile import TakeWriter, read_take
-from reach.dataset.autolabel import load_truth, propose
+from reach.dataset.autolabel import label_session, load_truth, propose
 from reach.dataset.clean import clean_track, select_actor
 from reach.dataset.labels import Label, LabelStore
 from reach.dataset.render import PICK_RGB, PLACE_RGB
@@ -24,12 +31,18 @@ def capture(path, takes, seed):
     return path
 
 
-@pytest.fixture(scope="module")
-def session(tmp_path_factory):
-    """A 12-take simulated session, labelled automatically."""
-    s = capture(tmp_path_factory.mktemp("lab") / "S1", 12, 1)
-    reach("label", "auto", s)
-    return s
+@pytest.fixture
+def lab(tmp_path):
+    """This test's own copy of the fixture session lab1, not yet labelled."""
+    return Path(shutil.copytree(FIXTURES / "sim" / "lab1", tmp_path / "lab1"))
+
+
+@pytest.fixture
+def session(lab):
+    """This test's own copy of lab1, labelled automatically (through the library, so the
+    command under test is the only one a test runs)."""
+    label_session(Session.open(lab), LabelStore(lab))
+    return lab
 
 
 def truth(s, tid):
@@ -43,17 +56,21 @@ def test_store_round_trip_and_log_keep_every_version(tmp_path):
     a = Label("0001", "auto", 10, 50, (0.1, 0.2, 2.0), (-0.3, 0.4, 2.1), (5, 80), "right",
               "auto", "t0", True, 0.42, "weak", "")
     store.apply([a], "auto", "auto")
-    assert store.load() == {"0001": a}
+    # The store numbers the versions: the first change of a take makes version 1.
+    assert store.load() == {"0001": replace(a, version=1)}
     b = Label("0001", "confirmed", 12, 50, (0.1, 0.2, 2.0), (-0.3, 0.4, 2.1), (5, 80), "right",
               "P-07", "t1", False, None, "", "checked by eye")
     store.apply([b], "set", "P-07")
-    store.apply([b], "set", "P-07")  # no change, no log line
-    assert store.load()["0001"] == b
+    store.apply([b], "set", "P-07")  # no change, no log line, no new version
+    assert store.load()["0001"] == replace(b, version=2)
     log = store.history("1")
     assert [r["action"] for r in log] == ["auto", "set"]
-    assert log[0]["old"] is None and log[1]["old"] == a.to_row() and log[1]["new"] == b.to_row()
+    assert log[0]["old"] is None and log[1]["old"]["pick_frame"] == "10"
+    assert log[1]["old"]["version"] == "1" and log[1]["new"]["version"] == "2"
+    assert log[1]["new"]["pick_frame"] == "12" and log[1]["new"]["notes"] == "checked by eye"
     rows = list(csv.DictReader(open(store.path)))
     assert rows[0]["status"] == "confirmed" and rows[0]["pick_frame"] == "12"
+    assert rows[0]["version"] == "2"
 
 
 def test_auto_never_overwrites_confirmed_or_rejected(tmp_path):
@@ -70,7 +87,7 @@ def test_auto_never_overwrites_confirmed_or_rejected(tmp_path):
     assert labels["0003"].pick_frame == 5
 
 
-def test_bad_labels_file_is_a_one_line_error_naming_file_and_line(session, tmp_path):
+def test_bad_labels_file_is_a_one_line_error_naming_file_and_line(tmp_path):
     s = Session.create_or_open(tmp_path / "S")
     (s.root / "labels.csv").write_text("take,status,pick_frame\n0001,auto,3\n0002,maybe,4\n")
     proc = reach("label", "list", s.root, check=False)
@@ -83,13 +100,16 @@ def test_bad_labels_file_is_a_one_line_error_naming_file_and_line(session, tmp_p
 def test_auto_labels_match_truth(session):
     out = reach_json("label", "auto", session, "--check-truth", "--json")
     t = out["check_truth"]
-    assert t["takes"] == 12
+    labels = LabelStore(session).load()
+    proposed = [tid for tid, lab in labels.items() if lab.status == "auto"]
+    # The six whole takes get proposals; 0007, cut after 55 frames, has no release to find.
+    assert proposed == ["0001", "0002", "0003", "0004", "0005", "0006"]
+    assert t["takes"] == 6 and labels["0007"].status == "unlabeled" and labels["0007"].review
     assert t["median_goal_error_cm"] <= 3.0 and t["p95_goal_error_cm"] <= 8.0
     assert t["hands_correct"] >= 0.9
-    labels = LabelStore(session).load()
-    for tid, lab in labels.items():
-        tr = truth(session, tid)
-        assert lab.status == "auto" and lab.hands in ("left", "right", "both")
+    for tid in proposed:
+        lab, tr = labels[tid], truth(session, tid)
+        assert lab.hands in ("left", "right", "both")
         assert lab.segment[0] <= lab.pick_frame < lab.place_frame <= lab.segment[1]
         assert abs(lab.pick_frame - int(tr["pick_frame"])) <= 8
 
@@ -155,14 +175,18 @@ def test_set_refuses_bad_frames_and_writes_nothing(session):
 
 
 def test_list_json(session):
+    reach("label", "set", session, "4", "--reject", "actor stumbled")
     rows = reach_json("label", "list", session, "--json")
-    assert [r["take"] for r in rows] == [f"{i:04d}" for i in range(1, 13)]
+    assert [r["take"] for r in rows] == [f"{i:04d}" for i in range(1, 8)]
     for r in rows:
         assert {"take", "status", "pick", "place", "pick_frame", "place_frame", "segment",
                 "hands", "source"} <= set(r)
         assert r["source"] == "sim"
         if r["status"] in ("auto", "confirmed"):
             assert len(r["pick"]) == 3 and len(r["place"]) == 3 and len(r["segment"]) == 2
+    # Versions count the changes: one proposal each, then the rejection of 0004.
+    assert {r["take"]: r["version"] for r in rows} == {
+        "0001": 1, "0002": 1, "0003": 1, "0004": 2, "0005": 1, "0006": 1, "0007": 1}
     rejected = reach_json("label", "list", session, "--status", "rejected", "--json")
     assert [r["take"] for r in rejected] == ["0004"]
     text = reach("label", "list", session).stdout
