@@ -265,17 +265,29 @@ class LabelStore:
     def load(self) -> dict[str, Label]:
         """Every take's current label. Changes the log holds and the CSV lacks are replayed
         into the CSV first (with a warning)."""
-        with self._lock():
-            labels = self._read_csv()
-            missing = self._replayed(labels, self._read_log())
-            if missing:
+        # Reading needs no lock (the CSV is only ever replaced whole, by a rename), so a
+        # read-only session can be listed and built from; only a replay writes.
+        labels = self._read_csv()
+        if not self._replayed(labels, self._read_log()):
+            return labels
+        try:
+            with self._lock():
+                labels = self._read_csv()
+                missing = self._replayed(labels, self._read_log())
                 for label in missing:
                     labels[label.take] = label
-                self._warn(f"{self.path}: lacked {len(missing)} change(s) recorded in "
-                           f"{self.log_path.name} (takes {', '.join(l.take for l in missing)}); "
-                           "replayed them from the log")
-                self._write(labels)
-            return labels
+                if missing:
+                    self._write(labels)
+                    self._warn(f"{self.path}: lacked {len(missing)} change(s) recorded in "
+                               f"{self.log_path.name} (takes {', '.join(l.take for l in missing)}); "
+                               "replayed them from the log")
+        except OSError as exc:  # a read-only session: replay in memory only
+            missing = self._replayed(labels, self._read_log())
+            for label in missing:
+                labels[label.take] = label
+            self._warn(f"{self.path}: lacks {len(missing)} change(s) recorded in {self.log_path.name}; "
+                       f"used them from the log but could not rewrite it ({exc.strerror or exc})")
+        return labels
 
     def get(self, take_id) -> Label:
         tid = normalise_take_id(take_id)
