@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
-import json
-import sys
-
 import click
+
+from .progress import Progress
 
 
 @click.command("build-dataset")
 @click.argument("sessions", nargs=-1, required=True, type=click.Path(file_okay=False))
 @click.option("--out", required=True, type=click.Path(file_okay=False),
-              help="Dataset folder. Replaced only if it is a previous build.")
+              help="Dataset folder, outside every input session. An existing one is replaced "
+                   "only if it is provably an earlier build (its manifest lists every file in "
+                   "it with matching hashes, nothing else is there).")
 @click.option("--frames", default=32, show_default=True, type=int,
-              help="Frames per take after resampling (a multiple of 8).")
+              help="Frames per take after resampling (a multiple of 8). Lowered, with a "
+                   "warning, to what the longest action segment holds (at most 1024).")
 @click.option("--val-fraction", default=0.1, show_default=True, type=float,
               help="Fraction of takes held out for validation (split by take).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the split.")
@@ -26,16 +28,36 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, seed, strict, mirror
 
     Exit 0 when every take was used, 3 when some were left out (listed on stderr), 1 when
     nothing usable remains or --strict is given and any take was left out (nothing written).
+    A build killed part-way is mended by the next one, which says what it restored or removed.
     """
     from ..capture.session import Session
     from ..dataset.build import BuildOptions, build_dataset as build
+    from ..fileio import to_json
 
     options = BuildOptions(frames=frames, val_fraction=val_fraction, seed=seed, strict=strict,
                            mirror=mirror)
     options.check()
     total = sum(len(Session.open(p).take_paths()) for p in sessions)
-    with click.progressbar(length=total, label="Building", file=sys.stderr) as bar:
-        result = build(sessions, out, options, progress=bar.update)
+    bar = None
+
+    def progress(n):
+        # Opened at the first take, so an input or --out refused before it is the only line.
+        nonlocal bar
+        if bar is None:
+            bar = Progress(total, label="Building", unit="takes")
+        bar.update(n)
+
+    def warn(text):
+        if bar is None:
+            click.echo(f"warning: {text}", err=True)
+        else:
+            bar.message(f"warning: {text}")
+
+    try:
+        result = build(sessions, out, options, progress=progress, warn=warn)
+    finally:
+        if bar is not None:
+            bar.close()
     for lo in result.left_out:
         click.echo(f"left out: {lo['session']}/{lo['take']}: {lo['reason']}", err=True)
     summary = {"out": str(result.out) if result.out else None, "exit_code": result.exit_code,
@@ -44,7 +66,8 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, seed, strict, mirror
         summary["splits"] = result.manifest["splits"]
         summary["sha256"] = result.manifest["outputs"]
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        summary["warnings"] = result.warnings
+        click.echo(to_json(summary, indent=2, what="build-dataset --json summary"))
     elif result.out is None:
         click.echo(f"Error: {result.message}", err=True)
     else:

@@ -8,18 +8,25 @@ the relative representation, positions retargeted to the shape, normalisation st
 the goal range. The dataset's goals are the retargeted hands at the labelled frames, so every
 take reaches its own goals exactly.
 
-Output folder: the build happens in a hidden temporary folder beside DATASET and is renamed
-into place only when complete. An existing DATASET is replaced only if it is a previous build
-(it holds a manifest.json this module wrote); any other existing folder is refused.
+Output folder: the build happens in a hidden temporary folder beside DATASET (`.DATASET.building-*`,
+holding a marker file while it is incomplete) and is renamed into place only when complete.
+Nothing is deleted that this module cannot prove it wrote: an existing DATASET is replaced only
+if it is provably an earlier build (its manifest, kind reach-dataset, lists every other file in
+the folder with its sha256, each file matches, and nothing else is there); any other folder is
+refused. --out may not be, lie inside or contain an input session. A rebuild moves the earlier
+build aside (`.DATASET.old-*`) before renaming the new one in; a build that finds such folders
+left by a crash restores the earlier build or removes what it can prove it wrote, and says so.
+The replacement is serialised by a lock file beside DATASET (`.DATASET.lock`), which stays.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -27,8 +34,10 @@ import numpy as np
 
 from .. import __version__
 from ..geometry import unit_and_length
-from ..errors import ReachError, SessionError, TakeDamagedError
-from ..fileio import atomic_write_json, atomic_write_text, sha256_file
+from ..checks import ValueRangeError, finite_number, position
+from ..errors import InputFormatError, ReachError, SessionError, TakeDamagedError
+from ..fileio import atomic_write_json, atomic_write_text, read_json_object, sha256_file
+from ..locking import locked
 from ..capture.frames import TICKS_PER_SECOND
 from ..capture.session import Session
 from ..capture.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, mirror_index
@@ -41,6 +50,11 @@ from .representation import a_to_r, r_to_a, reference_rotations
 SCHEMA_VERSION = 1
 SOURCE_FPS = 30
 MANIFEST_KIND = "reach-dataset"
+# The most frames per take: 1024 is 34 s at 30 Hz, several times the longest reach-and-place
+# action; more would only repeat interpolated samples (12 takes at 100000 frames were 925 MB).
+MAX_FRAMES = 1024
+# The file that marks a `.DATASET.building-*` folder as this module's until it is complete.
+BUILDING_MARKER = ".reach-dataset-building"
 FRAME_SENTENCE = (
     "Body frame, metres: the root joint (SpineBase) is at the origin at frame 0; +Y is up, "
     "levelled with the sensor's floor clip plane when the take has one (else the sensor's own "
@@ -60,11 +74,15 @@ class BuildOptions:
     clean: CleanConfig = field(default_factory=CleanConfig)
 
     def check(self) -> None:
-        if self.frames < 8 or self.frames % 8:
+        """Refuse options no build can use. A --frames above what the takes hold is not an
+        error: build_dataset lowers it (see MAX_FRAMES and frames_bound) and warns."""
+        if isinstance(self.frames, bool) or not isinstance(self.frames, int) \
+                or self.frames < 8 or self.frames % 8:
             raise ReachError(f"--frames must be a multiple of 8 (the generator halves time "
                              f"three times), got {self.frames}")
-        if not 0 <= self.val_fraction < 1:
-            raise ReachError(f"--val-fraction must be in [0, 1), got {self.val_fraction}")
+        fraction = finite_number(self.val_fraction, "--val-fraction", low=0)
+        if fraction >= 1:
+            raise ValueRangeError(f"--val-fraction must be in [0, 1), got {self.val_fraction}")
 
 
 @dataclass
@@ -105,6 +123,7 @@ class BuildResult:
     left_out: list[dict]
     manifest: dict | None = None
     message: str = ""
+    warnings: list[str] = field(default_factory=list)
 
 
 # --- per take ------------------------------------------------------------------------------
@@ -304,6 +323,8 @@ def _gather(sessions: list[Session], options: BuildOptions, progress: Callable |
                 reason = "unlabeled"
             elif not label.usable:
                 reason = f"label ({label.status}) has no pick and place frames"
+            else:
+                reason = _goal_problem(label)
         if reason is None:
             try:
                 p = prepare_take(take, label, s.name, options)
@@ -321,11 +342,44 @@ def _gather(sessions: list[Session], options: BuildOptions, progress: Callable |
     return prepared, left_out, inputs, cleaning
 
 
+def _goal_problem(label: Label) -> str | None:
+    """Why the label's goals cannot be used (a NaN, an infinity or a point beyond
+    MAX_POSITION_M in labels.csv), or None."""
+    for name, goal in (("pick", label.pick), ("place", label.place)):
+        if goal is not None:
+            try:
+                position(goal, f"label {name} goal")
+            except ValueRangeError as exc:
+                return str(exc)
+    return None
+
+
+def frames_bound(prepared: list[PreparedTake]) -> int:
+    """The most frames per take worth resampling to: the longest action segment's source
+    frames rounded up to a multiple of 8 (more only interpolates between the same samples),
+    and never above MAX_FRAMES."""
+    longest = max(p.source_frames for p in prepared)
+    return min(MAX_FRAMES, max(8, -(-longest // 8) * 8))
+
+
 def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
-                  progress: Callable[[int], None] | None = None) -> BuildResult:
-    """Build DATASET `out` from the sessions. Writes nothing when the result's exit code is 1."""
+                  progress: Callable[[int], None] | None = None,
+                  warn: Callable[[str], None] | None = None) -> BuildResult:
+    """Build DATASET `out` from the sessions. Writes nothing when the result's exit code is 1.
+
+    `warn` receives each warning as it happens (a lowered --frames, a folder restored or
+    removed after a crash); the result's `warnings` lists them too."""
+    warnings: list[str] = []
+
+    def note(text: str) -> None:
+        warnings.append(text)
+        if warn:
+            warn(text)
+
     options.check()
     out = Path(out)
+    for p in session_paths:
+        check_session_numbers(p)
     sessions = [Session.open(p) for p in session_paths]
     names = [s.name for s in sessions]
     if len(set(names)) != len(names):
@@ -333,13 +387,26 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
         raise SessionError(f"sessions must have distinct folder names (take ids are "
                            f"SESSION/TAKE), {', '.join(dup)} given twice")
     sessions.sort(key=lambda s: s.name)
+    check_out_is_not_input(out, [s.root for s in sessions])
+    recover_interrupted(out, note)
     _check_out(out)
+    requested = options.frames
+    if options.frames > MAX_FRAMES:
+        options = replace(options, frames=MAX_FRAMES)
     prepared, left_out, inputs, cleaning = _gather(sessions, options, progress)
+    if prepared and options.frames > frames_bound(prepared):
+        # Prepared again at the bound: resampling the resampled frames would blur them.
+        options = replace(options, frames=frames_bound(prepared))
+        prepared, left_out, inputs, cleaning = _gather(sessions, options, None)
+    if options.frames != requested:
+        note(f"--frames {requested} is more than the takes hold (the longest action segment "
+             f"has {max(p.source_frames for p in prepared) if prepared else 0} frames; at most "
+             f"{MAX_FRAMES}); using {options.frames}")
 
     if not prepared:
-        return BuildResult(1, None, [], left_out, message="no usable takes")
+        return BuildResult(1, None, [], left_out, message="no usable takes", warnings=warnings)
     if options.strict and left_out:
-        return BuildResult(1, None, [], left_out,
+        return BuildResult(1, None, [], left_out, warnings=warnings,
                            message=f"--strict: {len(left_out)} take(s) left out, nothing written")
 
     val_keys = split_takes([p.key for p in prepared], options.val_fraction, options.seed)
@@ -392,10 +459,12 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
                     "seed": options.seed, "strict": options.strict, "mirror": options.mirror,
                     "clean": asdict(options.clean)},
     }
+    if options.frames != requested:
+        manifest["options"]["frames_requested"] = requested
     table = _takes_table(takes, split, pick, place, positions, relative)
-    _write(out, table, manifest, takes)
+    _write(out, table, manifest, takes, note)
     used = sorted({f"{p.session}/{p.take}" for p in takes})
-    return BuildResult(3 if left_out else 0, out, used, left_out, manifest)
+    return BuildResult(3 if left_out else 0, out, used, left_out, manifest, warnings=warnings)
 
 
 def _session_summary(s: Session) -> dict:
@@ -438,25 +507,190 @@ def _takes_table(takes, split, pick, place, positions, relative):
     return pa.Table.from_arrays(list(columns.values()), names=list(columns))
 
 
+# --- inputs and the output folder ---------------------------------------------------------
+def _non_finite_field(value, where: str = "") -> str | None:
+    """The dotted path of the first NaN or infinity in a parsed JSON value, or None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return where or "(top level)"
+    items = value.items() if isinstance(value, dict) else \
+        enumerate(value) if isinstance(value, list) else ()
+    for key, item in items:
+        found = _non_finite_field(item, f"{where}.{key}" if where else str(key))
+        if found:
+            return found
+    return None
+
+
+def check_session_numbers(session_root) -> None:
+    """Refuse a session.json holding NaN or Infinity (Python's json reads them; they are not
+    JSON and would be copied into manifest.json), naming the file and the field. Files that
+    cannot be read or parsed are left to Session.open, which reports them."""
+    path = Path(session_root) / "session.json"
+    try:
+        info = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, ValueError):
+        return
+    field_path = _non_finite_field(info)
+    if field_path:
+        raise InputFormatError(path, field_path, "is not a finite number (NaN or Infinity "
+                               "is not JSON); fix the session file")
+
+
+def check_out_is_not_input(out: Path, session_roots) -> None:
+    """Refuse an --out that is, lies inside or contains an input session (links resolved):
+    replacing it would delete the input."""
+    real_out = Path(out).resolve()
+    for root in session_roots:
+        real = Path(root).resolve()
+        if real_out == real:
+            raise ReachError(f"{out}: --out is the input session {root}; choose another folder")
+        if real in real_out.parents:
+            raise ReachError(f"{out}: --out lies inside the input session {root}; "
+                             "choose a folder outside it")
+        if real_out in real.parents:
+            raise ReachError(f"{out}: --out contains the input session {root}; "
+                             "choose a folder that does not")
+
+
 def _check_out(out: Path) -> None:
+    """Refuse an existing `out` that is not an empty folder or a provable earlier build."""
+    if out.is_symlink():
+        raise ReachError(f"{out}: is a symbolic link; not replacing it (choose another --out)")
     if not out.exists():
         return
     if not out.is_dir():
         raise ReachError(f"{out}: exists and is not a folder; not overwriting it")
-    if any(out.iterdir()) and not is_previous_build(out):
-        raise ReachError(f"{out}: folder exists and is not a dataset this command built; "
-                         "not overwriting it (choose another --out)")
+    if not any(out.iterdir()):
+        return
+    why = why_not_a_build(out)
+    if why:
+        raise ReachError(f"{out}: not a dataset this command built ({why}); not replacing it "
+                         "(choose another --out)")
 
 
-def is_previous_build(path: Path) -> bool:
+def why_not_a_build(path) -> str | None:
+    """None when `path` is provably a build this module wrote: manifest.json (kind
+    reach-dataset, strict JSON) lists every other file in the folder under "outputs" with its
+    sha256, each is a regular file with that hash, and nothing else is there. Otherwise the
+    reason, for the refusal message."""
+    path = Path(path)
+    manifest_path = path / "manifest.json"
+    if not manifest_path.is_file() or manifest_path.is_symlink():
+        return "it has no manifest.json"
     try:
-        manifest = json.loads((Path(path) / "manifest.json").read_text())
-    except (OSError, json.JSONDecodeError):
+        manifest = read_json_object(manifest_path)
+    except ReachError as exc:
+        return f"its manifest.json is unreadable: {exc}"
+    if manifest.get("kind") != MANIFEST_KIND:
+        return f"its manifest.json is not of kind {MANIFEST_KIND}"
+    outputs = manifest.get("outputs")
+    if not isinstance(outputs, dict) or not outputs:
+        return "its manifest.json lists no output files with their sha256"
+    for name, digest in outputs.items():
+        if (not isinstance(name, str) or name in ("", ".", "..", "manifest.json")
+                or "/" in name or "\\" in name or not isinstance(digest, str) or len(digest) != 64):
+            return f"its manifest.json lists an output that is not a file name and sha256 ({name!r})"
+    present = set(os.listdir(path)) - {"manifest.json"}
+    extra = sorted(present - set(outputs))
+    if extra:
+        shown = ", ".join(extra[:3]) + (f" and {len(extra) - 3} more" if len(extra) > 3 else "")
+        return f"it holds {shown}, which the build did not write"
+    for name, digest in sorted(outputs.items()):
+        f = path / name
+        if name not in present:
+            return f"{name}, listed in its manifest, is missing"
+        if f.is_symlink() or not f.is_file():
+            return f"{name} is not a regular file"
+        if sha256_file(f) != digest:
+            return f"{name} has changed since the build (its sha256 differs from the manifest's)"
+    return None
+
+
+def is_previous_build(path) -> bool:
+    return why_not_a_build(path) is None
+
+
+def _remove_build(path: Path) -> str | None:
+    """Delete a folder that is provably a build (checked again here): its listed files, its
+    manifest, then the folder, which os.rmdir removes only if empty. Returns why it was kept,
+    or None when it was removed."""
+    why = why_not_a_build(path)
+    if why:
+        return why
+    names = list(read_json_object(path / "manifest.json")["outputs"]) + ["manifest.json"]
+    for name in names:
+        os.unlink(path / name)
+    try:
+        os.rmdir(path)
+    except OSError:
+        return "a file appeared in it while it was being removed"
+    return None
+
+
+def _is_partial_build(path: Path) -> bool:
+    """A `.DATASET.building-*` folder this module made and had not finished (its marker)."""
+    marker = path / BUILDING_MARKER
+    if marker.is_symlink() or not marker.is_file():
         return False
-    return isinstance(manifest, dict) and manifest.get("kind") == MANIFEST_KIND
+    try:
+        return read_json_object(marker).get("kind") == MANIFEST_KIND + "-building"
+    except ReachError:
+        return False
 
 
-def _write(out: Path, table, manifest: dict, takes) -> None:
+def _strays(out: Path) -> tuple[list[Path], list[Path]]:
+    """The `.DATASET.old-*` and `.DATASET.building-*` folders beside `out`, oldest first."""
+    if not out.parent.is_dir():
+        return [], []
+
+    def found(kind):
+        prefix = f".{out.name}.{kind}-"
+        hits = [p for p in out.parent.iterdir()
+                if p.name.startswith(prefix) and p.is_dir() and not p.is_symlink()]
+        return sorted(hits, key=lambda p: p.stat().st_mtime)
+
+    return found("old"), found("building")
+
+
+def recover_interrupted(out: Path, note: Callable[[str], None]) -> None:
+    """Mend what a build killed mid-way left beside `out`: with `out` absent (killed between
+    the two renames of a rebuild) the newest earlier build moved aside is put back; other
+    moved-aside builds and unfinished or unrenamed new builds are removed. Only folders
+    provably written by this module are touched (a manifest that lists the folder's files, or
+    the building marker); others are left and named."""
+    old, building = _strays(out)
+    if not old and not building:
+        return
+    with locked(out, what="being rebuilt"):
+        old, building = _strays(out)
+        if not out.exists() and not out.is_symlink():
+            provable = [p for p in old if why_not_a_build(p) is None]
+            if provable:
+                os.rename(provable[-1], out)
+                old.remove(provable[-1])
+                note(f"restored {out} from {provable[-1].name}, left by a rebuild that was "
+                     "interrupted")
+        for p in old:
+            why = _remove_build(p)
+            note(f"removed {p}, an earlier build left by an interrupted rebuild" if why is None
+                 else f"left {p} alone: not provably an earlier build ({why})")
+        for p in building:
+            if _is_partial_build(p):
+                shutil.rmtree(p)
+                note(f"removed {p}, left unfinished by an interrupted build")
+                continue
+            why = _remove_build(p)
+            note(f"removed {p}, left by an interrupted build" if why is None
+                 else f"left {p} alone: not provably made by a build ({why})")
+
+
+def _crash_point(name: str) -> None:
+    """Tests kill the build at an exact spot (REACH_TEST_CRASH_AT=NAME), as a power cut would."""
+    if os.environ.get("REACH_TEST_CRASH_AT") == name:
+        os._exit(70)
+
+
+def _write(out: Path, table, manifest: dict, takes, note: Callable[[str], None]) -> None:
     import pyarrow.parquet as pq
 
     from .card import dataset_card
@@ -464,6 +698,9 @@ def _write(out: Path, table, manifest: dict, takes) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.building-", dir=out.parent))
     try:
+        marker = tmp / BUILDING_MARKER
+        atomic_write_json(marker, {"kind": MANIFEST_KIND + "-building", "out": out.name,
+                                   "pid": os.getpid()}, sync=False)
         parquet = tmp / "takes.parquet"
         # Fixed writer settings and no timestamps in the data: the same inputs give the same
         # bytes. pyarrow stamps only its own version ("created_by") into the file.
@@ -471,33 +708,46 @@ def _write(out: Path, table, manifest: dict, takes) -> None:
                        use_dictionary=["take_id", "session", "split", "label_source", "hands"],
                        write_statistics=False, row_group_size=max(1, table.num_rows))
         atomic_write_text(tmp / "README.md", dataset_card(manifest, takes))
+        # Every file of the folder but the manifest itself, with its hash: what makes the
+        # folder provably a build, and so replaceable by the next one.
         manifest["outputs"] = {"takes.parquet": sha256_file(parquet),
                                "README.md": sha256_file(tmp / "README.md")}
         atomic_write_json(tmp / "manifest.json", manifest)
+        _crash_point("before-rename")
+        os.unlink(marker)
         # The temporary files are private (mkstemp); a dataset is for sharing.
         for f in tmp.iterdir():
             os.chmod(f, 0o644)
         os.chmod(tmp, 0o755)
-        _replace_dir(tmp, out)
+        with locked(out, what="being rebuilt"):
+            _check_out(out)
+            _replace_dir(tmp, out, note)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
-def _replace_dir(new: Path, out: Path) -> None:
-    """Put folder `new` at `out`. A previous build there is moved aside first and deleted
-    after: between the two renames `out` is briefly absent, never half-written."""
+def _replace_dir(new: Path, out: Path, note: Callable[[str], None]) -> None:
+    """Put folder `new` at `out`. A previous build there is moved aside first and removed
+    after (only its own files): between the two renames `out` is briefly absent, never
+    half-written, and a crash there is mended by the next build (recover_interrupted)."""
     if not out.exists():
         os.rename(new, out)
         return
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     os.rename(out, old)
+    _crash_point("between-renames")
     try:
         os.rename(new, out)
     except BaseException:
         os.rename(old, out)
         raise
-    shutil.rmtree(old, ignore_errors=True)
+    if not any(old.iterdir()):
+        os.rmdir(old)
+        return
+    why = _remove_build(old)
+    if why:
+        note(f"kept {old}: it changed while the new build was written ({why})")
 
 
 def read_manifest(dataset) -> dict:

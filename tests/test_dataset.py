@@ -219,7 +219,9 @@ def test_left_out_takes_exit_3_and_strict_writes_nothing(tmp_path):
     strict = tmp_path / "D_strict"
     proc = reach("build-dataset", s, "--out", strict, "--strict", check=False)
     assert proc.returncode == 1 and "--strict" in proc.stderr
-    assert not strict.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    # Nothing but the lock file that serialises replacing D, left by D's build.
+    assert not strict.exists() and [p.name for p in tmp_path.iterdir()
+                                    if p.name.startswith(".")] == [".D.lock"]
     # A strict rebuild over the earlier dataset leaves it as it was.
     before = sha(out / "takes.parquet")
     assert reach("build-dataset", s, "--out", out, "--strict", check=False).returncode == 1
