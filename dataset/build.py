@@ -589,7 +589,7 @@ def why_not_a_build(path) -> str | None:
     for name, digest in outputs.items():
         if (not isinstance(name, str) or name in ("", ".", "..", "manifest.json")
                 or "/" in name or "\\" in name or not isinstance(digest, str) or len(digest) != 64):
-            return f"its manifest.json lists an output that is not a file name and sha256 ({name!r})"
+            return f"its manifest.json lists an output that is not a name and sha256 ({name!r})"
     present = set(os.listdir(path)) - {"manifest.json"}
     extra = sorted(present - set(outputs))
     if extra:
@@ -604,10 +604,6 @@ def why_not_a_build(path) -> str | None:
         if sha256_file(f) != digest:
             return f"{name} has changed since the build (its sha256 differs from the manifest's)"
     return None
-
-
-def is_previous_build(path) -> bool:
-    return why_not_a_build(path) is None
 
 
 def _remove_build(path: Path) -> str | None:

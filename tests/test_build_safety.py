@@ -193,7 +193,8 @@ def test_a_non_finite_or_far_goal_in_labels_leaves_the_take_out(session, tmp_pat
     manifest = parse_json_strict((out / "manifest.json").read_text())
     [left] = manifest["left_out"]
     assert left["take"] == "0002" and "finite within +-10" in left["reason"]
-    assert pq.read_table(out / "takes.parquet").column("take_id").to_pylist() == ["S/0001", "S/0003"]
+    used = pq.read_table(out / "takes.parquet").column("take_id").to_pylist()
+    assert used == ["S/0001", "S/0003"]
 
 
 def test_a_non_finite_number_in_session_json_is_refused_naming_file_and_field(session, tmp_path):
@@ -215,7 +216,7 @@ def test_frames_beyond_what_the_takes_hold_are_lowered_with_a_warning(session, t
     expected = (longest + 7) // 8 * 8  # the longest segment, up to a multiple of 8
     assert longest < 200 and manifest["frames"] == expected
     assert manifest["options"]["frames_requested"] == 100000
-    assert f"warning: --frames 100000" in proc.stderr and f"using {expected}" in proc.stderr
+    assert "warning: --frames 100000" in proc.stderr and f"using {expected}" in proc.stderr
     assert len(table.column("positions")[0]) == expected * 75
     # Within what the takes hold, --frames is used as given, with no warning.
     reach("build-dataset", session, "--out", out, "--frames", 64)
