@@ -31,12 +31,14 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, seed, strict, mirror
     A build killed part-way is mended by the next one, which says what it restored or removed.
     """
     from ..capture.session import Session
-    from ..dataset.build import BuildOptions, build_dataset as build
+    from ..dataset.build import BuildOptions, build_dataset as build, check_session_numbers
     from ..fileio import to_json
 
     options = BuildOptions(frames=frames, val_fraction=val_fraction, seed=seed, strict=strict,
                            mirror=mirror)
     options.check()
+    for p in sessions:  # before Session.open, so the message names the field
+        check_session_numbers(p)
     total = sum(len(Session.open(p).take_paths()) for p in sessions)
     bar = None
 
