@@ -49,8 +49,9 @@ def apply_edit(session, take_id: str, take_path, fields: dict, by: str):
     """Apply `fields` to the take's label if `fields["version"]` is current; returns the new
     label. Raises EditRefused (409 stale, 423 recording) or ReachError (400) for bad fields."""
     from .catalogue import is_recording
-    from ..dataset.labels import LabelStore, VersionConflict
-    from ..dataset.review import relabel_from_frames
+    from ..capture.session import now_iso
+    from ..dataset.labels import LabelStore, StaleLabel, check_frames, with_changes
+    from ..dataset.review import relabel
 
     unknown = sorted(set(fields) - FIELDS)
     if unknown:
@@ -72,30 +73,35 @@ def apply_edit(session, take_id: str, take_path, fields: dict, by: str):
         raise ReachError("a rejection needs a reason")
 
     store = LabelStore(session.root)
-
-    def change(old):
-        new = old
-        if pick_frame is not None or hands is not None:
-            new = relabel_from_frames(session, take_id, old,
-                                      pick_frame if pick_frame is not None else old.pick_frame,
-                                      place_frame if place_frame is not None else old.place_frame,
-                                      hands=hands)
-            if status is None:  # frames a person set are a decision, as with `reach label set`
-                new = new.replace(status="confirmed", review=False, reason="")
-        if status is not None:
-            new = new.replace(status=status,
-                              reason=reason if reason is not None else ("" if status != "rejected" else new.reason),
-                              review=False if status in ("confirmed", "rejected") else new.review)
-            if status == "confirmed" and new.pick_frame is None:
-                raise ReachError(f"take {take_id}: nothing to confirm yet: set the pick and place frames")
-        elif reason is not None:
-            new = new.replace(reason=reason)
-        if notes is not None:
-            new = new.replace(notes=notes)
-        return new
-
+    old = store.get(take_id)
+    if old.version != version:
+        raise EditRefused(f"take {take_id} changed since (version {version}, now {old.version})", 409,
+                          current=old.to_json())
+    new = old
+    take = None
+    if pick_frame is not None or hands is not None:
+        take = session.read_take(take_id)
+        new = relabel(session, take_id, old, pick_frame, place_frame, hands=hands, take=take)
+        if status is None:  # frames a person set are a decision, as with `reach label set`
+            new = with_changes(new, status="confirmed", review=False, reason="")
+    if status is not None:
+        if status == "confirmed" and new.pick_frame is None:
+            raise ReachError(f"take {take_id}: nothing to confirm yet: set the pick and place frames")
+        new = with_changes(new, status=status,
+                           reason=reason if status == "rejected" else "",
+                           review=False if status in ("confirmed", "rejected") else new.review)
+    elif reason is not None:
+        new = with_changes(new, reason=reason)
+    if notes is not None:
+        new = with_changes(new, notes=notes)
+    if new == old:
+        return old
+    new = with_changes(new, labelled_by=by, labelled_at=now_iso())
+    if new.status in ("auto", "confirmed"):
+        check_frames(new, (take or session.read_take(take_id)).n_frames)
     try:
-        return store.update(take_id, change, expected_version=version, action="studio", by=by)
-    except VersionConflict as exc:
+        stored = store.apply([new], "studio", by, expected_version=version)
+    except StaleLabel as exc:
         raise EditRefused(f"take {take_id} changed since (version {version}, now {exc.current.version})",
                           409, current=exc.current.to_json()) from None
+    return stored[0] if stored else new

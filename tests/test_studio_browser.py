@@ -84,6 +84,13 @@ def choose(page, key):
     page.wait_for_function(f"__studio.key === '{key}' && __studio.firstFrameMs !== null", timeout=15000)
 
 
+def go_to_frame(page, frame):
+    """Scrub to a frame with the timeline's slider, then hand the keys back to the page."""
+    page.fill("#scrub", str(frame))
+    page.evaluate("document.activeElement.blur()")
+    page.wait_for_function(f"__studio.frame === {frame}", timeout=5000)
+
+
 def labels(session):
     with open(session / "labels.csv", newline="") as f:
         return {row["take"]: row for row in csv.DictReader(f)}
@@ -110,15 +117,13 @@ def test_page_lists_takes_plays_and_edits_by_keys(session, browser):
         page.wait_for_function("__studio.frame >= 10", timeout=10000)
         page.keyboard.press(" ")  # pause
         # Set pick and place frames by keys at chosen frames.
-        page.fill("#scrub", "30")
-        page.dispatch_event("#scrub", "input")
-        page.focus("body")
+        go_to_frame(page, 30)
         page.keyboard.press("1")
-        page.fill("#scrub", "70")
-        page.dispatch_event("#scrub", "input")
-        page.focus("body")
+        page.wait_for_function("document.getElementById('message').textContent.startsWith('Saved')", timeout=10000)
+        go_to_frame(page, 70)
         page.keyboard.press("2")
-        page.wait_for_function("document.getElementById('message').textContent.includes('version 2')",
+        want = f"version {int(before_rows['0001']['version']) + 2}"
+        page.wait_for_function(f"document.getElementById('message').textContent.includes('{want}')",
                                timeout=10000)
 
         choose(page, "lab1/0005")
