@@ -58,9 +58,9 @@ def _parser(fmt: str) -> Callable:
     raise ReachError(f"unknown import format {fmt!r}: use one of {', '.join(FORMATS)}")
 
 
-def take_metadata(session: Session, take_id: str, path: Path, fmt: str, sha256: str) -> dict:
+def take_metadata(session: Session, path: Path, fmt: str, sha256: str) -> dict:
+    """An imported take's metadata; its take_id is added when the id is claimed."""
     meta = {
-        "take_id": take_id,
         "session": session.name,
         "source": f"import:{fmt}",
         "source_file": path.name,
@@ -144,13 +144,7 @@ def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dic
 
 
 def _open_take(session: Session, path: Path, fmt: str, sha256: str) -> tuple[str, TakeWriter]:
-    while True:
-        take_id, take_path = session.new_take_path()
-        try:
-            return take_id, TakeWriter(take_path,
-                                       take_metadata(session, take_id, path, fmt, sha256))
-        except FileExistsError:  # another recorder claimed this id first
-            continue
+    return session.open_new_take(take_metadata(session, path, fmt, sha256))
 
 
 def _fill_take(writer: TakeWriter, recording: Recording, take_id: str) -> str:

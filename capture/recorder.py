@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from .. import __version__
-from ..fileio import atomic_path
 from .frames import TICKS_PER_SECOND, BodyFrame, TakePlan
 from .session import Session, now_iso
-from .takefile import TakeWriter
 
 
 @dataclass
@@ -42,16 +43,24 @@ def _goal_list(goal):
 
 
 def save_truth(path, truth: dict) -> None:
-    """Write a simulated take's truth (npz) atomically, before the take is recorded."""
+    """Write a simulated take's truth (npz) whole, before its frames are recorded and only
+    under an id this process has claimed. It is linked into place rather than renamed, so
+    even then it never replaces a file another process made (FileExistsError instead)."""
     arrays = {}
     for key, value in truth.items():
         if isinstance(value, str):
             arrays[key] = np.array(value)
         else:
             arrays[key] = np.asarray(value)
-    with atomic_path(path, suffix=".npz") as tmp:
-        with open(tmp, "wb") as f:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
             np.savez(f, **arrays)
+        os.chmod(tmp, 0o644)
+        os.link(tmp, path)
+    finally:
+        os.unlink(tmp)
 
 
 def record_take(
@@ -68,12 +77,10 @@ def record_take(
     """Record one take. `speed`: playback rate for sources with their own timeline (sim,
     replay); None plays as fast as possible. Live sources arrive in real time and ignore it."""
     signal = signal or StopSignal()
-    take_id, path = session.new_take_path()
     simulated = None
     if hasattr(source, "simulate"):
         simulated = source.simulate(plan)
         frames = iter(simulated.frames)
-        save_truth(session.truth_path(take_id), simulated.truth)
         truth = simulated.truth
         planned = {"pick": _goal_list(truth.get("planned_pick", plan.pick)),
                    "place": _goal_list(truth.get("planned_place", plan.place))}
@@ -82,7 +89,6 @@ def record_take(
         planned = ({"pick": _goal_list(plan.pick), "place": _goal_list(plan.place)}
                    if plan.pick is not None else None)
     metadata = {
-        "take_id": take_id,
         "session": session.name,
         "source": source.kind,
         "planned": planned,
@@ -92,7 +98,15 @@ def record_take(
         "reach_version": __version__,
         **source.take_metadata(),
     }
-    writer = TakeWriter(path, metadata, flush_interval_s=flush_interval_s)
+    # The id is claimed by creating the take file; only then is the truth written under it.
+    take_id, writer = session.open_new_take(metadata, flush_interval_s=flush_interval_s)
+    path = writer.path
+    if simulated is not None:
+        try:
+            save_truth(session.truth_path(take_id), simulated.truth)
+        except BaseException:
+            writer.abandon()
+            raise
     paced = getattr(source, "paced", source.kind in ("sim", "replay")) and speed is not None
     t0_wall = None
     ts0 = None

@@ -1,26 +1,34 @@
 """A session folder: session.json, takes/ (one stream and sidecar per take), labels.csv later.
 
 Take ids are 4-digit numbers, never reused: a new take gets one more than the largest id any
-file in takes/ carries, whatever state that take is in. Nothing is rewritten in place except
-session.json's `takes_rejected` list, which is replaced atomically.
+file in takes/ carries, whatever state that take is in. An id is claimed by creating its take
+file exclusively (O_EXCL), under the session's id lock, and a claim another process won is
+retried with the next id, so captures and imports running side by side never share an id or
+replace each other's files. Nothing is rewritten in place except session.json, which is read,
+changed and replaced atomically under its lock.
 """
 
 from __future__ import annotations
 
-import json
+import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 from .. import __version__
-from ..errors import SessionError, TakeDamagedError
-from ..fileio import atomic_write_json
-from .takefile import Take, read_metadata, read_take, sidecar_path
+from ..errors import InputFormatError, SessionError, TakeDamagedError
+from ..fileio import atomic_write_json, read_json_object
+from ..locking import lock_path, locked
+from .takefile import Take, TakeWriter, read_metadata, read_take, sidecar_path
 
 SESSION_FILE = "session.json"
-TAKE_RE = re.compile(r"^(\d{4,})\.arrows$")
+# ASCII digits only: str.isdigit() and \d also accept other scripts' digits and superscripts.
+TAKE_RE = re.compile(r"^([0-9]{4,})\.arrows$")
+ID_PREFIX_RE = re.compile(r"^([0-9]{4,})\.")
+# The lock that take-id claims are made under (a hidden file in the session folder).
+IDS_LOCK = "takes"
 
 
 def now_iso() -> str:
@@ -40,6 +48,7 @@ class TakeEntry:
     source: str
     metadata: dict
     error: str | None = None
+    notes: list[str] = field(default_factory=list)
 
 
 class Session:
@@ -51,27 +60,49 @@ class Session:
     # --- creation -----------------------------------------------------------------------
     @classmethod
     def create_or_open(cls, root, **fields) -> "Session":
-        """Open an existing session (fields are ignored) or create a new one with them."""
+        """Open an existing session (fields are ignored) or create a new one with them.
+
+        Creation happens under the session file's lock, so two commands creating the same
+        new session together both end up in it, and neither replaces the other's file."""
         s = cls(root)
         if (s.root / SESSION_FILE).exists():
             s.info  # validates
             return s
-        if s.root.exists() and any(s.root.iterdir()):
+        if s.root.exists() and not s.root.is_dir():
+            raise SessionError(f"{s.root}: exists and is not a folder")
+        if s.root.exists() and s._foreign_entries():
             raise SessionError(f"{s.root}: folder exists and is not a reach session (no {SESSION_FILE})")
-        s.takes_dir.mkdir(parents=True, exist_ok=True)
-        info = {
-            "subject": fields.get("subject") or "anonymous",
-            "consent": {"recorded": bool(fields.get("consent", False)),
-                        "form_reference": fields.get("consent_reference")},
-            "operator": fields.get("operator"),
-            "sensor": {"kind": fields.get("sensor_kind"), "serial": fields.get("sensor_serial")},
-            "created": now_iso(),
-            "protocol": fields.get("protocol"),
-            "reach_version": __version__,
-            "takes_rejected": {},
-        }
-        atomic_write_json(s.root / SESSION_FILE, info)
+        s.root.mkdir(parents=True, exist_ok=True)
+        with locked(s.root / SESSION_FILE):
+            if (s.root / SESSION_FILE).exists():  # another process created it meanwhile
+                s.info
+                return s
+            if s._foreign_entries():
+                raise SessionError(f"{s.root}: folder exists and is not a reach session (no {SESSION_FILE})")
+            s.takes_dir.mkdir(exist_ok=True)
+            info = {
+                "subject": fields.get("subject") or "anonymous",
+                "consent": {"recorded": bool(fields.get("consent", False)),
+                            "form_reference": fields.get("consent_reference")},
+                "operator": fields.get("operator"),
+                "sensor": {"kind": fields.get("sensor_kind"), "serial": fields.get("sensor_serial")},
+                "created": now_iso(),
+                "protocol": fields.get("protocol"),
+                "reach_version": __version__,
+                "takes_rejected": {},
+            }
+            atomic_write_json(s.root / SESSION_FILE, info)
         return s
+
+    def _foreign_entries(self) -> list[str]:
+        """What a folder holds besides this session's own lock files and an empty takes/."""
+        ours = {lock_path(self.root / SESSION_FILE).name, lock_path(self.root / IDS_LOCK).name}
+        out = []
+        for p in self.root.iterdir():
+            if p.name in ours or (p == self.takes_dir and p.is_dir() and not any(p.iterdir())):
+                continue
+            out.append(p.name)
+        return out
 
     @classmethod
     def open(cls, root) -> "Session":
@@ -83,20 +114,30 @@ class Session:
 
     @property
     def info(self) -> dict:
+        """session.json, checked: a JSON object in UTF-8, every number finite, and
+        takes_rejected a map of take ids to reasons. Errors name the file and the field."""
         path = self.root / SESSION_FILE
         try:
-            return json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise SessionError(f"{path}: unreadable session file ({exc})") from None
+            info = read_json_object(path)
+        except InputFormatError as exc:
+            raise SessionError(f"{exc}") from None
+        _check_finite(info, path, "")
+        rejected = info.get("takes_rejected", {})
+        if not isinstance(rejected, dict) or not all(isinstance(v, str) for v in rejected.values()):
+            raise SessionError(f"{path}: takes_rejected: expected an object of take id -> reason")
+        for key in rejected:
+            normalise_take_id(key, where=f"{path}: takes_rejected")
+        return info
 
     @property
     def name(self) -> str:
         return self.root.name
 
     def update_info(self, **changes) -> None:
-        info = self.info
-        info.update(changes)
-        atomic_write_json(self.root / SESSION_FILE, info)
+        with locked(self.root / SESSION_FILE):
+            info = self.info
+            info.update(changes)
+            atomic_write_json(self.root / SESSION_FILE, info)
 
     # --- takes --------------------------------------------------------------------------
     def take_paths(self) -> list[Path]:
@@ -108,7 +149,7 @@ class Session:
 
     def next_take_id(self) -> str:
         used = [int(m.group(1)) for p in (self.takes_dir.iterdir() if self.takes_dir.exists() else [])
-                if (m := re.match(r"^(\d{4,})\.", p.name))]
+                if (m := ID_PREFIX_RE.match(p.name))]
         return f"{max(used, default=0) + 1:04d}"
 
     def new_take_path(self) -> tuple[str, Path]:
@@ -125,6 +166,19 @@ class Session:
             if not any(self.takes_dir.glob(f"{take_id}.*")):
                 return take_id, path
 
+    def open_new_take(self, metadata: dict, flush_interval_s: float = 0.25) -> tuple[str, TakeWriter]:
+        """Claim the next free take id and open its writer: the take file is created
+        exclusively, under the id lock, and an id another process took first is skipped
+        (retried with the next one), never shared. `metadata` gets the claimed take_id."""
+        with locked(self.root / IDS_LOCK, what="take ids are being claimed"):
+            while True:
+                take_id, path = self.new_take_path()
+                try:
+                    return take_id, TakeWriter(path, {**metadata, "take_id": take_id},
+                                               flush_interval_s=flush_interval_s)
+                except FileExistsError:  # claimed by a writer that does not take the lock
+                    continue
+
     def take_path(self, take_id) -> Path:
         take_id = normalise_take_id(take_id)
         path = self.takes_dir / f"{take_id}.arrows"
@@ -136,46 +190,63 @@ class Session:
         return read_take(self.take_path(take_id))
 
     def reject_take(self, take_id, reason: str) -> None:
-        info = self.info
-        info.setdefault("takes_rejected", {})[normalise_take_id(take_id)] = reason
-        atomic_write_json(self.root / SESSION_FILE, info)
+        take_id = normalise_take_id(take_id)
+        with locked(self.root / SESSION_FILE):
+            info = self.info
+            info.setdefault("takes_rejected", {})[take_id] = reason
+            atomic_write_json(self.root / SESSION_FILE, info)
 
-    def entries(self, read_frames: bool = True) -> list[TakeEntry]:
+    def entries(self, verify: bool = True) -> list[TakeEntry]:
+        """Every take as an entry. A take that cannot be read (cut before its first frame,
+        not a take stream, a folder or pipe named like one, bytes that no longer match its
+        sidecar's hash) is a damaged entry with its reason: one bad take never stops the
+        listing of the others."""
         rejected = self.info.get("takes_rejected", {})
         out = []
         for path in self.take_paths():
             tid = path.stem
             try:
-                take = read_take(path)
+                if tid != normalise_take_id(tid):
+                    raise TakeDamagedError(f"{path}: damaged take, its name is not a take id "
+                                           f"(expected {normalise_take_id(tid)}.arrows)")
+                take = read_take(path, verify=verify)
             except TakeDamagedError as exc:
                 meta = {}
                 try:
                     meta = read_metadata(path)
                 except TakeDamagedError:
                     pass
-                out.append(TakeEntry(tid, path, "damaged", 0, 0.0, 0, meta.get("source", "?"),
+                out.append(TakeEntry(tid, path, "damaged", 0, 0.0, 0, str(meta.get("source", "?")),
                                      meta, error=str(exc)))
                 continue
             status = "rejected" if tid in rejected else take.status
             out.append(TakeEntry(tid, path, status, take.n_frames, round(take.duration_s, 3),
-                                 len(take.body_ids()), take.metadata.get("source", "?"),
-                                 take.metadata))
+                                 len(take.body_ids()), str(take.metadata.get("source", "?")),
+                                 take.metadata, notes=list(take.notes)))
         return out
 
     def truth_path(self, take_id) -> Path:
         return self.takes_dir / f"{normalise_take_id(take_id)}.truth.npz"
 
 
-def normalise_take_id(take_id) -> str:
+def normalise_take_id(take_id, where: str | None = None) -> str:
+    """A take id as its file stem (4 digits or more). `where` names the file and field an id
+    came from, for the message when it is not one."""
     s = str(take_id)
-    if s.isdigit():
+    if re.fullmatch(r"[0-9]+", s):
         return f"{int(s):04d}"
-    raise SessionError(f"take id must be a number, got {take_id!r}")
+    place = f"{where}: " if where else ""
+    raise SessionError(f"{place}take id must be a number of digits 0-9, got {take_id!r}")
 
 
-def has_sidecar(path) -> bool:
-    return sidecar_path(path).exists()
+def _check_finite(value, path, field_name: str) -> None:
+    """Refuse a non-finite number anywhere in session.json (1e999 parses as infinity)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SessionError(f"{path}: {field_name or 'value'}: {value} is not a finite number")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, path, f"{field_name}.{k}" if field_name else str(k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_finite(v, path, f"{field_name}[{i}]")
 
-
-def ensure_dir(path) -> None:
-    os.makedirs(path, exist_ok=True)

@@ -11,7 +11,6 @@ without it is read back as far as it is whole and reported as recovered.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -22,8 +21,8 @@ import pyarrow as pa
 
 from .. import __version__
 from . import arrowbuf
-from ..errors import TakeDamagedError
-from ..fileio import atomic_write_json
+from ..errors import InputFormatError, TakeDamagedError
+from ..fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
 from .frames import TICKS_PER_SECOND, Body, BodyFrame
 from .skeleton import N_JOINTS, NOT_TRACKED
 
@@ -47,7 +46,7 @@ SCHEMA_FIELDS = [
 
 def take_schema(metadata: dict) -> pa.Schema:
     meta = {"format_version": FORMAT_VERSION, "reach_version": __version__, **metadata}
-    return pa.schema(SCHEMA_FIELDS, metadata={META_KEY: json.dumps(meta).encode()})
+    return pa.schema(SCHEMA_FIELDS, metadata={META_KEY: to_json(meta, what="take metadata").encode()})
 
 
 def _validity(valid: np.ndarray | None):
@@ -302,6 +301,7 @@ class Take:
     hands: np.ndarray  # (N, 4) int8: left state, left confidence, right state, right confidence
     sidecar: dict | None = None
     notes: list[str] = field(default_factory=list)
+    sha256: str | None = None  # of the bytes read, when read with verify
 
     @property
     def take_id(self) -> str:
@@ -371,59 +371,130 @@ def read_metadata(path) -> dict:
     """The take-level metadata from a stream's schema, without reading its batches."""
     path = Path(path)
     try:
-        with pa.OSFile(str(path), "rb") as f:
-            reader = pa.ipc.open_stream(f)
-            return _schema_metadata(reader.schema)
+        with _open_take_file(path) as raw:
+            with pa.PythonFile(raw, mode="r") as f:
+                reader = pa.ipc.open_stream(f)
+                return _schema_metadata(path, reader.schema)
     except (pa.ArrowInvalid, OSError, ValueError) as exc:
         raise TakeDamagedError(f"{path}: damaged take, no readable header ({exc})") from None
 
 
-def _schema_metadata(schema: pa.Schema) -> dict:
+def _open_take_file(path: Path):
+    """The take file opened for reading, only if it is a regular file (a FIFO, a device or a
+    folder named like a take is damage, not something to wait on or read forever)."""
+    try:
+        return open_regular(path, "take file")
+    except InputFormatError as exc:
+        raise TakeDamagedError(f"{path}: damaged take, {exc.message}") from None
+
+
+def _schema_metadata(path: Path, schema: pa.Schema) -> dict:
+    """The take metadata in a stream's schema; a schema that is not a take's is damage."""
+    names = [f.name for f in schema]
+    expected = [f.name for f in SCHEMA_FIELDS]
+    if names != expected:
+        raise TakeDamagedError(f"{path}: damaged take, not a reach take stream (columns "
+                               f"{', '.join(names[:4])}{', ...' if len(names) > 4 else ''}; "
+                               f"expected {', '.join(expected[:4])}, ...)")
+    for got, want in zip(schema, SCHEMA_FIELDS):
+        if not got.type.equals(want.type):
+            raise TakeDamagedError(f"{path}: damaged take, column {got.name} is {got.type}, "
+                                   f"expected {want.type}")
     raw = (schema.metadata or {}).get(META_KEY)
-    return json.loads(raw) if raw else {}
+    if not raw:
+        return {}
+    try:
+        meta = parse_json_strict(raw.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise TakeDamagedError(f"{path}: damaged take, its metadata is not JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise TakeDamagedError(f"{path}: damaged take, its metadata is not a JSON object")
+    return meta
 
 
-def read_take(path) -> Take:
-    """Read a take, as far as it is whole. Raises TakeDamagedError when nothing is readable."""
-    path = Path(path)
-    sidecar = None
+def _read_sidecar(path: Path, notes: list[str]) -> dict | None:
+    """The sidecar, or None (with a note) when it is missing or not a JSON object: the
+    stream alone then decides, and the take reads back as recovered."""
     sp = sidecar_path(path)
-    if sp.exists():
+    if not sp.exists() and not sp.is_symlink():
+        return None
+    try:
+        return read_json_object(sp)
+    except InputFormatError as exc:
+        notes.append(f"sidecar ignored: {exc.message}")
+        return None
+
+
+def read_take(path, verify: bool = True) -> Take:
+    """Read a take, as far as it is whole. Raises TakeDamagedError when nothing is readable,
+    when the stream is not a take's, and (with `verify`) when a complete take's bytes no
+    longer hash to its sidecar's sha256: bit rot or an edit, which must not reach a dataset.
+
+    The file is read once: the same bytes are hashed and parsed, so verifying costs one
+    pass over the file, and `take.sha256` holds the digest for whoever records it."""
+    path = Path(path)
+    notes: list[str] = []
+    sidecar = _read_sidecar(path, notes)
+    with _open_take_file(path) as f:
         try:
-            sidecar = json.loads(sp.read_text())
-        except (OSError, ValueError):
-            sidecar = None  # an unreadable sidecar: the stream alone decides (recovered)
+            data = f.read()
+        except OSError as exc:
+            raise TakeDamagedError(f"{path}: damaged take, cannot read ({exc.strerror or exc})") from None
+    digest = hashlib.sha256(data).hexdigest() if verify else None
+    complete = sidecar is not None and sidecar.get("status") == "complete"
+    if verify and complete and isinstance(sidecar.get("sha256"), str) and sidecar["sha256"] != digest:
+        raise TakeDamagedError(
+            f"{path}: damaged take, its bytes no longer match the sha256 in "
+            f"{sidecar_path(path).name} ({digest[:12]}... vs {sidecar['sha256'][:12]}...): "
+            f"changed on disk since it was recorded")
     batches = []
     try:
-        f = pa.OSFile(str(path), "rb")
-    except OSError as exc:
-        raise TakeDamagedError(f"{path}: cannot open take ({exc})") from None
-    with f:
+        reader = pa.ipc.open_stream(pa.BufferReader(data))
+    except (pa.ArrowInvalid, OSError, ValueError):
+        raise TakeDamagedError(f"{path}: damaged take, no readable header") from None
+    schema = reader.schema
+    metadata = _schema_metadata(path, schema)
+    cut = False
+    while True:
         try:
-            reader = pa.ipc.open_stream(f)
+            batches.append(reader.read_next_batch())
+        except StopIteration:
+            break
         except (pa.ArrowInvalid, OSError, ValueError):
-            raise TakeDamagedError(f"{path}: damaged take, no readable header") from None
-        schema = reader.schema
-        cut = False
-        while True:
-            try:
-                batches.append(reader.read_next_batch())
-            except StopIteration:
-                break
-            except (pa.ArrowInvalid, OSError, ValueError):
-                cut = True
-                break
-    metadata = _schema_metadata(schema)
-    table = pa.Table.from_batches(batches, schema=schema)
-    take = _take_from_table(path, metadata, table, sidecar)
-    if sidecar is None or sidecar.get("status") != "complete" or cut:
+            cut = True
+            break
+    try:
+        table = pa.Table.from_batches(batches, schema=schema)
+        take = _take_from_table(path, metadata, table, sidecar)
+    except (pa.ArrowInvalid, ValueError, IndexError, KeyError, TypeError) as exc:
+        raise TakeDamagedError(f"{path}: damaged take, unreadable columns ({exc})") from None
+    take.sha256 = digest
+    take.notes.extend(notes)
+    if not complete or cut:
         take.status = "recovered"
     if take.n_frames == 0:
         raise TakeDamagedError(f"{path}: damaged take, no complete frames recorded")
     if sidecar is not None and take.status == "complete" and sidecar.get("frames") != take.n_frames:
         take.status = "recovered"
         take.notes.append(f"sidecar says {sidecar.get('frames')} frames, stream holds {take.n_frames}")
+    back = np.flatnonzero(np.diff(take.timestamps) < 0)
+    if len(back):
+        take.notes.append(f"timestamps run backwards at frame {int(back[0]) + 1} "
+                          f"({len(back)} time(s) in all)")
     return take
+
+
+def _check_frame_column(path: Path, frame: np.ndarray) -> None:
+    """Rows are written frame by frame: the frame column starts at 0 and steps by 0 or 1.
+    Anything else is not a stream this writer made, and reading it would misplace bodies."""
+    if not len(frame):
+        return
+    steps = np.diff(frame)
+    bad = np.flatnonzero((steps != 0) & (steps != 1))
+    if frame[0] != 0 or len(bad):
+        row = 0 if frame[0] != 0 else int(bad[0]) + 1
+        raise TakeDamagedError(f"{path}: damaged take, frame column out of order at row {row} "
+                               f"(frame {int(frame[row])})")
 
 
 def _column(table: pa.Table, name: str, dtype) -> tuple[np.ndarray, np.ndarray]:
@@ -434,6 +505,7 @@ def _column(table: pa.Table, name: str, dtype) -> tuple[np.ndarray, np.ndarray]:
 
 def _take_from_table(path, metadata, table: pa.Table, sidecar) -> Take:
     frame = _column(table, "frame", np.int32)[0]
+    _check_frame_column(Path(path), frame)
     ts = _column(table, "timestamp", np.int64)[0]
     wall = _column(table, "wall_time_ns", np.int64)[0]
     tid, valid = _column(table, "tracking_id", np.int64)
