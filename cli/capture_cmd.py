@@ -10,6 +10,9 @@ from pathlib import Path
 
 import click
 
+from ..capture.sources import KINDS as SOURCE_KINDS
+from ..fileio import to_json
+
 
 def _err(msg: str) -> None:
     click.echo(msg, err=True)
@@ -49,24 +52,6 @@ def make_cmd(out, n, grid, seed):
     _err(f"Wrote {len(plans)} goal pairs to {out} (workspace, camera space metres: {ws})")
 
 
-def _make_source(kind, seed, from_spec):
-    if kind == "sim":
-        from ..capture.sim import SimSource
-        return SimSource(seed=seed)
-    if kind == "replay":
-        if not from_spec:
-            raise click.UsageError("--source replay needs --from TAKE_OR_SESSION")
-        from ..capture.replay import ReplaySource
-        return ReplaySource(from_spec)
-    if kind == "kinect2":
-        from ..capture.kinect2 import Kinect2Source
-        return Kinect2Source()
-    if kind == "azure":
-        from ..capture.azure import AzureSource
-        return AzureSource()
-    raise click.BadParameter(kind)
-
-
 def _parse_speed(value: str):
     if value == "max":
         return None
@@ -83,30 +68,9 @@ def _fmt_goal(g):
     return "(" + ", ".join(f"{v:+.2f}" for v in g) + ")" if g is not None else "free"
 
 
-class _ProgressLine:
-    """One status line on stderr: rewritten in place on a terminal, a line per take otherwise."""
-
-    def __init__(self):
-        self.tty = sys.stderr.isatty()
-        self.total_frames = 0
-
-    def frame(self, k, n, take_id, frames, frame):
-        if self.tty and frames % 5 == 0:
-            sys.stderr.write(f"\r  take {k}/{n} ({take_id}): {frames} frames, "
-                             f"{self.total_frames + frames} in session run   ")
-            sys.stderr.flush()
-
-    def done(self, k, n, result):
-        self.total_frames += result.frames
-        if self.tty:
-            sys.stderr.write("\r")
-        _err(f"  take {k}/{n} ({result.take_id}): {result.frames} frames, "
-             f"{result.duration_s:.2f} s, {result.status}; {self.total_frames} frames so far")
-
-
 @click.command()
 @click.argument("session_dir", metavar="SESSION", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--source", "kind", type=click.Choice(["sim", "replay", "kinect2", "azure"]), required=True)
+@click.option("--source", "kind", type=click.Choice(SOURCE_KINDS), required=True)
 @click.option("--protocol", "protocol_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Planned goal pairs (reach protocol make).")
 @click.option("--takes", "n_takes", type=click.IntRange(min=1),
@@ -134,17 +98,23 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
     from ..capture.protocol import read_protocol
     from ..capture.recorder import StopSignal, record_take
     from ..capture.session import Session
+    from ..capture.sources import LIVE_KINDS, make_source
+    from .progress import Progress
 
+    # Every option is checked before anything touches the disk: a refused option mix
+    # leaves no new session behind.
     speed_v = _parse_speed(speed)
-    if yes and kind in ("kinect2", "azure") and duration is None:
+    if yes and kind in LIVE_KINDS and duration is None:
         raise click.UsageError("--yes with a live sensor needs --duration to end each take")
-    source = _make_source(kind, seed, from_spec)
-    if protocol_file is not None:
-        plans = read_protocol(protocol_file)
-    elif kind == "replay":
+    if kind == "replay" and not from_spec:
+        raise click.UsageError("--source replay needs --from TAKE_OR_SESSION")
+    if kind == "replay" and protocol_file is not None:
+        raise click.UsageError("--protocol does not apply to replay: the replayed takes carry their goals")
+    plans = read_protocol(protocol_file) if protocol_file is not None else None
+    source = make_source(kind, seed, from_spec)
+    if kind == "replay":
+        _refuse_replay_into_itself(source.paths, session_dir)
         plans = source.plans()
-    else:
-        plans = None
     session = Session.create_or_open(
         session_dir, subject=subject, operator=operator, consent=bool(consent),
         consent_reference=consent_ref, sensor_kind=kind, protocol=str(protocol_file) if protocol_file else None)
@@ -153,8 +123,6 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
         plans = [TakePlan(start + i) for i in range(n_takes or 10)]
     elif n_takes is not None:
         plans = plans[:n_takes]
-    if kind == "replay" and protocol_file is not None:
-        raise click.UsageError("--protocol does not apply to replay: the replayed takes carry their goals")
 
     stop = StopSignal()
     interrupts = {"n": 0}
@@ -169,9 +137,10 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
             raise KeyboardInterrupt
 
     old = signal_module.signal(signal_module.SIGINT, on_sigint)
-    progress = _ProgressLine()
     recorded = []
     n = len(plans)
+    bar = Progress(total=n, label="capture", unit="takes")
+    total_frames = 0
     try:
         k = 0
         while k < n:
@@ -179,7 +148,7 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
             label = f"Take {k + 1} of {n}: pick {_fmt_goal(plan.pick)}, place {_fmt_goal(plan.place)}"
             if plan.hands:
                 label += f", {plan.hands} hand(s)"
-            _err(label)
+            bar.message(label)
             if not yes:
                 answer = click.prompt("  Enter to start, s to skip, q to quit", default="",
                                       show_default=False, err=True).strip().lower()
@@ -192,11 +161,13 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
                     _watch_enter(stop)
                     _err("  recording: Enter to stop")
             stop.reset()
-            tid = session.next_take_id()
             result = record_take(
                 session, source, plan, speed=speed_v, duration_s=duration, signal=stop,
-                on_frame=lambda f, fr: progress.frame(k + 1, n, tid, f, fr))
-            progress.done(k + 1, n, result)
+                on_frame=lambda f, fr: bar.set(k, note=f"take {k + 1}: {f} frames"))
+            total_frames += result.frames
+            bar.set(k + 1, note="")
+            bar.message(f"  take {k + 1}/{n} ({result.take_id}): {result.frames} frames, "
+                        f"{result.duration_s:.2f} s, {result.status}; {total_frames} frames so far")
             recorded.append(result)
             if interrupts["n"]:
                 break
@@ -214,9 +185,18 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
         _err("Aborted: the current take was kept as recorded so far (it reads back as recovered).")
         raise click.exceptions.Exit(130)
     finally:
+        bar.close()
         signal_module.signal(signal_module.SIGINT, old)
     complete = sum(r.status == "complete" for r in recorded)
     _err(f"Recorded {len(recorded)} take(s) into {session_dir} ({complete} complete).")
+
+
+def _refuse_replay_into_itself(paths, session_dir: Path) -> None:
+    """A capture never writes into the session it replays from: its output is not an input."""
+    target = session_dir.resolve()
+    for p in paths:
+        if target in p.resolve().parents:
+            raise click.UsageError(f"--from {p} lies inside {session_dir}: replay into another session")
 
 
 def _watch_enter(stop):
@@ -245,7 +225,7 @@ def import_cmd(session_dir, files, fmt, subject, as_json):
     session = Session.create_or_open(session_dir, subject=subject, sensor_kind=f"import:{fmt}")
     results = import_files(session, [Path(f) for f in files], fmt)
     if as_json:
-        click.echo(json.dumps(results))
+        click.echo(to_json(results, what="import results"))
     else:
         for r in results:
             _err(f"  {r['file']} -> take {r['take']}: {r['frames']} frames, {r['bodies']} bodies")
@@ -253,27 +233,42 @@ def import_cmd(session_dir, files, fmt, subject, as_json):
 
 
 def _truth_goals(session, take_id):
+    import zipfile
+
+    import numpy as np
+
     path = session.truth_path(take_id)
     if not path.exists():
         return None
-    import numpy as np
-    with np.load(path) as z:
-        return {"pick": [round(float(v), 5) for v in z["pick"]],
-                "place": [round(float(v), 5) for v in z["place"]]}
+    try:
+        with np.load(path) as z:
+            return {"pick": [round(float(v), 5) for v in z["pick"]],
+                    "place": [round(float(v), 5) for v in z["place"]]}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None  # an unreadable truth file is not the take's damage; it shows as no truth
 
 
 @click.command()
 @click.argument("session_dir", metavar="SESSION", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output on stdout.")
 @click.option("--quality", is_flag=True, help="Tracking quality of each take and of the session.")
-def info(session_dir, as_json, quality):
-    """List SESSION's takes: frames, duration, bodies, status, source."""
+@click.option("--verify", is_flag=True,
+              help="Exit 3 if any take fails its check (unreadable, or bytes that no longer "
+                   "match the sha256 its sidecar recorded), naming each on stderr.")
+def info(session_dir, as_json, quality, verify):
+    """List SESSION's takes: frames, duration, bodies, status, source.
+
+    Every take is read whole and hashed as it is listed, so a damaged or changed take
+    shows as damaged with its reason; --verify turns any such take into exit status 3.
+    """
     from ..capture.session import Session
 
     session = Session.open(session_dir)
-    entries = session.entries()
+    entries = session.entries(verify=True)
+    failed = [e for e in entries if e.status == "damaged"]
     if quality:
-        return _info_quality(session, entries, as_json)
+        _info_quality(session, entries, as_json)
+        return _verify_exit(verify, entries, failed)
     takes = []
     for e in entries:
         takes.append({
@@ -281,10 +276,14 @@ def info(session_dir, as_json, quality):
             "status": e.status, "source": e.source, "planned": e.metadata.get("planned"),
             "truth": _truth_goals(session, e.take_id),
             **({"error": e.error} if e.error else {}),
+            **({"notes": e.notes} if e.notes else {}),
         })
     if as_json:
-        click.echo(json.dumps({"session": session.name, "takes": takes}))
-        return
+        doc = {"session": session.name, "takes": takes}
+        if verify:
+            doc["verify"] = {"checked": len(entries), "failed": [e.take_id for e in failed]}
+        click.echo(to_json(doc, what="info"))
+        return _verify_exit(verify, entries, failed)
     meta = session.info
     click.echo(f"session {session.name}: subject {meta.get('subject')}, "
                f"created {meta.get('created')}, {len(takes)} take(s)")
@@ -293,7 +292,22 @@ def info(session_dir, as_json, quality):
                 f"{t['bodies']} bod{'y' if t['bodies'] == 1 else 'ies'}  {t['status']:<9}  {t['source']}")
         if t.get("error"):
             line += f"  ({t['error']})"
+        if t.get("notes"):
+            line += "  [" + "; ".join(t["notes"]) + "]"
         click.echo(line)
+    return _verify_exit(verify, entries, failed)
+
+
+def _verify_exit(verify, entries, failed):
+    """With --verify: one stderr line per failed take and a summary; exit 3 if any failed."""
+    if not verify:
+        return None
+    for e in failed:
+        _err(f"verify: take {e.take_id} failed: {e.error}")
+    _err(f"verify: {len(entries) - len(failed)} of {len(entries)} take(s) intact")
+    if failed:
+        raise click.exceptions.Exit(3)
+    return None
 
 
 def _info_quality(session, entries, as_json):

@@ -1,0 +1,29 @@
+"""Body-frame sources by kind: the one place that knows which class records which `--source`."""
+
+from __future__ import annotations
+
+from ..errors import ReachError
+
+KINDS = ("sim", "replay", "kinect2", "azure")
+LIVE_KINDS = ("kinect2", "azure")
+
+
+def make_source(kind: str, seed: int = 0, from_spec=None):
+    """A source of the given kind. Each class is imported only when asked for, so a sim
+    capture never loads a sensor SDK. `seed` is the simulated actor's; `from_spec` the takes
+    a replay plays (a take file, a session, or SESSION/TAKE)."""
+    if kind == "sim":
+        from .sim import SimSource
+        return SimSource(seed=seed)
+    if kind == "replay":
+        if not from_spec:
+            raise ReachError("a replay source needs the takes to replay (--from TAKE_OR_SESSION)")
+        from .replay import ReplaySource
+        return ReplaySource(from_spec)
+    if kind == "kinect2":
+        from .kinect2 import Kinect2Source
+        return Kinect2Source()
+    if kind == "azure":
+        from .azure import AzureSource
+        return AzureSource()
+    raise ReachError(f"unknown source {kind!r}: use one of {', '.join(KINDS)}")
