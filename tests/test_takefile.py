@@ -128,12 +128,17 @@ def test_truncated_stream_recovers_every_whole_batch(tmp_path):
     path = tmp_path / "0001.arrows"
     _write(path, frames, close=False)
     data = path.read_bytes()
-    for cut in (len(data) - 7, len(data) * 2 // 3, len(data) // 3):
+    # Cutting 7 bytes takes only the end-of-stream marker (8 bytes): every frame remains.
+    # Cutting a third or two thirds loses the batches past the cut, never more.
+    for cut, whole in ((len(data) - 7, True), (len(data) * 2 // 3, False), (len(data) // 3, False)):
         p = tmp_path / f"cut{cut}.arrows"
         p.write_bytes(data[:cut])
         take = read_take(p)
         assert take.status == "recovered"
-        assert 0 < take.n_frames < len(frames) or cut == len(data) - 7
+        if whole:
+            assert take.n_frames == len(frames)
+        else:
+            assert 0 < take.n_frames < len(frames)
         # What is recovered is exactly a prefix of what was written.
         for a, b in zip(frames, take.iter_frames()):
             assert a.timestamp == b.timestamp and len(a.bodies) == len(b.bodies)
@@ -152,13 +157,27 @@ def test_nothing_recoverable_is_damaged(tmp_path):
         read_take(tmp_path / "junk.arrows")
 
 
-def test_sidecar_hash_mismatch_in_frames_marks_recovered(tmp_path):
+def test_sidecar_hash_mismatch_marks_damaged(tmp_path):
+    path = tmp_path / "0001.arrows"
+    _write(path, _frames(30))
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle] ^= 0x01  # one bit in the middle: same length, same frames, another hash
+    path.write_bytes(bytes(data))
+    with pytest.raises(TakeDamagedError, match="sha256"):
+        read_take(path)
+    # Read without verifying, the same bytes still parse: the hash alone caught it.
+    assert read_take(path, verify=False).n_frames == 30
+
+
+def test_sidecar_frame_count_disagreeing_marks_recovered(tmp_path):
     path = tmp_path / "0001.arrows"
     _write(path, _frames(30))
     side = json.loads(sidecar_path(path).read_text())
     side["frames"] = 31
     sidecar_path(path).write_text(json.dumps(side))
-    assert read_take(path).status == "recovered"
+    take = read_take(path)
+    assert take.status == "recovered" and "sidecar says 31 frames" in take.notes[0]
 
 
 def test_take_files_are_never_overwritten(tmp_path):
