@@ -1,7 +1,9 @@
 """Bring recordings made elsewhere (NTU RGB+D .skeleton, KinectReader CSV) into a session.
 
 An import is all or nothing: every file is parsed and checked before the first take is
-written, and if writing fails part way the takes this import created are removed again.
+written; the takes are written into a hidden staging folder inside the session and moved into
+takes/ only when every one is whole, so a failure (or a kill) part way leaves takes/ as it was.
+A staging folder left by a killed import is removed by the next import, which says so.
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -22,11 +25,13 @@ import numpy as np
 
 from ..errors import ReachError
 from ..fileio import read_input_bytes
-from .session import Session, now_iso
-from .takefile import TakeWriter, sidecar_path
+from ..locking import LockTimeout, exclusive, lock_path, locked
+from .session import IDS_LOCK, Session, now_iso
+from .takefile import TakeWriter
 
 FORMATS = ("ntu", "kinectreader")
 WRITE_THREADS = 2
+STAGING_PREFIX = ".import-"
 
 
 class Recording(Protocol):
@@ -79,33 +84,73 @@ def take_metadata(session: Session, path: Path, fmt: str, sha256: str) -> dict:
     return meta
 
 
-def import_files(session: Session, files: list, fmt: str, progress=None) -> list[dict]:
+def import_files(session: Session, files: list, fmt: str, progress=None, log=None) -> list[dict]:
     """Import each file as one take. Returns [{"take", "file", "frames", "bodies"}, ...].
 
     Every file is parsed first; a bad one raises InputFormatError (naming the file and the
     line or frame) before anything is written. `progress`, if given, is called with 1 after
     each file is parsed and again after each take is written: 2 * len(files) steps in all,
-    which suits `click.progressbar(length=2 * len(files))` and its `update`.
+    which suits `click.progressbar(length=2 * len(files))` and its `update`. `log`, if
+    given, is told (one line) about staging folders of killed imports that were removed.
     """
     _parser(fmt)  # an unknown format fails before any file is read
+    files = [Path(f) for f in files]
+    root = session.root.resolve()
+    for path in files:
+        if root in path.resolve().parents:
+            raise ReachError(f"{path}: lies inside the session {session.root}; import reads "
+                             f"recordings made elsewhere, never the session's own files")
     parsed = []
-    for path in map(Path, files):
+    for path in files:
         recording, sha256 = parse_file(path, fmt)
         parsed.append((path, recording, sha256))
         if progress:
             progress(1)
-
+    for removed in remove_leftover_staging(session):
+        if log:
+            log(f"removed {removed}, left by an import that was stopped before it finished "
+                f"(none of its takes had been moved in)")
     return _write_takes(session, parsed, fmt, progress)
 
 
-def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dict]:
-    """Write the parsed files as takes, ids in file order; on any failure remove them all.
+def remove_leftover_staging(session: Session) -> list[Path]:
+    """Remove staging folders of imports that died: a running import holds its folder's
+    lock, so a folder whose lock can be taken has no owner left."""
+    removed = []
+    for folder in sorted(session.root.glob(STAGING_PREFIX + "*")):
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        try:
+            with exclusive(folder, "in use by a running import"):
+                shutil.rmtree(folder)
+        except LockTimeout:
+            continue
+        lock_path(folder).unlink(missing_ok=True)
+        removed.append(folder)
+    return removed
 
-    Most of a take's cost is waiting for the disk (TakeWriter syncs the stream when it opens
-    and closes it, and syncs its sidecar), so while the main thread claims the next id and
-    opens its stream, a few threads fill and close the takes already open.
+
+def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dict]:
+    """Write the parsed files as takes, ids in file order, into a staging folder; move them
+    into takes/ once all are whole. The id lock is held throughout, so the ids stay free.
+
+    Most of a take's cost is waiting for the disk, so while the main thread opens the next
+    stream, a few threads fill and close the takes already open.
     """
-    created: list[Path] = []
+    session.takes_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=session.root))
+    try:
+        with exclusive(staging, "in use by a running import"), \
+                locked(session.root / IDS_LOCK, what="take ids are being claimed"):
+            results = _write_staged(session, staging, parsed, fmt, progress)
+            _move_in(session, staging, [r["take"] for r in results])
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        lock_path(staging).unlink(missing_ok=True)
+    return results
+
+
+def _write_staged(session: Session, staging: Path, parsed: list, fmt: str, progress) -> list[dict]:
     results: list[dict] = []
     pending: deque = deque()
 
@@ -120,8 +165,7 @@ def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dic
     with ThreadPoolExecutor(max_workers=WRITE_THREADS) as pool:
         try:
             for path, recording, sha256 in parsed:
-                take_id, writer = _open_take(session, path, fmt, sha256)
-                created.append(writer.path)
+                take_id, writer = _open_take(session, staging, path, fmt, sha256)
                 pending.append((pool.submit(_fill_take, writer, recording, take_id), writer,
                                 path, recording))
                 while len(pending) > 2 * WRITE_THREADS or (pending and pending[0][0].done()):
@@ -133,18 +177,33 @@ def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dic
                 if future.cancel():
                     writer.abandon()
             wait([future for future, *_ in pending])
-            for p in created:
-                for q in (p, sidecar_path(p)):
-                    try:
-                        q.unlink()
-                    except FileNotFoundError:
-                        pass
             raise
     return results
 
 
-def _open_take(session: Session, path: Path, fmt: str, sha256: str) -> tuple[str, TakeWriter]:
-    return session.open_new_take(take_metadata(session, path, fmt, sha256))
+def _move_in(session: Session, staging: Path, take_ids: list[str]) -> None:
+    """Link each staged take into takes/, sidecar first so a take appears whole. Links never
+    replace a file: should an id have been taken by a writer that ignores the lock, the takes
+    already moved are taken back out and the import fails."""
+    moved: list[Path] = []
+    try:
+        for take_id in take_ids:
+            for name in (f"{take_id}.json", f"{take_id}.arrows"):
+                os.link(staging / name, session.takes_dir / name)
+                moved.append(session.takes_dir / name)
+    except FileExistsError as exc:
+        for p in reversed(moved):
+            p.unlink(missing_ok=True)
+        raise ReachError(f"{exc.filename2 or exc.filename}: appeared while importing; "
+                         f"nothing was imported, try again") from None
+
+
+def _open_take(session: Session, staging: Path, path: Path, fmt: str,
+               sha256: str) -> tuple[str, TakeWriter]:
+    """The next free id (the caller holds the id lock) and a writer for it in `staging`."""
+    take_id, take_path = session.new_take_path()
+    return take_id, TakeWriter(staging / take_path.name,
+                               {**take_metadata(session, path, fmt, sha256), "take_id": take_id})
 
 
 def _fill_take(writer: TakeWriter, recording: Recording, take_id: str) -> str:

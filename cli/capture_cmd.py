@@ -223,7 +223,7 @@ def import_cmd(session_dir, files, fmt, subject, as_json):
     from ..capture.session import Session
 
     session = Session.create_or_open(session_dir, subject=subject, sensor_kind=f"import:{fmt}")
-    results = import_files(session, [Path(f) for f in files], fmt)
+    results = import_files(session, [Path(f) for f in files], fmt, log=_err)
     if as_json:
         click.echo(to_json(results, what="import results"))
     else:

@@ -266,3 +266,55 @@ def test_protocol_refuses_non_finite_and_huge_goals(tmp_path):
                      check=False)
         assert proc.returncode == 1 and "p.csv: line 2" in proc.stderr, proc.stderr
         assert not (tmp_path / "S").exists()
+
+
+# --- import: all or nothing, never from the session itself ----------------------------------
+
+NTU = __import__("pathlib").Path(__file__).resolve().parents[1] / "fixtures" / "ntu" / \
+    "S099C001P001R001A006.skeleton"
+
+_KILLED_IMPORT = """
+import os, sys
+from reach.capture import takefile
+from reach.capture.importer import import_files
+from reach.capture.session import Session
+real_close = takefile.TakeWriter.close
+calls = []
+def close_then_die(self, *a, **k):
+    out = real_close(self, *a, **k)
+    calls.append(1)
+    if len(calls) == 2:
+        os._exit(9)  # killed after the second of three takes is whole
+    return out
+takefile.TakeWriter.close = close_then_die
+import_files(Session.create_or_open(sys.argv[1]), [sys.argv[2]] * 3, "ntu")
+"""
+
+
+def test_killed_import_leaves_nothing_and_the_next_one_cleans_up(tmp_path):
+    import subprocess
+    import sys
+
+    s = tmp_path / "S"
+    reach("import", s, NTU, "--format", "ntu")
+    proc = subprocess.run([sys.executable, "-c", _KILLED_IMPORT, str(s), str(NTU)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 9, proc.stderr
+    assert sorted(p.name for p in (s / "takes").iterdir()) == ["0001.arrows", "0001.json"]
+    assert [p.name for p in s.glob(".import-*") if p.is_dir()]  # its staging folder remains
+    assert [t["id"] for t in reach_json("info", s, "--json")["takes"]] == ["0001"]
+    proc = reach("import", s, NTU, "--format", "ntu")
+    assert "removed" in proc.stderr and ".import-" in proc.stderr
+    assert not [p for p in s.glob(".import-*") if p.is_dir()]
+    assert [t["id"] for t in reach_json("info", s, "--json")["takes"]] == ["0001", "0002"]
+
+
+def test_import_refuses_the_sessions_own_files(tmp_path):
+    s = tmp_path / "S"
+    reach("import", s, NTU, "--format", "ntu")
+    copy = s / "notes.skeleton"
+    shutil.copy(NTU, copy)
+    for inside in (s / "takes" / "0001.arrows", copy):
+        proc = reach("import", s, inside, "--format", "ntu", check=False)
+        assert proc.returncode == 1 and "inside the session" in proc.stderr
+    assert [t["id"] for t in reach_json("info", s, "--json")["takes"]] == ["0001"]
