@@ -11,7 +11,6 @@ changed and replaced atomically under its lock.
 from __future__ import annotations
 
 import math
-import os
 import re
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -21,7 +20,7 @@ from .. import __version__
 from ..errors import InputFormatError, SessionError, TakeDamagedError
 from ..fileio import atomic_write_json, read_json_object
 from ..locking import lock_path, locked
-from .takefile import Take, TakeWriter, read_metadata, read_take, sidecar_path
+from .takefile import Take, TakeWriter, read_metadata, read_take
 
 SESSION_FILE = "session.json"
 # ASCII digits only: str.isdigit() and \d also accept other scripts' digits and superscripts.
