@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 import threading
@@ -101,6 +102,27 @@ def record_take(
     # The id is claimed by creating the take file; only then is the truth written under it.
     take_id, writer = session.open_new_take(metadata, flush_interval_s=flush_interval_s)
     path = writer.path
+    # Held until the sidecar is written: readers (the studio) see the take as being recorded,
+    # not as recovered, while its stream grows.
+    with _recording(path):
+        return _record(session, source, plan, writer, take_id, path, simulated, speed, duration_s,
+                       signal, on_frame, frames)
+
+
+@contextlib.contextmanager
+def _recording(path):
+    from ..locking import exclusive, lock_path
+
+    with exclusive(path, "already being recorded"):
+        try:
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(lock_path(path))
+
+
+def _record(session, source, plan, writer, take_id, path, simulated, speed, duration_s, signal, on_frame,
+            frames) -> "TakeResult":
     if simulated is not None:
         try:
             save_truth(session.truth_path(take_id), simulated.truth)

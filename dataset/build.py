@@ -306,13 +306,14 @@ def _gather(sessions: list[Session], options: BuildOptions, progress: Callable |
             work.append((s, path, labels.get(path.stem, Label(path.stem)),
                          rejected_at_capture.get(path.stem)))
     for s, path, label, capture_rejection in work:
-        entry = {"session": s.name, "take": path.stem, "sha256": sha256_file(path)}
+        entry = {"session": s.name, "take": path.stem}
         reason = None
         try:
-            take = read_take(path)
-            entry["status"] = take.status
+            take = read_take(path)  # verifies the sidecar's sha256 and keeps the digest
+            entry["status"], entry["sha256"] = take.status, take.sha256
         except TakeDamagedError as exc:
             entry["status"] = "damaged"
+            entry["sha256"] = sha256_file(path) if path.is_file() else None
             reason = f"damaged beyond recovery ({str(exc).split(': ', 1)[-1]})"
         if reason is None:
             if capture_rejection is not None:

@@ -163,11 +163,18 @@ class Catalogue:
 
         from ..dataset.labels import LabelStore
 
-        take = read_take(path)
+        status = take_state(path)["status"]
         label = LabelStore(s.root).load().get(tid)
-        return encode_frames(take, start=start, extra={
-            "id": take_key, "status": take_state(path)["status"],
-            "label": label.to_json() if label is not None else None})
+        extra = {"id": take_key, "status": status, "label": label.to_json() if label is not None else None}
+        try:
+            take = read_take(path)
+        except TakeDamagedError:
+            if status != "recording":
+                raise
+            # Claimed but with no whole batch written yet: nothing to show so far.
+            return encode_arrays(np.zeros(0), np.zeros((0, 0, N_JOINTS, 3)), None,
+                                 {"start": 0, "total_frames": 0, "tracking_ids": [], "floor": None, **extra})
+        return encode_frames(take, start=start, extra=extra)
 
 
 def take_state(path: Path) -> dict:

@@ -174,3 +174,40 @@ def test_oversized_body_is_refused(session):
     big = json.dumps({"version": 0, "notes": "x" * (MAX_BODY_BYTES + 10)})
     r = c.post("/api/takes/lab1%2F0002/label", headers={**auth(), "Content-Type": "application/json"}, content=big)
     assert r.status_code == 413
+
+
+def test_a_take_being_recorded_shows_as_recording_and_refuses_edits(session):
+    """`reach capture` at real time into the open session: the new take is listed as
+    recording, its frames grow while it is written, edits wait until it ends."""
+    import subprocess
+    import sys
+    import time
+
+    c = client_for(session)
+    proc = subprocess.Popen([sys.executable, "-m", "reach.cli.main", "capture", str(session), "--source", "sim",
+                             "--takes", "1", "--seed", "5", "--yes", "--speed", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        key, seen, sizes = "lab1/0008", None, []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            rows = {r["id"]: r for r in c.get("/api/takes", headers=auth()).json()["takes"]}
+            if key in rows and rows[key]["status"] == "recording":
+                seen = rows[key]
+                header = decode_frames(c.get(f"/api/takes/{key.replace('/', '%2F')}/frames",
+                                             headers=auth()).content)[0]
+                sizes.append(header["frames"])
+                if len(sizes) == 1:
+                    r = c.post(f"/api/takes/{key.replace('/', '%2F')}/label", headers=auth(),
+                               json={"version": seen["version"], "status": "rejected", "reason": "x"})
+                    assert r.status_code == 423, r.text
+                if len(sizes) >= 3 and sizes[-1] > sizes[0]:
+                    break
+            time.sleep(0.3)
+        assert seen is not None, "the take being recorded was never listed as recording"
+        assert sizes[-1] > sizes[0], f"the frames did not grow while recording: {sizes}"
+    finally:
+        assert proc.wait(timeout=60) == 0, proc.stderr.read()
+    row = c.get("/api/takes/lab1%2F0008", headers=auth()).json()
+    assert row["status"] != "recording" and row["take_status"] == "complete"
+    assert not (session / "labels.csv").read_text().count("0008,rejected")
