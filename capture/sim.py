@@ -16,7 +16,6 @@ view (sim_noise.py) is laid over the noise-free motion, which is kept as the tak
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, fields
 from typing import Iterator
 
@@ -874,28 +873,3 @@ def _walker_pose(rng, d: BodyDims, t, x_c: float, t_mid: float, direction: float
         offset_l=-swing[:, None] * forward(yaw), offset_r=swing[:, None] * forward(yaw), floor_y=FLOOR_Y,
     )
 
-
-def bench_sim(n_takes: int = 20, seed: int = 0) -> dict:
-    """Print and return how long simulating one take takes (no assertions: a benchmark)."""
-    from .protocol import make_protocol
-
-    source = SimSource(seed=seed)
-    plans = make_protocol(n_takes, seed=seed)
-    source.simulate(plans[0])  # warm caches
-    wall, cpu, frames = [], [], 0
-    for plan in plans:
-        t0, c0 = time.perf_counter(), time.process_time()
-        take = source.simulate(plan)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-        frames += len(take.frames)
-    ms = np.array(wall) * 1000
-    result = {"takes": n_takes, "median_ms": round(float(np.median(ms)), 2), "max_ms": round(float(ms.max()), 2),
-              "median_cpu_ms": round(float(np.median(cpu)) * 1000, 2), "frames_per_take": round(frames / n_takes, 1)}
-    print(f"sim: {result['median_ms']} ms per take (median of {n_takes}, max {result['max_ms']} ms; "
-          f"CPU {result['median_cpu_ms']} ms), {result['frames_per_take']} frames per take")
-    return result
-
-
-if __name__ == "__main__":
-    bench_sim()

@@ -1,83 +1,65 @@
-"""`reach bench`: the speed and memory figures, each measured in this run."""
+"""`reach bench`: the speed and memory figures, each measured in this run (reach.bench)."""
 
 from __future__ import annotations
 
-import contextlib
-import json
-import sys
 import tempfile
 import time
 
 import click
 
-SECTIONS = ("capture", "import", "build", "model")
-TARGETS = {
-    "recorder_ms_per_frame": ("<=", 0.03, "ms"),
-    "replay_frames_per_s": (">=", 30_000, "frames/s"),
-    "ntu_import_mb_per_s": (">=", 65, "MB/s"),
-    "build_600_s": ("<=", 10, "s"),
-    "build_600_peak_mb": ("<", 1000, "MB"),
-    "matmul_gflops": (None, None, "GFLOP/s"),
-    "train_gflops": (None, None, "GFLOP/s"),
-    "train_ratio": (">=", 0.70, "of matmul"),
-    "sample_motions_per_s": (None, None, "motions/s"),
-    "sample_ratio": (">=", 0.85, "of matmul"),
-}
+from ..bench import SECTIONS, TARGETS, meets_target, run_section
+from ..fileio import to_json
 
 
-def _run_section(name: str, tmp: str) -> dict:
-    if name == "capture":
-        from ..capture.bench import bench_capture
-        return bench_capture(workdir=tmp)
-    if name == "import":
-        from ..capture.importer import bench_ntu_import
-        return bench_ntu_import(tmp, log=None)
-    if name == "build":
-        from ..dataset.build import bench_build
-        return bench_build(tmp)
-    if name == "model":
-        from ..model.flops import benchmark
-        return benchmark(out=sys.stderr)
-    raise ValueError(name)
-
-
-def _verdict(key, value):
-    op, target, _ = TARGETS[key]
-    if op is None:
+def _verdict(key: str, value: float) -> str:
+    met = meets_target(key, value)
+    if met is None:
         return ""
-    ok = {"<=": value <= target, ">=": value >= target, "<": value < target}[op]
-    return f"target {op} {target:g}: {'met' if ok else 'MISSED'}"
+    op, target, _ = TARGETS[key]
+    return f"target {op} {target:g}: {'met' if met else 'MISSED'}"
+
+
+def _shown(key: str, value) -> str:
+    if isinstance(value, float):
+        return f"{value:.1%}" if key.endswith("_ratio") else f"{value:,.4g}"
+    return str(value)
 
 
 @click.command()
-@click.option("--only", "only", multiple=True, type=click.Choice(SECTIONS),
+@click.option("--only", "only", multiple=True, type=click.Choice(list(SECTIONS)),
               help="Run only these sections (repeatable).")
+@click.option("--threads", type=click.IntRange(min=1), default=None,
+              help="Torch threads for the model section (default: torch's own choice).")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON alone on stdout.")
-def bench(only, as_json):
-    """Measure recorder cost, replay speed, NTU import, dataset build time and memory, and the
-    model's training and sampling throughput against this machine's fp32 matmul rate.
+def bench(only, threads, as_json):
+    """Measure recorder cost, replay and simulation speed, NTU import, dataset build time and
+    memory, and the model's training and sampling throughput against this machine's fp32
+    matmul rate.
 
     FLOPs are counted as 3 x the forward FLOPs torch.utils.flop_counter reports for every
     network pass of an iteration (the gradient penalty's pass counted like the others).
     Figures vary with machine load: compare ratios from one run.
     """
     figures: dict = {}
-    sections = only or SECTIONS
+    details: dict = {}
     with tempfile.TemporaryDirectory(prefix="reach-bench-") as tmp:
-        for name in sections:
+        for name in only or SECTIONS:
             click.echo(f"[{name}] measuring...", err=True)
             t0 = time.perf_counter()
-            with contextlib.redirect_stdout(sys.stderr):
-                result = _run_section(name, tmp)
+            options = {"threads": threads} if name == "model" else {}
+            result = run_section(name, tmp, **options)
             figures.update({k: v for k, v in result.items() if k in TARGETS})
-            figures.setdefault("details", {})[name] = {k: v for k, v in result.items() if k not in TARGETS}
+            details[name] = {k: v for k, v in result.items() if k not in TARGETS}
             click.echo(f"[{name}] {time.perf_counter() - t0:.1f} s", err=True)
     if as_json:
-        click.echo(json.dumps(figures, indent=2, default=float))
+        click.echo(to_json({**figures, "details": details}, indent=2, what="bench figures"))
         return
     click.echo(f"{'figure':<24}{'value':>14}  unit        verdict")
     for key in TARGETS:
         if key in figures:
-            v = figures[key]
-            shown = f"{v:.1%}" if key.endswith("_ratio") else f"{v:,.4g}"
-            click.echo(f"{key:<24}{shown:>14}  {TARGETS[key][2]:<11} {_verdict(key, v)}")
+            click.echo(f"{key:<24}{_shown(key, figures[key]):>14}  {TARGETS[key][2]:<11} "
+                       f"{_verdict(key, figures[key])}")
+    for name, section in details.items():
+        click.echo(f"\n[{name}] details")
+        for key, value in section.items():
+            click.echo(f"  {key:<32}{_shown(key, value)}")

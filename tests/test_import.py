@@ -16,11 +16,11 @@ import pytest
 
 from reach.capture import ntu
 from reach.errors import InputFormatError, ReachError
-from reach.capture.importer import (bench_ntu_import, import_files, synthetic_ntu_recording,
-                                    _load_baseline)
+from reach.bench.ntu import synthetic_ntu_recording
+from reach.capture.importer import import_files
 from reach.capture.kinectreader import (TRACKING_ID, format_kinectreader_csv,
                                         parse_kinectreader_csv)
-from reach.capture.ntu import (TICKS_PER_FRAME, NtuRecording, format_ntu_skeleton,
+from reach.capture.ntu import (TICKS_PER_FRAME, format_ntu_skeleton,
                                parse_ntu_skeleton)
 from reach.capture.session import Session
 from reach.capture.takefile import sidecar_path
@@ -465,34 +465,3 @@ def test_cli_import_bad_file_prints_one_line_and_writes_nothing(tmp_path):
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith(f"Error: {bad}: frame 8: file cut short"), lines[0]
     assert session_files(Session.open(target)) == []
-
-
-# --- benchmark (figures printed, never asserted) ----------------------------------------------
-
-def test_baseline_reader_reads_what_the_importer_reads():
-    baseline = _load_baseline()
-    assert baseline is not None
-    out = baseline.read_skeleton(NTU_FIXTURE)
-    rec = ntu.read_ntu_skeleton(NTU_FIXTURE)
-    slot = np.concatenate([[0], (np.diff(rec.body_frame) == 0).astype(int)])
-    for k in range(2):
-        rows = np.flatnonzero(slot == k)
-        np.testing.assert_allclose(out[f"skel_body{k}"][rec.body_frame[rows]], rec.joints[rows],
-                                   rtol=1e-6)
-    assert out["n_bodies"] == [1, 1, 2, 2, 2, 2, 2]
-
-
-def test_bench_ntu_import_runs(tmp_path, capsys):
-    out = bench_ntu_import(tmp_path, n_files=4, repeats=1, cli=False)
-    assert out["files"] == 4 and out["mb"] > 0
-    assert out["ntu_import_mb_per_s"] > 0 and out["baseline_mb_per_s"] > 0
-    assert "ntu_import_mb_per_s=" in capsys.readouterr().out
-    session = Session.open(tmp_path / "session-0")
-    assert len(session.entries()) == 4
-
-
-def test_synthetic_ntu_recording_is_plausible():
-    rec, _ = synthetic_ntu_recording(np.random.default_rng(0), 90, 2)
-    assert rec.n_frames == 90 and len(rec.distinct_body_ids()) == 2
-    assert not ntu.first_implausible(rec.joints).any()
-    assert isinstance(rec, NtuRecording)

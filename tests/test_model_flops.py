@@ -1,13 +1,11 @@
-"""The benchmark functions run and report consistent figures (speeds are printed, never asserted)."""
+"""The model benchmark runs and reports consistent figures (speeds are never asserted)."""
 
 from __future__ import annotations
-
-import io
 
 import pytest
 import torch
 
-from reach.model import flops
+from reach.bench import model as flops
 
 
 def test_forward_flops_count_a_known_product():
@@ -42,19 +40,18 @@ def test_counting_rule_for_one_paper_iteration(monkeypatch):
     assert train["train_gflop_per_iteration"] * 1e9 == 3 * (5 * (gen + d3) + gen + d1)
 
 
-def test_benchmark_prints_both_figures():
-    out = io.StringIO()
+def test_bench_model_returns_both_figures_against_one_matmul_rate(monkeypatch):
     original_train, original_sample = flops.train_figures, flops.sample_figures
-    try:
-        flops.train_figures = lambda: original_train(batch_size=8, n_critic=1, repeats=1)
-        flops.sample_figures = lambda: original_sample(batch_size=16, batches=1, repeats=1)
-        result = flops.benchmark(out)
-    finally:
-        flops.train_figures, flops.sample_figures = original_train, original_sample
+    monkeypatch.setattr(flops, "train_figures", lambda: original_train(batch_size=8, n_critic=1, repeats=1))
+    monkeypatch.setattr(flops, "sample_figures", lambda: original_sample(batch_size=16, batches=1, repeats=1))
+    result = flops.bench_model()
     for key in ("matmul_gflops", "train_gflops", "train_ratio", "sample_motions_per_s", "sample_ratio"):
         assert result[key] > 0
-    text = out.getvalue()
-    assert "training (batch 64, 5 critic steps)" in text and "motions/s" in text and "target 70%" in text
+    # The headline matmul rate is the better of the two timed alongside the work.
+    assert result["matmul_gflops"] == max(result["matmul_gflops_train"], result["matmul_gflops_sample"])
+    assert result["train_ratio"] == pytest.approx(result["train_gflops"] / result["matmul_gflops_train"])
+    assert result["sample_ratio"] == pytest.approx(result["sample_gflops"] / result["matmul_gflops_sample"])
+    assert result["threads"] >= 1
 
 
 def test_product_log_sees_forward_and_backward_products():

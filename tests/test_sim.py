@@ -7,7 +7,7 @@ import pytest
 
 from reach.capture.frames import TICKS_PER_SECOND, TakePlan
 from reach.capture.protocol import FLOOR_Y, WORKSPACE, make_protocol
-from reach.capture.sim import SimSource, bench_sim, minimum_jerk
+from reach.capture.sim import SimSource, minimum_jerk
 from reach.capture.skeleton import (
     HAND_CLOSED, HAND_OPEN, INFERRED, JOINT, N_JOINTS, TRACKED, bone_lengths,
 )
@@ -363,8 +363,3 @@ def test_minimum_jerk_profile():
     assert v.argmax() == 50 and v[0] == pytest.approx(0, abs=1e-3)  # bell-shaped, symmetric
     np.testing.assert_allclose(v, v[::-1], atol=1e-9)
 
-
-def test_bench_sim_reports_its_figures(capsys):
-    result = bench_sim(n_takes=3)
-    assert result["takes"] == 3 and result["median_ms"] > 0 and 60 <= result["frames_per_take"] <= 200
-    assert "ms per take" in capsys.readouterr().out

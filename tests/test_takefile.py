@@ -116,7 +116,7 @@ def test_recording_does_not_import_pandas(tmp_path):
     import subprocess
     import sys
     code = (
-        "import sys; from reach.capture.bench import bench_capture; bench_capture(200, %r);"
+        "import sys; from reach.bench.capture import bench_capture; bench_capture(200, %r);"
         "from reach.capture.session import Session; import glob;"
         "print('pandas' in sys.modules)" % str(tmp_path))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -1,4 +1,5 @@
-"""Benchmarks of the capture path: recorder cost per frame and replay speed."""
+"""Benchmarks of the capture path: recorder cost per frame, replay speed and the simulator's
+time per take."""
 
 from __future__ import annotations
 
@@ -8,10 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .frames import Body, BodyFrame, TakePlan
-from .recorder import record_take
-from .replay import ReplaySource
-from .session import Session
+from ..capture.frames import Body, BodyFrame, TakePlan
+from ..capture.protocol import make_protocol
+from ..capture.recorder import record_take
+from ..capture.replay import ReplaySource
+from ..capture.session import Session
+from ..capture.sim import SimSource
 
 
 class _MemorySource:
@@ -54,9 +57,36 @@ def bench_capture(frames: int = 30_000, workdir=None) -> dict:
         t0 = time.perf_counter()
         replayed = record_take(session, source, source.plans()[0], speed=None)
         replay_s = time.perf_counter() - t0
-        assert replayed.frames == frames
+        if replayed.frames != frames:
+            raise RuntimeError(f"replay gave {replayed.frames} of {frames} frames: the figure "
+                               "would time the wrong work")
     return {
         "recorder_ms_per_frame": recorder_s / frames * 1000.0,
         "replay_frames_per_s": frames / replay_s,
         "frames": frames,
     }
+
+
+def bench_sim(n_takes: int = 20, seed: int = 0) -> dict:
+    """How long simulating one take takes: the median and worst of `n_takes` protocol takes,
+    wall clock and CPU, after one warm-up take."""
+    source = SimSource(seed=seed)
+    plans = make_protocol(n_takes, seed=seed)
+    source.simulate(plans[0])  # warm caches
+    wall, cpu, frames = [], [], 0
+    for plan in plans:
+        t0, c0 = time.perf_counter(), time.process_time()
+        take = source.simulate(plan)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+        frames += len(take.frames)
+    ms = np.array(wall) * 1000
+    return {"sim_takes": n_takes, "sim_median_ms": round(float(np.median(ms)), 2),
+            "sim_max_ms": round(float(ms.max()), 2),
+            "sim_median_cpu_ms": round(float(np.median(cpu)) * 1000, 2),
+            "sim_frames_per_take": round(frames / n_takes, 1)}
+
+
+def bench_capture_section(workdir) -> dict:
+    """`reach bench`'s capture section: the recorder and replay figures, then the simulator's."""
+    return {**bench_capture(workdir=workdir), **bench_sim()}

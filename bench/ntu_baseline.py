@@ -6,15 +6,10 @@ counts with int(), and for every joint line split on spaces, convert the fields 
 float() into a small numpy array and store x, y, z, depth x, y and colour x, y into per-body
 arrays preallocated for up to 4 bodies over all frames. Like the original it skips body ids,
 hand states and tracking states, and does no validation. It exists to be timed against
-reach.capture.importer on the same files.
-
-Run `python benchmarks/ntu_baseline.py` to print both figures.
+reach.capture.importer on the same files (reach.bench.ntu; `reach bench --only import`).
 """
 
 from __future__ import annotations
-
-import sys
-import tempfile
 
 import numpy as np
 
@@ -55,10 +50,3 @@ def read_skeleton(path) -> dict:
             del out[f"{kind}_body{b}"]
     return out
 
-
-if __name__ == "__main__":
-    from reach.capture.importer import bench_ntu_import
-
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 300
-    with tempfile.TemporaryDirectory() as tmp:
-        bench_ntu_import(tmp, n)

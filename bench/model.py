@@ -7,15 +7,11 @@ autograd.grad itself). A paper-settings iteration (batch B, 5 critic steps) is 5
 [generator(B) + critic(3B: real, fake, interpolates)] + generator(B) + critic(B). Sampling
 counts the generator's forward FLOPs once per motion (no backward). Ratios divide by a
 2048^3 fp32 matmul timed in the same run, so they compare across machines; absolute rates
-do not.
-
-    python -m reach.model.flops [--threads N] [--json]    # prints both figures (reach bench too)
+do not. `reach bench --only model [--threads N]` shows them.
 """
 
 from __future__ import annotations
 
-import json
-import sys
 import time
 
 import numpy as np
@@ -23,12 +19,10 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
-from .config import TrainConfig, resolve
-from .generate import SAMPLE_BATCH
-from .networks import build
-from .train import Stepper, sample_latent
-
-TRAIN_TARGET, SAMPLE_TARGET = 0.70, 0.85
+from ..model.config import TrainConfig, resolve
+from ..model.generate import SAMPLE_BATCH
+from ..model.networks import build
+from ..model.train import Stepper, sample_latent
 
 
 def _space_arrays(seed: int = 0) -> dict:
@@ -186,43 +180,18 @@ def sample_figures(batch_size: int = SAMPLE_BATCH, batches: int = 16, frames: in
             "matmul_gflops": matmul}
 
 
-def benchmark(out=sys.stdout) -> dict:
-    """Both figures, each against the matmul rate timed alongside it; prints and returns them."""
+def bench_model(workdir=None, threads: int | None = None) -> dict:
+    """`reach bench`'s model section: both figures, each against the matmul rate timed
+    alongside it, and their details (`workdir` is unused: nothing is written).
+
+    Denormal floats are flushed to zero, as training does; `threads` sets torch's thread
+    count for this process (None: torch's default).
+    """
+    torch.set_flush_denormal(True)
+    if threads:
+        torch.set_num_threads(threads)
     train = train_figures()
     sample = sample_figures()
-    result = {"matmul_gflops": max(train["matmul_gflops"], sample["matmul_gflops"]),
-              "threads": torch.get_num_threads(),
-              "train_gflops": train["train_gflops"], "train_ratio": train["train_ratio"],
-              "sample_motions_per_s": sample["sample_motions_per_s"], "sample_ratio": sample["sample_ratio"],
-              "details": {**train, **sample, "matmul_gflops_train": train["matmul_gflops"],
-                          "matmul_gflops_sample": sample["matmul_gflops"]}}
-    if out is not None:
-        print(f"fp32 matmul 2048^3: {result['matmul_gflops']:.1f} GFLOP/s on {result['threads']} threads", file=out)
-        print(f"training (batch 64, 5 critic steps): {result['train_gflops']:.1f} GFLOP/s = "
-              f"{result['train_ratio']:.0%} of matmul (target {TRAIN_TARGET:.0%}); "
-              f"{train['train_seconds_per_iteration']:.3f} s per iteration", file=out)
-        print(f"  its {train['train_products']} matrix products alone, each timed at its shape: "
-              f"{train['train_products_seconds']:.3f} s, so at most {train['train_ratio_products_alone']:.0%} "
-              f"if nothing else took time", file=out)
-        print(f"sampling: {result['sample_motions_per_s']:.0f} motions/s = {result['sample_ratio']:.0%} of matmul "
-              f"(target {SAMPLE_TARGET:.0%}); {sample['sample_mflop_per_motion']:.2f} MFLOP per motion, "
-              f"batches of {sample['sample_batch_size']}", file=out)
-        print(f"  its matrix products alone: at most {sample['sample_ratio_products_alone']:.0%}", file=out)
-    return result
-
-
-def main() -> None:
-    """python -m reach.model.flops [--threads N] [--json]"""
-    torch.set_flush_denormal(True)
-    if "--threads" in sys.argv:
-        torch.set_num_threads(int(sys.argv[sys.argv.index("--threads") + 1]))
-    result = benchmark(sys.stderr if "--json" in sys.argv else sys.stdout)
-    if "--json" in sys.argv:
-        print(json.dumps(result, indent=2))
-
-
-if __name__ == "__main__":
-    main()
-
-
-__all__ = ["matmul_gflops", "train_figures", "sample_figures", "benchmark", "TRAIN_TARGET", "SAMPLE_TARGET"]
+    return {**train, **sample, "threads": torch.get_num_threads(),
+            "matmul_gflops": max(train["matmul_gflops"], sample["matmul_gflops"]),
+            "matmul_gflops_train": train["matmul_gflops"], "matmul_gflops_sample": sample["matmul_gflops"]}
