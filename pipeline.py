@@ -26,11 +26,6 @@ class DemoOptions:
     sample_pairs: int = 3
 
 
-def _log_default(message: str) -> None:
-    import sys
-    print(message, file=sys.stderr, flush=True)
-
-
 def capture_stage(session_dir: Path, options: DemoOptions, log, progress=None) -> dict:
     from .capture.protocol import make_protocol, write_protocol
     from .capture.recorder import record_take
@@ -122,8 +117,13 @@ def samples_stage(run_dir: Path, dataset_dir: Path, samples_dir: Path, options: 
 
 def run_demo(out, options: DemoOptions = DemoOptions(), log: Callable[[str], None] | None = None,
              progress_factory=None) -> dict:
-    """Capture, label, build, train, evaluate and render into `out`. Returns the summary."""
-    log = log or _log_default
+    """Capture, label, build, train, evaluate and render into `out`. Returns the summary.
+
+    `log` receives a line per stage (the library never prints); `progress_factory(stage)`
+    returns the step callback of "capture" (takes done, takes to do) or "train" (iteration,
+    iterations, losses), which `reach demo` turns into progress bars.
+    """
+    log = log or (lambda message: None)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"session": out / "session", "dataset": out / "dataset", "run": out / "run",

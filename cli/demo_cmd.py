@@ -26,29 +26,16 @@ def demo(out, takes, minutes, seed, as_json):
     Every figure is measured on data from reach's own simulated actor, not on people.
     """
     from ..pipeline import DemoOptions, run_demo
-
-    def log(message):
-        click.echo(message, err=True)
+    from .stage_progress import StageProgress
 
     def progress_factory(stage):
-        state = {"last": -1}
+        if stage == "capture":
+            return lambda k, n: bars.step("capture", k, n, "takes")
+        return lambda iteration, total, losses: bars.step("train", iteration, total, "iterations")
 
-        def capture_progress(k, n):
-            step = max(n // 10, 1)
-            if k == n or k // step != state["last"]:
-                state["last"] = k // step
-                click.echo(f"  captured {k}/{n} takes", err=True)
-
-        def train_progress(iteration, total, losses):
-            step = max(total // 20, 1)
-            if iteration == total or iteration // step != state["last"]:
-                state["last"] = iteration // step
-                click.echo(f"  iteration {iteration}/{total}", err=True)
-
-        return capture_progress if stage == "capture" else train_progress
-
-    summary = run_demo(out, DemoOptions(takes=takes, minutes=minutes, seed=seed), log=log,
-                       progress_factory=progress_factory)
+    with StageProgress() as bars:
+        summary = run_demo(out, DemoOptions(takes=takes, minutes=minutes, seed=seed),
+                           log=bars.message, progress_factory=progress_factory)
     h = summary["headline"]
     lines = [
         "",

@@ -85,18 +85,13 @@ def ablate(dataset, out, iterations, seed, base_preset, search):
     the same budget and seed, evaluate each, and say measure by measure whether the paper's
     by-eye observations hold."""
     from ..model.ablate import run_ablation
+    from .stage_progress import StageProgress
 
-    last = {}
-
-    def on_step(variant, i, n, losses):
-        # A line every 10 % keeps logs readable without a terminal progress bar per variant.
-        step = max(1, n // 10)
-        if i == n or i % step == 0 and last.get(variant) != i:
-            last[variant] = i
-            _err(f"  {variant}: iteration {i}/{n}")
-
-    result = run_ablation(dataset, out, iterations, seed, base_preset, progress=_err,
-                          on_step=on_step, search=search)
+    # One bar per variant's training; the study's own lines go beneath it.
+    with StageProgress() as bars:
+        result = run_ablation(dataset, out, iterations, seed, base_preset, progress=bars.message,
+                              on_step=lambda variant, i, n, losses: bars.step(f"  {variant}", i, n, "iterations"),
+                              search=search)
     click.echo((out / "table.md").read_text(), nl=False)
     for c in result.claims:
         click.echo(f"{c['variant']}: {c['verdict']} - {c['sentence']}")
