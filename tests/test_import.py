@@ -28,7 +28,7 @@ from reach.capture.takefile import sidecar_path
 REPO = Path(__file__).resolve().parents[1]
 NTU_FIXTURE = REPO / "fixtures" / "ntu" / "S099C001P001R001A006.skeleton"
 KR_FIXTURE = REPO / "fixtures" / "kinectreader" / "synthetic_reach.csv"
-REAL_KINECT = Path(__file__).resolve().parents[1].parent / "shared" / "real-kinect"
+REAL_KINECT = REPO / "fixtures" / "real-kinect"  # MIT, Microsoft (see its README)
 ID_A, ID_B = 72057594037931101, 72057594037931102  # equal as float64
 
 
@@ -407,8 +407,6 @@ REAL = [("Laban_Ges03_drawlines.csv", 213, 17, 5), ("Laban_Ges04_comehere.csv", 
 
 
 def test_real_kinectreader_files_import_with_their_measured_figures(tmp_path):
-    if not REAL_KINECT.is_dir():
-        pytest.skip(f"{REAL_KINECT} is absent")
     session = Session.create_or_open(tmp_path / "S")
     results = import_files(session, [REAL_KINECT / name for name, *_ in REAL], "kinectreader")
     assert [r["frames"] for r in results] == [213, 172, 190]

@@ -1,12 +1,14 @@
 """`reach info --quality`: simulated sessions against real Kinect figures, and the real files
 measured exactly as their README states."""
 
+from pathlib import Path
+
 import pytest
 
-from cli_helpers import SHARED, reach, reach_json
+from cli_helpers import reach, reach_json
 
-REAL = SHARED / "real-kinect"
-# file, frames, gaps > 50 ms, inferred joint samples (../shared/real-kinect/README.md)
+REAL = Path(__file__).resolve().parents[1] / "fixtures" / "real-kinect"
+# file, frames, gaps > 50 ms, inferred joint samples (fixtures/real-kinect/README.md)
 REAL_FIGURES = [("Laban_Ges03_drawlines.csv", 213, 5, 17), ("Laban_Ges04_comehere.csv", 172, 5, 9),
                 ("Laban_Ges05_demopoint.csv", 190, 2, 3)]
 
@@ -31,7 +33,6 @@ def test_simulated_session_looks_like_real_captures(tmp_path):
         assert set(take["jitter_mm"]) == set(ranges)
 
 
-@pytest.mark.skipif(not REAL.exists(), reason="../shared/real-kinect is not beside this checkout")
 def test_real_recordings_measure_as_their_readme_says(tmp_path):
     s = tmp_path / "R"
     reach("import", s, *[REAL / f for f, *_ in REAL_FIGURES], "--format", "kinectreader")
