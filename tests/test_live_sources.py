@@ -10,7 +10,7 @@ from reach.capture.frames import TakePlan
 from reach.capture.kinect2 import FRAME_TICKS, Kinect2Source
 from reach.capture.recorder import record_take
 from reach.capture.session import Session
-from reach.capture.skeleton import N_JOINTS
+from reach.capture.skeleton import JOINT_NAMES, N_JOINTS
 
 
 def _sdk_body(tracking_id, joints, states, tracked=True):
@@ -97,6 +97,26 @@ class FakeAzure:
                   get_body=lambda k: bodies[k])
 
 
+# Written out by hand, not taken from the table under test: (Kinect v2 JointType name and
+# number, Azure Kinect body-tracking k4abt_joint_id_t name and number). Each v2 joint takes the
+# Azure joint of the same name; SpineShoulder takes SPINE_CHEST (kinect.md).
+V2_FROM_AZURE = [
+    ("SpineBase", 0, "PELVIS", 0), ("SpineMid", 1, "SPINE_NAVEL", 1), ("Neck", 2, "NECK", 3),
+    ("Head", 3, "HEAD", 26), ("ShoulderLeft", 4, "SHOULDER_LEFT", 5), ("ElbowLeft", 5, "ELBOW_LEFT", 6),
+    ("WristLeft", 6, "WRIST_LEFT", 7), ("HandLeft", 7, "HAND_LEFT", 8),
+    ("ShoulderRight", 8, "SHOULDER_RIGHT", 12), ("ElbowRight", 9, "ELBOW_RIGHT", 13),
+    ("WristRight", 10, "WRIST_RIGHT", 14), ("HandRight", 11, "HAND_RIGHT", 15),
+    ("HipLeft", 12, "HIP_LEFT", 18), ("KneeLeft", 13, "KNEE_LEFT", 19), ("AnkleLeft", 14, "ANKLE_LEFT", 20),
+    ("FootLeft", 15, "FOOT_LEFT", 21), ("HipRight", 16, "HIP_RIGHT", 22), ("KneeRight", 17, "KNEE_RIGHT", 23),
+    ("AnkleRight", 18, "ANKLE_RIGHT", 24), ("FootRight", 19, "FOOT_RIGHT", 25),
+    ("SpineShoulder", 20, "SPINE_CHEST", 2), ("HandTipLeft", 21, "HANDTIP_LEFT", 9),
+    ("ThumbLeft", 22, "THUMB_LEFT", 10), ("HandTipRight", 23, "HANDTIP_RIGHT", 16),
+    ("ThumbRight", 24, "THUMB_RIGHT", 17),
+]
+# K4ABT confidence NONE, LOW, MEDIUM, HIGH -> v2 NotTracked, Inferred, Tracked, Tracked.
+V2_STATE_OF_CONFIDENCE = {0: 0, 1: 1, 2: 2, 3: 2}
+
+
 def test_azure_maps_joints_and_space(tmp_path):
     rng = np.random.default_rng(1)
     mm = rng.uniform(-800, 2500, size=(4, 32, 3))
@@ -112,13 +132,16 @@ def test_azure_maps_joints_and_space(tmp_path):
     session = Session.create_or_open(tmp_path / "S")
     take = session.read_take(record_take(session, source, TakePlan(1)).take_id)
     assert take.n_frames == 4
-    # Name for name: v2 HandRight is Azure HAND_RIGHT (15); v2 Head is Azure HEAD (26).
-    expect = mm[2][list(AZURE_TO_V2)] / 1000 * np.array([-1, -1, 1])
-    np.testing.assert_allclose(take.joints[2], expect, atol=1e-6)
-    assert list(take.states[2]) == [min(2, c) if c < 3 else 2 for c in conf[2][list(AZURE_TO_V2)]]
+    assert len(V2_FROM_AZURE) == N_JOINTS == len(AZURE_TO_V2)
+    assert [JOINT_NAMES[v2] for _, v2, _, _ in V2_FROM_AZURE] == [name for name, *_ in V2_FROM_AZURE]
+    for v2_name, v2, azure_name, azure in V2_FROM_AZURE:
+        # Azure mm, +X right, +Y down -> v2 metres, +X to the sensor's left, +Y up.
+        x, y, z = mm[2][azure]
+        np.testing.assert_allclose(take.joints[2][v2], [-x / 1000, -y / 1000, z / 1000], atol=1e-6,
+                                   err_msg=f"v2 {v2_name} should be Azure {azure_name}")
+        assert take.states[2][v2] == V2_STATE_OF_CONFIDENCE[int(conf[2][azure])], v2_name
     assert take.timestamps[1] - take.timestamps[0] == 333_330
     # The tilt correction is a rotation: it keeps bone lengths.
     tilted = azure_to_v2(mm[0], tilt_deg=6.0)
     flat = azure_to_v2(mm[0], tilt_deg=0.0)
     np.testing.assert_allclose(np.linalg.norm(tilted[1] - tilted[0]), np.linalg.norm(flat[1] - flat[0]), rtol=1e-5)
-    assert len(AZURE_TO_V2) == N_JOINTS
