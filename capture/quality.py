@@ -4,13 +4,15 @@
   average, the first and last 5 frames left out; a group's figure is the median over its joints.
 - inferred / not-tracked fractions of joint samples; timestamp gaps over 50 ms; per-bone
   coefficient of variation of length over the take; frames with more than one body.
-Figures are of the take's actor: the body tracked in the most frames.
+Figures are of the take's actor, chosen by actor.select_actor (the rule the dataset uses);
+multi-body frames count every frame with more than one body, whoever they are.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .actor import select_actor
 from .frames import TICKS_PER_SECOND
 from .skeleton import BONES, INFERRED, JOINT_GROUPS, JOINT_NAMES, N_JOINTS, NOT_TRACKED
 from .takefile import Take
@@ -64,29 +66,23 @@ def _bone_cv(joints: np.ndarray) -> dict:
     return out
 
 
-def _actor(take: Take):
-    ids = take.body_ids()
-    if not ids:
-        return None
-    return take.track(ids[0])
-
-
 def take_quality(take: Take) -> dict:
     """The quality figures of one take (see the module docstring)."""
     gaps = np.diff(take.timestamps) / TICKS_PER_SECOND
-    actor = _actor(take)
-    if actor is None:
+    actor_id = select_actor(take)
+    if actor_id is None:
         return {"id": take.take_id, "frames": take.n_frames, "jitter_mm": {g: None for g in JOINT_GROUPS},
                 "inferred_fraction": 0.0, "not_tracked_fraction": 0.0,
                 "gaps_over_50ms": int((gaps > GAP_S).sum()), "bone_length_cv": {},
                 "multi_body_frames": take.multi_body_frames(), "_sums": None}
-    joints, states, _, present = actor
+    joints, states, _, present = take.track(actor_id)
     st = states[present]
     samples = st.size
     sq, n = _jitter_sums(joints)
     return {
         "id": take.take_id,
         "frames": take.n_frames,
+        "actor_tracking_id": actor_id,
         "jitter_mm": _group_jitter(sq, n),
         "inferred_fraction": round(float((st == INFERRED).sum() / max(samples, 1)), 6),
         "not_tracked_fraction": round(float((st == NOT_TRACKED).sum() / max(samples, 1)), 6),

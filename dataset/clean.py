@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ReachError
-from ..capture.protocol import STAND_SPOT
+from ..capture.actor import select_actor
 from ..capture.skeleton import INFERRED, JOINT, JOINT_NAMES, LEFT_RIGHT, NOT_TRACKED
 from ..capture.takefile import Take
 
@@ -54,26 +54,6 @@ class CleanTrack:
     hand_confidence: np.ndarray  # (F, 2) int8
     present: np.ndarray  # (F,) bool: the body was in the frame
     counts: dict = field(default_factory=dict)
-
-
-def select_actor(take: Take) -> int:
-    """The actor's tracking id: the body tracked longest, the one nearest the centre of the
-    view among those tracked nearly as long (a bystander crossing the whole take)."""
-    counts = take.body_frames_count()
-    if not counts:
-        raise UnusableTake("no body tracked in any frame")
-    longest = max(counts.values())
-    candidates = sorted(tid for tid, c in counts.items() if c >= 0.8 * longest)
-    if len(candidates) == 1:
-        return candidates[0]
-
-    def off_centre(tid: int) -> float:
-        root = take.joints[take.tracking_id == tid, JOINT["SpineBase"]]
-        x, z = np.median(root[:, 0]), np.median(root[:, 2])
-        # Angle off the sensor's axis, then distance from the nominal standing spot.
-        return abs(np.arctan2(x - STAND_SPOT[0], max(z, 0.1))) + 0.1 * abs(z - STAND_SPOT[1])
-
-    return min(candidates, key=lambda tid: (off_centre(tid), -counts[tid], tid))
 
 
 def fill_gaps(times: np.ndarray, positions: np.ndarray, bad: np.ndarray) -> np.ndarray:
@@ -163,6 +143,8 @@ def clean_track(take: Take, tracking_id: int | None = None,
     Raises UnusableTake (the message says why) when the damage is beyond repair.
     """
     tid = select_actor(take) if tracking_id is None else tracking_id
+    if tid is None:
+        raise UnusableTake("no body tracked in any frame")
     joints, states, hands, present = take.track(tid)
     times = take.times_s
     joints = joints.astype(np.float64)

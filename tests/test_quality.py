@@ -5,7 +5,11 @@ from pathlib import Path
 
 import pytest
 
+import numpy as np
+
 from cli_helpers import reach, reach_json
+from reach.capture.kinectreader import parse_kinectreader_csv
+from reach.capture.ntu import NtuRecording, format_ntu_skeleton
 
 REAL = Path(__file__).resolve().parents[1] / "fixtures" / "real-kinect"
 # file, frames, gaps > 50 ms, inferred joint samples (fixtures/real-kinect/README.md)
@@ -28,7 +32,7 @@ def test_simulated_session_looks_like_real_captures(tmp_path):
     assert q["gaps_over_50ms"] > 0
     cv = q["bone_length_cv"]
     assert 0.005 <= cv["SpineMid"] <= 0.04 and 0.01 <= cv["ElbowLeft"] <= 0.2 and 0.1 <= cv["HandRight"] <= 0.5
-    assert q["multi_body_frames"] >= 0
+    assert q["multi_body_frames"] == sum(t["multi_body_frames"] for t in out["takes"])
     for take in out["takes"]:
         assert set(take["jitter_mm"]) == set(ranges)
 
@@ -50,3 +54,31 @@ def test_real_recordings_measure_as_their_readme_says(tmp_path):
         assert take["bone_length_cv"]["SpineMid"] < 0.03
         assert 0.14 <= take["bone_length_cv"]["HandLeft"] <= 0.43
     assert out["session"]["gaps_over_50ms"] == 12
+
+
+def _ntu_with_second_body(path, second_body_frames):
+    """An NTU file of 60 frames of a real captured person, with a second person (the same
+    motion 1.2 m to the side) present in the frames listed."""
+    csv = REAL / REAL_FIGURES[0][0]
+    real = parse_kinectreader_csv(csv.read_bytes(), csv)
+    frame, ids, joints, states = [], [], [], []
+    for f in range(60):
+        frame.append(f), ids.append(1001), joints.append(real.joints[f]), states.append(real.states[f])
+        if f in second_body_frames:
+            frame.append(f), ids.append(1002), joints.append(real.joints[f] + np.float32([1.2, 0, 0]))
+            states.append(real.states[f])
+    rec = NtuRecording(path, 60, np.array(frame, np.int32), np.array(ids, np.int64), np.array(joints),
+                       np.array(states, np.int8), np.zeros((len(ids), 4), np.int8))
+    path.write_bytes(format_ntu_skeleton(rec))
+    return path
+
+
+def test_multi_body_frames_are_counted_exactly(tmp_path):
+    # Two stretches of a second body (frames 10-16 and 40-44: 7 + 5 frames), and a take alone.
+    two = _ntu_with_second_body(tmp_path / "S001C001P001R001A006.skeleton", set(range(10, 17)) | set(range(40, 45)))
+    alone = _ntu_with_second_body(tmp_path / "S001C001P001R002A006.skeleton", set())
+    s = tmp_path / "S"
+    reach("import", s, two, alone, "--format", "ntu")
+    out = reach_json("info", s, "--quality", "--json")
+    assert [t["multi_body_frames"] for t in out["takes"]] == [12, 0]
+    assert out["session"]["multi_body_frames"] == 12
