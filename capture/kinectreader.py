@@ -4,7 +4,8 @@ One frame per line, no header: the RelativeTime timestamp (100-ns ticks), then X
 camera space) and TrackingState for the 25 joints in JointType order, and a trailing comma.
 The tool records a single body and no id, hand states or floor plane, so the body gets the
 fixed tracking id 1. A line whose 25 joints are all NotTracked is a frame without a body.
-Every line must be a frame: a file with N lines is N frames, or it is rejected.
+Every line must be a frame: a file with N lines is N frames, or it is rejected. Positions no
+body can have are kept (plausibility.py flags them where takes are read).
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ import numpy as np
 from ..errors import InputFormatError
 from ..fileio import read_input_bytes
 from .frames import Body, BodyFrame
-from .ntu import (UTF8_BOM, check_text, first_implausible, implausible_message, parse_integer,
-                  parse_number)
+from .ntu import UTF8_BOM, check_text, float32_message, parse_integer, parse_number
+from .plausibility import too_large_for_float32
 from .skeleton import JOINT_NAMES, N_JOINTS, NOT_TRACKED
 
 TRACKING_ID = 1
@@ -110,10 +111,10 @@ def parse_kinectreader_csv(data: bytes, path) -> KinectReaderRecording:
             if axis == 3 and not 0 <= value <= 2:
                 fail(f"TrackingState {value} is outside 0..2", joint)
             values[i, joint, axis] = value
-        bad = first_implausible(values[i, :, :3])
-        if bad.any():
-            joint, axis = np.unravel_index(int(np.argmax(bad)), bad.shape)
-            fail(implausible_message(int(axis), values[i, joint, axis]), int(joint))
+        huge = too_large_for_float32(values[i, :, :3])
+        if huge.any():
+            joint, axis = np.unravel_index(int(np.argmax(huge)), huge.shape)
+            fail(float32_message(int(axis), values[i, joint, axis]), int(joint))
 
     states = values[..., 3].astype(np.int8)
     present = (states != NOT_TRACKED).any(axis=1)

@@ -11,9 +11,12 @@ Parsing takes two paths that must agree:
   not expect, including legal but unusual layouts (tabs, double spaces, trailing blank lines);
 - a careful line-by-line one, run when the fast one gives up, that accepts any whitespace and
   stops at the first bad line with an error naming it.
-The value checks (ranges, finiteness, plausible positions) are shared by both and name the
-line of the first offending value. Body ids are 64-bit integers that differ only in their last
-digits, so they are only ever converted as integers, never through a float.
+The value checks (ranges, finiteness, numbers a float32 can hold) are shared by both and name
+the line of the first offending value. Positions no body can have (behind the sensor, absurdly
+far) are not refused: real sensors emit them for inferred and not-tracked joints, and
+plausibility.implausible_joints flags them wherever takes are read. Body ids are 64-bit
+integers that differ only in their last digits, so they are only ever converted as integers,
+never through a float.
 """
 
 from __future__ import annotations
@@ -30,15 +33,11 @@ from . import arrowbuf
 from ..errors import InputFormatError
 from ..fileio import read_input_bytes
 from .frames import Body, BodyFrame
+from .plausibility import too_large_for_float32
 from .skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
 
 # 30 Hz nominal; NTU files carry no timestamps.
 TICKS_PER_FRAME = 333_333
-
-# Plausible camera-space positions. The Kinect v2 sees about 0.5-8 m; anything beyond these
-# bounds is a corrupt value, not a far-away person. NotTracked joints may sit at 0, 0, 0.
-CAMERA_XY_LIMIT_M = 10.0
-CAMERA_Z_RANGE_M = (0.0, 10.0)
 
 BODY_FIELDS = ("bodyID", "clipedEdges", "handLeftConfidence", "handLeftState",
                "handRightConfidence", "handRightState", "isRestricted", "leanX", "leanY",
@@ -369,19 +368,9 @@ def _scan_careful(data: bytes, path: Path) -> _Scan:
 
 # --- value checks, shared by both paths -----------------------------------------------------
 
-def first_implausible(xyz: np.ndarray) -> np.ndarray:
-    """(..., 3) positions -> (..., 3) bool: coordinates outside what a Kinect v2 can report."""
-    lo, hi = CAMERA_Z_RANGE_M
-    return np.stack([np.abs(xyz[..., 0]) > CAMERA_XY_LIMIT_M,
-                     np.abs(xyz[..., 1]) > CAMERA_XY_LIMIT_M,
-                     (xyz[..., 2] < lo) | (xyz[..., 2] > hi)], axis=-1)
-
-
-def implausible_message(axis: int, value: float) -> str:
-    name = "xyz"[axis]
-    lo, hi = CAMERA_Z_RANGE_M
-    bound = f"|{name}| <= {CAMERA_XY_LIMIT_M:g} m" if axis < 2 else f"{lo:g} <= z <= {hi:g} m"
-    return f"{name} = {value:g} m is outside what a Kinect v2 can report ({bound})"
+def float32_message(axis: int, value: float) -> str:
+    return (f"{'xyz'[axis]} = {value:g} does not fit the 32-bit float a Kinect writes: "
+            "not a sensor's value")
 
 
 def _validate(scan: _Scan, path: Path) -> None:
@@ -418,9 +407,9 @@ def _validate(scan: _Scan, path: Path) -> None:
     states = scan.joint_states
     joint_problem((states < 0) | (states > 2),
                   lambda r, j: f"trackingState {states[r, j]} is outside 0..2")
-    bad_xyz = first_implausible(values[..., :3])
-    joint_problem(bad_xyz.any(axis=2), lambda r, j: implausible_message(
-        int(np.argmax(bad_xyz[r, j])), values[r, j, int(np.argmax(bad_xyz[r, j]))]))
+    huge = too_large_for_float32(values[..., :3])
+    joint_problem(huge.any(axis=2), lambda r, j: float32_message(
+        int(np.argmax(huge[r, j])), values[r, j, int(np.argmax(huge[r, j]))]))
 
     if len(scan.body_ids):
         order = np.lexsort((scan.body_ids, scan.body_frame))

@@ -4,6 +4,8 @@
   average, the first and last 5 frames left out; a group's figure is the median over its joints.
 - inferred / not-tracked fractions of joint samples; timestamp gaps over 50 ms; per-bone
   coefficient of variation of length over the take; frames with more than one body.
+- implausible samples: joints reported where no body can be (plausibility.py). They are
+  counted, and left out of jitter and bone lengths as cleaning leaves them out of the track.
 Figures are of the take's actor, chosen by actor.select_actor (the rule the dataset uses);
 multi-body frames count every frame with more than one body, whoever they are.
 """
@@ -14,6 +16,7 @@ import numpy as np
 
 from .actor import select_actor
 from .frames import TICKS_PER_SECOND
+from .plausibility import implausible_joints
 from .skeleton import BONES, INFERRED, JOINT_GROUPS, JOINT_NAMES, N_JOINTS, NOT_TRACKED
 from .takefile import Take
 
@@ -72,10 +75,12 @@ def take_quality(take: Take) -> dict:
     actor_id = select_actor(take)
     if actor_id is None:
         return {"id": take.take_id, "frames": take.n_frames, "jitter_mm": {g: None for g in JOINT_GROUPS},
-                "inferred_fraction": 0.0, "not_tracked_fraction": 0.0,
+                "inferred_fraction": 0.0, "not_tracked_fraction": 0.0, "implausible_samples": 0,
                 "gaps_over_50ms": int((gaps > GAP_S).sum()), "bone_length_cv": {},
                 "multi_body_frames": take.multi_body_frames(), "_sums": None}
     joints, states, _, present = take.track(actor_id)
+    implausible = implausible_joints(joints, states)
+    joints = np.where(implausible[..., None], np.nan, joints)
     st = states[present]
     samples = st.size
     sq, n = _jitter_sums(joints)
@@ -88,6 +93,7 @@ def take_quality(take: Take) -> dict:
         "not_tracked_fraction": round(float((st == NOT_TRACKED).sum() / max(samples, 1)), 6),
         "inferred_samples": int((st == INFERRED).sum()),
         "not_tracked_samples": int((st == NOT_TRACKED).sum()),
+        "implausible_samples": int(implausible.sum()),
         "joint_samples": int(samples),
         "gaps_over_50ms": int((gaps > GAP_S).sum()),
         "median_gap_ms": round(float(np.median(gaps) * 1000), 3) if len(gaps) else None,
@@ -98,12 +104,12 @@ def take_quality(take: Take) -> dict:
 
 
 def session_quality(per_take: list[dict]) -> dict:
-    """Pool take figures: jitter over all samples, fractions over all joint samples, gaps and
-    multi-body frames summed, bone-length CV the mean of the takes' (it is a within-take
-    variation)."""
+    """Pool take figures: jitter over all samples, fractions over all joint samples, gaps,
+    implausible samples and multi-body frames summed, bone-length CV the mean of the takes'
+    (it is a within-take variation)."""
     sq = np.zeros(N_JOINTS)
     n = np.zeros(N_JOINTS)
-    inferred = not_tracked = samples = gaps = multi = frames = 0
+    inferred = not_tracked = implausible = samples = gaps = multi = frames = 0
     cvs: dict[str, list[float]] = {}
     for q in per_take:
         if q.get("_sums") is not None:
@@ -111,6 +117,7 @@ def session_quality(per_take: list[dict]) -> dict:
             n += q["_sums"][1]
         inferred += q.get("inferred_samples", 0)
         not_tracked += q.get("not_tracked_samples", 0)
+        implausible += q["implausible_samples"]
         samples += q.get("joint_samples", 0)
         gaps += q["gaps_over_50ms"]
         multi += q["multi_body_frames"]
@@ -124,6 +131,7 @@ def session_quality(per_take: list[dict]) -> dict:
         "jitter_mm": _group_jitter(sq, n),
         "inferred_fraction": round(inferred / max(samples, 1), 6),
         "not_tracked_fraction": round(not_tracked / max(samples, 1), 6),
+        "implausible_samples": int(implausible),
         "gaps_over_50ms": int(gaps),
         "bone_length_cv": {b: round(float(np.mean(v)), 5) for b, v in cvs.items()},
         "multi_body_frames": int(multi),

@@ -313,13 +313,16 @@ def _info_quality(session, entries, as_json):
                                "takes": [public(q) for q in per_take]}))
         return
     groups = list(summary["jitter_mm"])
-    click.echo("take   frames  " + "  ".join(f"{g:>10}" for g in groups) + "  inferred  gaps>50ms  bodies>1")
+    click.echo("take   frames  " + "  ".join(f"{g:>10}" for g in groups)
+               + "  inferred  gaps>50ms  bodies>1  implausible")
     for q in per_take + [dict(summary, id="session")]:
         jit = "  ".join(f"{q['jitter_mm'][g]:10.2f}" if q["jitter_mm"][g] is not None else f"{'-':>10}"
                         for g in groups)
         click.echo(f"{q['id']:<7}{q['frames']:6d}  {jit}  {q['inferred_fraction']*100:7.2f}%"
-                   f"  {q['gaps_over_50ms']:9d}  {q['multi_body_frames']:8d}")
+                   f"  {q['gaps_over_50ms']:9d}  {q['multi_body_frames']:8d}  {q['implausible_samples']:11d}")
     click.echo("jitter in mm (RMS distance from a centred 5-frame moving average, median over each group's joints)")
+    click.echo("implausible: joint samples reported where no body can be (behind the sensor, beyond 10 m), "
+               "left out like missing ones")
     cv = summary["bone_length_cv"]
     if cv:
         worst = sorted(cv.items(), key=lambda kv: -kv[1])[:3]

@@ -3,7 +3,9 @@
 Kinect v2 output has three kinds of damage that matter for a dataset (kinect.md): joints the
 sensor did not track (NotTracked; positions meaningless), left and right limbs exchanged for a
 stretch of frames, and limbs recorded in a wrong place for a few frames. Inferred joints carry a
-usable, noisier position and are kept (and counted). Everything here is vectorised over frames:
+usable, noisier position and are kept (and counted), unless the sensor put them where no body
+can be (capture/plausibility.py: behind the sensor, absurdly far): such a joint is treated
+exactly like a NotTracked one, filled from its neighbours in time. Everything here is vectorised over frames:
 the dataset builder runs it on 60,000 frames in well under a second.
 """
 
@@ -15,6 +17,7 @@ import numpy as np
 
 from ..errors import ReachError
 from ..capture.actor import select_actor
+from ..capture.plausibility import implausible_joints
 from ..capture.skeleton import INFERRED, JOINT, JOINT_NAMES, LEFT_RIGHT, NOT_TRACKED
 from ..capture.takefile import Take
 
@@ -37,7 +40,7 @@ class CleanConfig:
     swap_ratio: float = 0.5
     swap_min_jump_m: float = 0.10
     # Beyond these the take is left out rather than repaired.
-    max_missing_fraction: float = 0.5  # of one joint's samples NotTracked or absent
+    max_missing_fraction: float = 0.5  # of one joint's samples NotTracked, implausible or absent
     max_jump_fraction: float = 0.2  # of one joint's samples repaired as jumps
     max_swapped_fraction: float = 0.35  # of frames with a pair exchanged
 
@@ -148,7 +151,9 @@ def clean_track(take: Take, tracking_id: int | None = None,
     joints, states, hands, present = take.track(tid)
     times = take.times_s
     joints = joints.astype(np.float64)
-    missing = (states == NOT_TRACKED) | ~present[:, None] | ~np.isfinite(joints).all(axis=-1)
+    implausible = implausible_joints(joints, states)
+    missing = ((states == NOT_TRACKED) | implausible | ~present[:, None]
+               | ~np.isfinite(joints).all(axis=-1))
     missing_fraction = missing.mean(axis=0)
     worst = int(np.argmax(missing_fraction))
     if missing_fraction[worst] > config.max_missing_fraction:
@@ -188,6 +193,7 @@ def clean_track(take: Take, tracking_id: int | None = None,
         "frames": int(len(times)),
         "absent_frames": int((~present).sum()),
         "not_tracked_filled": int(((states == NOT_TRACKED) & present[:, None]).sum()),
+        "implausible_filled": int(implausible.sum()),
         "inferred_kept": int((inferred & ~bad).sum()),
         "swapped_frames_repaired": int(swapped_frames.sum()),
         "jumps_repaired": int(jumps.sum()),

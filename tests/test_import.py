@@ -22,6 +22,7 @@ from reach.capture.kinectreader import (TRACKING_ID, format_kinectreader_csv,
                                         parse_kinectreader_csv)
 from reach.capture.ntu import (TICKS_PER_FRAME, NtuRecording, format_ntu_skeleton,
                                parse_ntu_skeleton)
+from reach.capture.plausibility import outside_view
 from reach.capture.session import Session
 from reach.capture.takefile import sidecar_path
 
@@ -181,11 +182,10 @@ BAD_NTU = {
     "infinite orientation": (_edit_field(70, 8, b"-inf"), "line 71 (frame 4, body 1, joint 9",
                              "orientationX is -inf, not a finite number"),
     "overflowing number": (_edit_field(70, 4, b"1e400"), "line 71", "depthY is inf"),
-    "absurd x": (_edit_field(100, 0, b"12.5"), "line 101 (frame 4, body 2, joint 12 HipLeft)",
-                 "x = 12.5 m is outside what a Kinect v2 can report (|x| <= 10 m)"),
-    "absurd y": (_edit_field(100, 1, b"-40"), "line 101", "y = -40 m is outside"),
-    "negative z": (_edit_field(5, 2, b"-0.5"), "line 6", "z = -0.5 m is outside"),
-    "z beyond 10 m": (_edit_field(5, 2, b"10.5"), "line 6", "0 <= z <= 10 m"),
+    # Odd but representable positions (behind the sensor, 40 m away) import with a flag
+    # (tests/test_plausibility.py); a number no float32 holds is no sensor's output.
+    "x beyond float32": (_edit_field(100, 0, b"1e39"), "line 101 (frame 4, body 2, joint 12 HipLeft)",
+                         "x = 1e+39 does not fit the 32-bit float a Kinect writes"),
     "tracking state 3": (_edit_field(5, 11, b"3"), "line 6", "trackingState 3 is outside 0..2"),
     "hand state 7": (_edit_field(2, 3, b"7"), "line 3 (frame 1, body 1)",
                      "handLeftState 7 is outside 0..4"),
@@ -284,10 +284,8 @@ BAD_KR = {
     "NaN coordinate": (_kr_edit(4, 2, b"nan"), "line 5 (joint 0 SpineBase)",
                        "Y is nan, not a finite number"),
     "infinite coordinate": (_kr_edit(4, 11, b"inf"), "line 5 (joint 2 Neck)", "Z is inf"),
-    "absurd x": (_kr_edit(9, 41, b"-11"), "line 10 (joint 10 WristRight)",
-                 "x = -11 m is outside what a Kinect v2 can report"),
-    "z beyond 10 m": (_kr_edit(9, 43, b"25"), "line 10 (joint 10 WristRight)", "z = 25 m"),
-    "negative z": (_kr_edit(1, 3, b"-2.5"), "line 2 (joint 0 SpineBase)", "z = -2.5 m"),
+    "z beyond float32": (_kr_edit(9, 43, b"-4e38"), "line 10 (joint 10 WristRight)",
+                         "z = -4e+38 does not fit the 32-bit float a Kinect writes"),
     "tracking state 3": (_kr_edit(1, 4, b"3"), "line 2 (joint 0", "TrackingState 3 is outside"),
     "timestamp going back": (_kr_edit(6, 0, b"93798244098"), "line 7",
                              "timestamp 93798244098 does not come after"),
@@ -395,7 +393,7 @@ def test_unknown_format_and_unreadable_file(tmp_path):
     session = Session.create_or_open(tmp_path / "S")
     with pytest.raises(ReachError, match="unknown import format 'c3d'"):
         import_files(session, [NTU_FIXTURE], "c3d")
-    with pytest.raises(InputFormatError, match="missing.skeleton: cannot read file"):
+    with pytest.raises(InputFormatError, match="missing.skeleton: no such file"):
         import_files(session, [tmp_path / "missing.skeleton"], "ntu")
     assert session_files(session) == []
 
@@ -492,5 +490,5 @@ def test_bench_ntu_import_runs(tmp_path, capsys):
 def test_synthetic_ntu_recording_is_plausible():
     rec, _ = synthetic_ntu_recording(np.random.default_rng(0), 90, 2)
     assert rec.n_frames == 90 and len(rec.distinct_body_ids()) == 2
-    assert not ntu.first_implausible(rec.joints).any()
+    assert not outside_view(rec.joints).any()
     assert isinstance(rec, NtuRecording)
