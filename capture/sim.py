@@ -12,12 +12,16 @@ carry to the place goal, stepping again if needed; release; return to rest. Whol
 postures for each goal come from a small search over stepping distance, trunk flexion and
 knee flexion (`solve_reach`); arms and legs from analytic IK (sim_body.py). The sensor's
 view (sim_noise.py) is laid over the noise-free motion, which is kept as the take's truth.
+
+The parts live beside this file: the random settings (sim_params.py: SimParams, every range
+the simulator draws from), when things happen (sim_timeline.py), where the feet are and how
+they step (sim_stance.py), and the passer-by walking behind the actor (sim_walker.py).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
@@ -29,12 +33,14 @@ from .sim_body import (
     UP, BodyDims, Pose, draw_body, forward, forward_kinematics, hang_target, leftward, shoulder, trunk, unit,
 )
 from .sim_noise import KinectNoise, dropped_frames, frame_times, sensor_view
-from .skeleton import HANDS, HAND_CLOSED, HAND_LEFT, HAND_OPEN, HAND_RIGHT, HAND_UNKNOWN, JOINT, N_JOINTS, TRACKED
+from .sim_params import ActorParams, SimParams, Style, draw_style
+from .sim_stance import Stance, Step, feet_tracks, plan_steps, stance_at, steps_home, wrap_angle, xz, yaw_of
+from .sim_timeline import FPS, Timeline, minimum_jerk, phase_of, plan_timeline, smooth_bump, transitions
+from .sim_walker import passer_bodies
+from .skeleton import HANDS, HAND_CLOSED, HAND_LEFT, HAND_OPEN, HAND_RIGHT, JOINT, N_JOINTS, TRACKED
 
-FPS = 30.0
 # Kinect v2 tracking ids seen in real files sit just above 2**56 (e.g. 72057594037931101).
 TRACKING_ID_BASE = 72_057_594_037_927_936
-MIN_FRAMES, MAX_FRAMES = 62, 195
 _SIDES = {"left": 1.0, "right": -1.0}
 
 
@@ -44,102 +50,7 @@ class SimulatedTake:
     truth: dict
 
 
-# --- time profiles ------------------------------------------------------------------------
-
-def minimum_jerk(tau) -> np.ndarray:
-    """Flash and Hogan's minimum-jerk position profile on [0, 1]: 10t^3 - 15t^4 + 6t^5."""
-    tau = np.clip(tau, 0.0, 1.0)
-    return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
-
-
-def smooth_bump(tau) -> np.ndarray:
-    """0 at both ends with zero velocity and acceleration there, 1 at the middle: a
-    displacement that curves a minimum-jerk path through a via region without stopping."""
-    tau = np.clip(tau, 0.0, 1.0)
-    return 64.0 * tau ** 3 * (1 - tau) ** 3
-
-
-def _phase(t, t0, t1):
-    return (t - t0) / max(t1 - t0, 1e-6)
-
-
-def transitions(t: np.ndarray, initial, moves: list[tuple[float, float, object]]) -> np.ndarray:
-    """A value over time that starts at `initial` and moves to each (t0, t1, value) along a
-    minimum-jerk profile. Moves superpose, so they may overlap."""
-    initial = np.asarray(initial, float)
-    out = np.broadcast_to(initial, t.shape + initial.shape).astype(float).copy()
-    prev = initial
-    for t0, t1, value in moves:
-        value = np.asarray(value, float)
-        s = minimum_jerk(_phase(t, t0, t1))
-        out += s.reshape(s.shape + (1,) * initial.ndim) * (value - prev)
-        prev = value
-    return out
-
-
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def _yaw_of(v_xz) -> float:
-    """Yaw that faces along horizontal vector (x, z)."""
-    return float(np.arctan2(-v_xz[0], -v_xz[1]))
-
-
-def _xz(v) -> np.ndarray:
-    return np.asarray(v)[..., [0, 2]]
-
-
-# --- stances, steps and the whole-body reach solver -----------------------------------------
-
-@dataclass(frozen=True)
-class Stance:
-    """Where the feet are: Foot joints (left, right) on the floor, and their yaws."""
-
-    feet: np.ndarray  # (2, 3)
-    yaws: np.ndarray  # (2,)
-
-    @property
-    def yaw(self) -> float:
-        return float(np.mean(self.yaws))
-
-    @property
-    def centre(self) -> np.ndarray:
-        """The pelvis' neutral horizontal position over these feet."""
-        return _xz(self.feet).mean(0) - 0.02 * _xz(forward(self.yaw))
-
-
-def stance_at(centre_xz, yaw: float, half_width: float, toe_out: float, floor_foot_y: float) -> Stance:
-    mid = np.asarray(centre_xz, float) + 0.02 * _xz(forward(yaw))
-    feet = np.array([[*((mid + side * half_width * _xz(leftward(yaw))))] for side in (1.0, -1.0)])
-    feet = np.column_stack([feet[:, 0], np.full(2, floor_foot_y), feet[:, 1]])
-    return Stance(feet, np.array([yaw + toe_out, yaw - toe_out]))
-
-
-@dataclass(frozen=True)
-class Step:
-    foot: int  # 0 left, 1 right
-    to: np.ndarray  # (3,) Foot joint position
-    yaw: float
-
-
-@dataclass(frozen=True)
-class Style:
-    """How this actor moves in this take."""
-
-    speed: float  # duration multiplier (> 1 slower)
-    turn: float  # share of a goal's bearing the body turns towards
-    w_step: float  # reluctance to step
-    w_flex: float  # reluctance to bend the trunk (a stooper has a low value)
-    w_knee: float  # reluctance to bend the knees (a squatter has a low value)
-    half_stance: float
-    toe_out: float
-    elbow_out: float
-    pronation: float
-    wrist_flex: float
-    step_time: float  # seconds per step
-    step_lift: float  # metres the foot clears the floor mid-swing
-
+# --- the whole-body reach solver ------------------------------------------------------------
 
 @dataclass
 class Posture:
@@ -187,13 +98,13 @@ def solve_reach(d: BodyDims, goal: np.ndarray, hands: str, half_width: float, st
     body turns towards the goal's bearing, the shoulders taking part of the turn, and leans
     sideways into low goals off to one side."""
     c = stance.centre
-    vec = _xz(goal) - c
+    vec = xz(goal) - c
     dist = float(np.linalg.norm(vec))
-    direction = vec / dist if dist > 1e-6 else _xz(forward(stance.yaw))
+    direction = vec / dist if dist > 1e-6 else xz(forward(stance.yaw))
     # The bearing is taken from the actor's neutral facing (towards the sensor), so a body
     # already turned for one goal turns back as far as the next goal needs.
     neutral = stance.yaw if neutral_yaw is None else neutral_yaw
-    bearing = float(_wrap(_yaw_of(vec) - neutral)) if dist > 1e-6 else 0.0
+    bearing = float(wrap_angle(yaw_of(vec) - neutral)) if dist > 1e-6 else 0.0
     # Reaching across the body turns it further, a goal on the hand's own side less; the
     # body faces what both hands hold, and faces low goals, where bending sideways is hard.
     height = goal[1] - floor_y
@@ -207,12 +118,12 @@ def solve_reach(d: BodyDims, goal: np.ndarray, hands: str, half_width: float, st
     body_yaw = neutral + turn
     twist = float(np.clip(0.55 * turn, -0.6, 0.6))
     pelvis_yaw = body_yaw - twist
-    fwd = _xz(forward(pelvis_yaw))
+    fwd = xz(forward(pelvis_yaw))
     targets = _hand_targets(goal, hands, half_width, leftward(body_yaw))
-    side_offset = float(np.clip((_xz(goal) - c) @ _xz(leftward(body_yaw)) / 0.6, -1.0, 1.0))
+    side_offset = float(np.clip((xz(goal) - c) @ xz(leftward(body_yaw)) / 0.6, -1.0, 1.0))
     comfort = 0.94 * d.arm + d.wrist_hand
     limit = 0.9995 * d.arm + d.wrist_hand
-    lateral = abs(float((_xz(goal) - c) @ _xz(leftward(pelvis_yaw))))
+    lateral = abs(float((xz(goal) - c) @ xz(leftward(pelvis_yaw))))
 
     def evaluate(S, F, D):
         n = len(S)
@@ -236,7 +147,7 @@ def solve_reach(d: BodyDims, goal: np.ndarray, hands: str, half_width: float, st
             shortfall = np.maximum(shortfall, np.maximum(0, reach - limit))
         # Low goals just in front of the toes: step back rather than reach through the shins.
         if low > 0 and lateral < 0.25:
-            ahead = (_xz(goal) - (c + S[:, None] * direction)) @ fwd
+            ahead = (xz(goal) - (c + S[:, None] * direction)) @ fwd
             cost += 150.0 * low * np.maximum(0, 0.09 - (ahead - 0.076 * d.height)) ** 2
         i = int(np.argmin(cost))
         return dict(S=S[i], F=F[i], D=D[i], root_xz=root_xz[i], lean=lean[i], shortfall=shortfall[i])
@@ -250,7 +161,7 @@ def solve_reach(d: BodyDims, goal: np.ndarray, hands: str, half_width: float, st
     best = search(*fine)
 
     new_centre = c + float(best["S"]) * direction
-    steps, new_stance = _plan_steps(stance, new_centre, pelvis_yaw, direction, hands, style)
+    steps, new_stance = plan_steps(stance, new_centre, pelvis_yaw, direction, hands, style)
     return Posture(
         root_xz=best["root_xz"], knee_drop=float(max(best["D"], 0.0)),
         heel=_heel_for_rise(d, float(max(-best["D"], 0.0))), rise=float(max(-best["D"], 0.0)),
@@ -263,80 +174,6 @@ def _hand_targets(goal, hands: str, half_width: float, obj_left: np.ndarray) -> 
     if hands == "both":
         return {"left": goal + half_width * obj_left, "right": goal - half_width * obj_left}
     return {hands: np.asarray(goal, float)}
-
-
-MAX_STEP_M = 0.65
-
-
-def _plan_steps(stance: Stance, new_centre, yaw: float, direction, hands: str, style: Style):
-    """Steps that carry the feet under the new pelvis position: none for a small shift
-    (the pelvis moves over planted feet), one step of the leading foot into a staggered
-    stance, or two steps, one foot after the other."""
-    shift = float(np.linalg.norm(new_centre - stance.centre))
-    if shift <= 0.07 and abs(_wrap(yaw - stance.yaw)) <= 0.4:
-        return [], stance
-    floor_foot_y = float(stance.feet[:, 1].mean())
-    target = stance_at(new_centre, yaw, style.half_stance, style.toe_out, floor_foot_y)
-    lateral = float(direction @ _xz(leftward(stance.yaw)))
-    if abs(lateral) > 0.35:
-        lead = 0 if lateral > 0 else 1
-    else:
-        lead = 1 if hands == "right" else 0 if hands == "left" else int(shift * 1000) % 2
-    trail = 1 - lead
-    side = 1.0 if lead == 0 else -1.0
-    mid = _xz(target.feet).mean(0)
-    lead_to = 2 * mid - _xz(stance.feet[trail])
-    separation = side * float((lead_to - _xz(stance.feet[trail])) @ _xz(leftward(yaw)))
-    single = (np.linalg.norm(lead_to - _xz(stance.feet[lead])) <= 0.55 and separation >= 0.12
-              and abs(_wrap(yaw - stance.yaw)) <= 0.6)
-    if single:
-        to = np.array([lead_to[0], floor_foot_y, lead_to[1]])
-        feet = stance.feet.copy()
-        feet[lead] = to
-        yaws = stance.yaws.copy()
-        yaws[lead] = target.yaws[lead]
-        return [Step(lead, to, float(target.yaws[lead]))], Stance(feet, yaws)
-    # Two steps, or more pairs for long moves: no single step longer than MAX_STEP_M.
-    travel = np.linalg.norm(target.feet - stance.feet, axis=1).max()
-    pairs = max(1, int(np.ceil(travel / MAX_STEP_M)))
-    steps = []
-    for k in range(1, pairs + 1):
-        f = k / pairs
-        for foot in (lead, trail):
-            to = stance.feet[foot] + f * (target.feet[foot] - stance.feet[foot])
-            steps.append(Step(foot, to, float(stance.yaws[foot] + f * (target.yaws[foot] - stance.yaws[foot]))))
-    return steps, target
-
-
-def _steps_home(stance: Stance, home: Stance) -> list[Step]:
-    moved = [i for i in (0, 1) if np.linalg.norm(stance.feet[i] - home.feet[i]) > 0.03
-             or abs(stance.yaws[i] - home.yaws[i]) > 0.1]
-    moved.sort(key=lambda i: -np.linalg.norm(stance.feet[i] - home.feet[i]))
-    return [Step(i, home.feet[i], float(home.yaws[i])) for i in moved]
-
-
-def feet_tracks(t, home: Stance, phases: list[list[Step]], times, lift: float):
-    """Each foot planted, or swinging along a minimum-jerk path to its next spot with the
-    heel leaving the floor first and the foot landing heel first."""
-    feet = [np.broadcast_to(home.feet[i], (len(t), 3)).copy() for i in (0, 1)]
-    yaws = [np.full(len(t), home.yaws[i]) for i in (0, 1)]
-    heels = [np.zeros(len(t)) for _ in (0, 1)]
-    current = home.feet.copy()
-    current_yaw = home.yaws.copy()
-    for steps, spans in zip(phases, times):
-        for step, (a, b) in zip(steps, spans):
-            i = step.foot
-            u = _phase(t, a, b)
-            s = minimum_jerk(u)[:, None]
-            after = (t >= a)
-            moved = current[i] + (step.to - current[i]) * s
-            moved[:, 1] += lift * smooth_bump(u)
-            feet[i] = np.where(after[:, None], moved, feet[i])
-            yaws[i] = np.where(after, current_yaw[i] + (step.yaw - current_yaw[i]) * s[:, 0], yaws[i])
-            swing = (u > 0) & (u < 1)
-            heels[i] = heels[i] + np.where(swing, 0.35 * np.sin(2 * np.pi * u), 0.0)
-            current[i], current_yaw[i] = step.to, step.yaw
-    return feet, yaws, heels
 
 
 def _keyframe_arm(d: BodyDims, k: Posture, side: str) -> tuple[np.ndarray, np.ndarray]:
@@ -389,64 +226,22 @@ def _tilt(pitch: float, roll: float) -> np.ndarray:
     return rz @ rx
 
 
-def draw_actor(seed: int, height_m: float | None) -> Actor:
+def draw_actor(seed: int, height_m: float | None, ranges: ActorParams = ActorParams()) -> Actor:
+    """The session's actor, drawn from `seed` within `ranges`."""
     rng = np.random.default_rng(seed)
     body = draw_body(rng, height_m)
-    spot = np.array([STAND_SPOT[0] + rng.uniform(-0.1, 0.1), STAND_SPOT[1] + rng.uniform(-0.15, 0.15)])
-    pitch, roll = np.clip(rng.normal(0, 0.5, 2), -1.0, 1.0) * [1.0, 0.5]
+    spot = np.array([STAND_SPOT[0] + rng.uniform(*ranges.spot_dx_m), STAND_SPOT[1] + rng.uniform(*ranges.spot_dz_m)])
+    limit = ranges.tilt_limit_deg
+    pitch, roll = np.clip(rng.normal(0, ranges.tilt_sd_deg, 2), -limit, limit) * [1.0, 0.5]
     return Actor(
-        body=body, spot=spot, handedness="right" if rng.random() < 0.88 else "left",
+        body=body, spot=spot, handedness="right" if rng.random() < ranges.right_handed_probability else "left",
         tilt=_tilt(np.radians(pitch), np.radians(roll)), tilt_deg=(round(float(pitch), 3), round(float(roll), 3)),
-        tracking_id=TRACKING_ID_BASE + int(rng.integers(1000, 40000)),
-        cadence=float(rng.uniform(0.9, 1.1)),
-    )
-
-
-def _draw_style(rng: np.random.Generator, cadence: float) -> Style:
-    return Style(
-        speed=cadence * rng.uniform(0.78, 1.08), turn=rng.uniform(0.55, 0.85),
-        w_step=rng.uniform(1.5, 4.0), w_flex=rng.uniform(0.25, 1.0), w_knee=rng.uniform(3.0, 10.0),
-        half_stance=rng.uniform(0.08, 0.13), toe_out=rng.uniform(0.05, 0.2),
-        elbow_out=rng.uniform(0.3, 0.8), pronation=rng.uniform(-0.3, 0.5), wrist_flex=rng.uniform(0.0, 0.25),
-        step_time=rng.uniform(0.38, 0.52), step_lift=rng.uniform(0.04, 0.09),
+        tracking_id=TRACKING_ID_BASE + int(rng.integers(*ranges.tracking_id_offset)),
+        cadence=float(rng.uniform(*ranges.cadence)),
     )
 
 
 # --- one take --------------------------------------------------------------------------------
-
-@dataclass
-class _Timeline:
-    onset: float
-    reach: tuple[float, float]
-    grasp: float
-    carry: tuple[float, float]
-    release: float
-    back: tuple[float, float]
-    settle: float
-    end: float
-    gaze: list[tuple[float, float]]
-    body: list[tuple[float, float]]
-    steps: list[list[tuple[float, float]]]  # per phase, per step: (start, end)
-
-
-def _schedule_steps(rng, start: float, n: int, style: Style) -> list[tuple[float, float]]:
-    out, t = [], start
-    for _ in range(n):
-        d = style.step_time * rng.uniform(0.9, 1.1)
-        out.append((t, t + d))
-        t += d + rng.uniform(0.02, 0.08)
-    return out
-
-
-def _scaled(value, f: float):
-    if isinstance(value, (list, tuple)):
-        return type(value)(_scaled(v, f) for v in value)
-    return value * f
-
-
-def _hand_path_length(a, b) -> float:
-    return float(np.linalg.norm(np.asarray(a) - np.asarray(b)))
-
 
 class SimSource:
     """A simulated actor in front of a simulated Kinect v2 (see the module docstring)."""
@@ -455,11 +250,13 @@ class SimSource:
     paced = True
 
     def __init__(self, seed: int = 0, *, height_m: float | None = None,
-                 noise: bool = True, second_body_probability: float = 0.15):
+                 noise: bool = True, second_body_probability: float = 0.15,
+                 params: SimParams = SimParams()):
         self.seed = int(seed)
         self.noise = bool(noise)
         self.second_body_probability = float(second_body_probability)
-        self.actor = draw_actor(self.seed, height_m)
+        self.params = params
+        self.actor = draw_actor(self.seed, height_m, params.actor)
         self.noise_model = KinectNoise()
         self.last_truth: dict | None = None
         self._stop = False
@@ -488,6 +285,7 @@ class SimSource:
             "handedness": a.handedness, "rest_spot_xz": [round(float(v), 4) for v in a.spot],
             "sensor_tilt_deg": {"pitch": a.tilt_deg[0], "roll": a.tilt_deg[1]},
             "actor_tracking_id": a.tracking_id, "body": a.body.as_dict(),
+            "params": self.params.as_dict(),
         }}
 
     # -- geometry between camera space and the level world frame
@@ -503,7 +301,7 @@ class SimSource:
         return (float(n[0]), float(n[1]), float(n[2]), SENSOR_HEIGHT_M)
 
     def _home(self, rng) -> tuple[Stance, Style]:
-        style = _draw_style(rng, self.actor.cadence)
+        style = draw_style(rng, self.actor.cadence, self.params.style)
         d = self.actor.body
         centre = self.actor.spot + rng.normal(0, 0.03, 2)
         yaw = float(rng.normal(0, 0.05))
@@ -566,8 +364,11 @@ class SimSource:
         k1 = solve_reach(d, g1, hands, half_width, home, style, FLOOR_Y)
         k2 = solve_reach(d, g2, hands, half_width, k1.stance, style, FLOOR_Y, neutral_yaw=home.yaw)
         rest = self._rest_posture(rng, home)
-        back_steps = _steps_home(k2.stance, home)
-        tl = self._timeline(rng, style, home, k1, k2, back_steps, g1, g2)
+        back_steps = steps_home(k2.stance, home)
+        # Roughly where a hanging hand rests, for the durations of the hand's moves.
+        rest_hand = np.array([home.centre[0], FLOOR_Y + 0.45 * d.height, home.centre[1]])
+        tl = plan_timeline(rng, self.params.timeline, style, rest_hand, g1, g2,
+                           (len(k1.steps), len(k2.steps), len(back_steps)))
 
         n_sim = int(np.ceil(tl.end * FPS)) + 1
         offset = int(rng.integers(10_000_000, 3_000_000_000))
@@ -611,7 +412,7 @@ class SimSource:
         hand_state = {s: np.where(holding & (hands in (s, "both")), HAND_CLOSED, HAND_OPEN) for s in ("left", "right")}
         quiet = np.ones(len(ticks), bool)
         quiet[start:end + 1] = False
-        turned = np.clip(np.abs(_wrap(pose.yaw + pose.twist - home.yaw))[keep] / 1.2, 0.0, 1.0)
+        turned = np.clip(np.abs(wrap_angle(pose.yaw + pose.twist - home.yaw))[keep] / 1.2, 0.0, 1.0)
         frames = self._sensor_frames(rng, truth_pos, ticks, t_kept, hand_state, quiet, turned)
         return SimulatedTake(frames, truth)
 
@@ -624,58 +425,7 @@ class SimSource:
             stance=home, steps=[], targets={}, goal=np.zeros(3), object_yaw=home.yaw, shortfall=0.0,
         )
 
-    def _timeline(self, rng, style: Style, home: Stance, k1: Posture, k2: Posture, back_steps, g1, g2) -> _Timeline:
-        sp = style.speed
-        onset = rng.uniform(0.18, 0.4)
-        reach0 = onset + rng.uniform(0.12, 0.3)  # the head leads the hand and the body
-        # Roughly where a hanging hand rests, for the durations of the hand's moves.
-        rest_hand = np.array([home.centre[0], FLOOR_Y + 0.45 * self.actor.body.height, home.centre[1]])
-
-        def duration(a, b, n_steps, start):
-            base = sp * np.clip(0.4 + 0.34 * _hand_path_length(a, b), 0.5, 1.1)
-            first = max(start + rng.uniform(-0.12, 0.03), onset + 0.1)
-            steps = _schedule_steps(rng, first, n_steps, style)
-            if steps:
-                base = max(base, steps[-1][1] - start + rng.uniform(0.03, 0.12))
-            return base, steps
-
-        d1, s1 = duration(rest_hand, g1, len(k1.steps), reach0)
-        arrive1 = reach0 + d1
-        grasp = arrive1 + rng.uniform(0.03, 0.1)
-        carry0 = arrive1 + rng.uniform(0.17, 0.38)
-        d2, s2 = duration(g1, g2, len(k2.steps), carry0)
-        arrive2 = carry0 + d2
-        release = arrive2 + rng.uniform(0.03, 0.1)
-        back0 = arrive2 + rng.uniform(0.17, 0.33)
-        d3 = sp * np.clip(0.42 + 0.32 * _hand_path_length(g2, rest_hand), 0.5, 1.05)
-        s3 = _schedule_steps(rng, back0 + rng.uniform(-0.05, 0.1), len(back_steps), style)
-        back1 = back0 + d3
-        body_end = back1 + rng.uniform(0.1, 0.3)
-        settle = max([body_end] + [e for _, e in s3])
-        gaze = [
-            (onset, onset + rng.uniform(0.35, 0.55)),
-            (carry0 - rng.uniform(0.05, 0.25), carry0 + rng.uniform(0.25, 0.4)),
-            (back0 - rng.uniform(0.0, 0.2), back0 + rng.uniform(0.4, 0.6)),
-        ]
-        # The body moves more slowly than the hand: it starts to bend and turn with the hand
-        # or during the dwell, and settles about when the hand closes or opens (the hand is
-        # held on its target meanwhile).
-        body = [
-            (reach0 - rng.uniform(0.0, 0.1), grasp + rng.uniform(-0.03, 0.03)),
-            (carry0 - rng.uniform(0.0, 0.12), release + rng.uniform(-0.03, 0.03)),
-            (back0 - rng.uniform(0.0, 0.1), body_end),
-        ]
-        end = max(settle + rng.uniform(0.13, 0.3), MIN_FRAMES / FPS)
-        tl = _Timeline(onset, (reach0, arrive1), grasp, (carry0, arrive2), release, (back0, back1),
-                       settle, end, gaze, body, [s1, s2, s3])
-        # Keep takes in the 60-200 frame range the rest of the pipeline expects: a take with
-        # many steps is played a little faster rather than cut before the actor settles.
-        if end * FPS > MAX_FRAMES:
-            f = MAX_FRAMES / (end * FPS)
-            tl = _Timeline(*(_scaled(getattr(tl, x.name), f) for x in fields(tl)))
-        return tl
-
-    def _pose(self, rng, t, tl: _Timeline, style: Style, home: Stance, rest: Posture,
+    def _pose(self, rng, t, tl: Timeline, style: Style, home: Stance, rest: Posture,
               k1: Posture, k2: Posture, back_steps, hands: str, half_width: float) -> Pose:
         d = self.actor.body
         n = len(t)
@@ -695,8 +445,8 @@ class SimSource:
         # Postural sway: a standing person is never quite still (a few millimetres).
         sway_f = rng.uniform(0.15, 0.6, (3, 1))
         sway_a = rng.uniform(0.001, 0.003, (3, 2))
-        phase = rng.uniform(0, 2 * np.pi, (3, 1))
-        root_xz = root_xz + np.einsum("kn,kc->nc", np.sin(2 * np.pi * sway_f * t[None] + phase), sway_a)
+        sway_phase = rng.uniform(0, 2 * np.pi, (3, 1))
+        root_xz = root_xz + np.einsum("kn,kc->nc", np.sin(2 * np.pi * sway_f * t[None] + sway_phase), sway_a)
         breathing = 0.008 * np.sin(2 * np.pi * rng.uniform(0.2, 0.35) * t + rng.uniform(0, 6.3))
 
         heel_both = body_track("heel")
@@ -727,9 +477,9 @@ class SimSource:
 
         need = 0.7 * (d.arm + d.wrist_hand)
 
-        u_reach = _phase(t, r0, r1)
-        u_carry = _phase(t, c0, c1)
-        u_back = _phase(t, b0, b1)
+        u_reach = phase_of(t, r0, r1)
+        u_carry = phase_of(t, c0, c1)
+        u_back = phase_of(t, b0, b1)
         obj_yaw = k1.object_yaw + (k2.object_yaw - k1.object_yaw) * minimum_jerk(u_carry)
         mid = k1.goal + (k2.goal - k1.goal) * minimum_jerk(u_carry)[:, None]
         for side in ([hands] if hands != "both" else ["left", "right"]):
@@ -748,8 +498,8 @@ class SimSource:
                 target = target + smooth_bump(u)[:, None] * v
             hand[side] = target
             hang[side] = np.where(t < c0, 1 - minimum_jerk(u_reach), minimum_jerk(u_back))
-            close = minimum_jerk(_phase(t, tl.grasp - 0.12, tl.grasp))
-            open_ = minimum_jerk(_phase(t, tl.release, tl.release + 0.15))
+            close = minimum_jerk(phase_of(t, tl.grasp - 0.12, tl.grasp))
+            open_ = minimum_jerk(phase_of(t, tl.release, tl.release + 0.15))
             grip[side] = close - open_
 
         return Pose(
@@ -774,7 +524,8 @@ class SimSource:
         others: dict[int, list[Body]] = {}
         passer_first = bool(rng.random() < 0.5)
         if self.noise and rng.random() < self.second_body_probability:
-            others = self._passer(rng, t, truth_pos)
+            others = passer_bodies(rng, t, truth_pos, self.actor.tracking_id, self._to_camera,
+                                   self.noise_model)
         frames = []
         for i in range(n):
             actor = Body(self.actor.tracking_id, joints[i], states[i],
@@ -784,95 +535,6 @@ class SimSource:
                 bodies.insert(0 if passer_first else len(bodies), other)
             frames.append(BodyFrame(int(ticks[i]), bodies, floor))
         return frames
-
-    def _passer(self, rng, t, actor_pos) -> dict[int, list[Body]]:
-        """Someone walking across the room well behind the actor, tracked while in the
-        sensor's field of view and not hidden behind the actor; a new tracking id each time
-        the tracker acquires them again."""
-        body = draw_body(rng)
-        actor_z = float(actor_pos[:, JOINT["SpineBase"], 2].mean())
-        z = min(actor_z + rng.uniform(0.9, 1.8), 4.4)
-        direction = float(rng.choice([-1.0, 1.0]))
-        speed = rng.uniform(0.9, 1.4)
-        t_mid = rng.uniform(0.2, 0.8) * t[-1]
-        x_c = rng.uniform(-0.6, 0.6)
-        level = forward_kinematics(body, _walker_pose(rng, body, t, x_c, t_mid, direction, z, speed))
-        pos = self._to_camera(level)
-        root = pos[:, JOINT["SpineBase"]]
-        # Kinect v2 sees about 70 degrees across, out to about 4.5 m.
-        in_view = (np.abs(root[:, 0]) < root[:, 2] * np.tan(np.radians(35.3)) - 0.25) & (root[:, 2] < 4.5)
-        actor_x = actor_pos[:, JOINT["SpineBase"], 0] / actor_pos[:, JOINT["SpineBase"], 2]
-        hidden = np.abs(root[:, 0] / root[:, 2] - actor_x) < 0.3 / actor_z
-        visible = in_view & ~hidden
-        tracked = np.zeros(len(t), bool)
-        ids = np.zeros(len(t), np.int64)
-        next_id = self.actor.tracking_id + int(rng.integers(1, 5000))
-        i = 0
-        while i < len(t):
-            if not visible[i]:
-                i += 1
-                continue
-            j = i
-            while j < len(t) and visible[j]:
-                j += 1
-            acquire = i + int(rng.integers(3, 9))  # the tracker needs a few frames to lock on
-            if acquire < j:
-                tracked[acquire:j] = True
-                ids[acquire:j] = next_id
-                next_id += int(rng.integers(1, 40))
-            i = j
-        if not tracked.any():
-            return {}
-        idx = np.flatnonzero(tracked)
-        joints, states = sensor_view(rng, pos[idx].astype(np.float32), self.noise_model, hazard_scale=4.0,
-                                     turned=np.ones(len(idx)))
-        return {int(f): [Body(int(ids[f]), joints[k], states[k], HAND_UNKNOWN, 0, HAND_UNKNOWN, 0)]
-                for k, f in enumerate(idx)}
-
-
-def _walker_pose(rng, d: BodyDims, t, x_c: float, t_mid: float, direction: float, z: float, speed: float) -> Pose:
-    """A steady walk along X at depth z: alternating steps (each foot swings for 40 % of
-    the gait cycle and lands ahead of the pelvis), arms swinging against the legs, the
-    pelvis bobbing twice a cycle."""
-    n = len(t)
-    yaw = -direction * np.pi / 2
-    cycle = 2 * rng.uniform(0.5, 0.6)
-    stride = speed * cycle
-    x = x_c + direction * speed * (t - t_mid)
-    fwd, left = _xz(forward(yaw)), _xz(leftward(yaw))
-    foot_y = FLOOR_Y + 0.010 * d.height
-    phase0 = rng.uniform(0, cycle)
-    feet0, steps = np.zeros((2, 3)), []
-    for i, (side, lag) in enumerate(((1.0, 0.0), (-1.0, 0.5))):
-        # Swing k of this foot starts at k * cycle + offset and lasts 0.4 cycle.
-        offset = phase0 + lag * cycle
-
-        def landing(k):
-            t_land = k * cycle + offset + 0.4 * cycle
-            xz = np.array([x_c + direction * speed * (t_land - t_mid), z]) + 0.3 * stride * fwd + side * 0.09 * left
-            return np.array([xz[0], foot_y, xz[1]])
-
-        first = int(np.floor((t[0] - offset) / cycle)) - 1
-        last = int(np.ceil((t[-1] - offset) / cycle)) + 1
-        feet0[i] = landing(first)
-        steps += [(k * cycle + offset, Step(i, landing(k), yaw + side * 0.1)) for k in range(first + 1, last + 1)]
-    steps.sort(key=lambda s: s[0])
-    home = Stance(feet0, np.array([yaw + 0.1, yaw - 0.1]))
-    spans = [(a, a + 0.4 * cycle) for a, _ in steps]
-    feet, yaws, heels = feet_tracks(t, home, [[s for _, s in steps]], [spans], rng.uniform(0.05, 0.09))
-    swing = 0.14 * np.sin(2 * np.pi * (t - phase0) / cycle)
-    eye = FLOOR_Y + 0.936 * d.height
-    zeros = np.zeros(n)
-    return Pose(
-        root_xz=np.column_stack([x, np.full(n, z)]),
-        knee_drop=0.03 + 0.012 * np.cos(4 * np.pi * (t - phase0) / cycle),
-        yaw=np.full(n, yaw), twist=0.08 * np.sin(2 * np.pi * (t - phase0) / cycle), flex=np.full(n, 0.05),
-        lean=zeros, gaze=np.column_stack([x + direction * 3.0, np.full(n, eye - 0.4), np.full(n, z)]),
-        foot_l=feet[0], foot_r=feet[1], foot_yaw_l=yaws[0], foot_yaw_r=yaws[1],
-        heel_l=heels[0], heel_r=heels[1], rise=zeros, hand_l=np.zeros((n, 3)), hand_r=np.zeros((n, 3)),
-        hang_l=np.ones(n), hang_r=np.ones(n), grip_l=zeros, grip_r=zeros,
-        offset_l=-swing[:, None] * forward(yaw), offset_r=swing[:, None] * forward(yaw), floor_y=FLOOR_Y,
-    )
 
 
 def bench_sim(n_takes: int = 20, seed: int = 0) -> dict:

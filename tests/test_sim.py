@@ -7,7 +7,9 @@ import pytest
 
 from reach.capture.frames import TICKS_PER_SECOND, TakePlan
 from reach.capture.protocol import FLOOR_Y, WORKSPACE, make_protocol
-from reach.capture.sim import SimSource, bench_sim, minimum_jerk
+from reach.capture.sim import SimSource, bench_sim
+from reach.capture.sim_params import ActorParams, SimParams, TimelineParams
+from reach.capture.sim_timeline import minimum_jerk
 from reach.capture.skeleton import (
     HAND_CLOSED, HAND_OPEN, INFERRED, JOINT, N_JOINTS, TRACKED, bone_lengths,
 )
@@ -353,6 +355,24 @@ def test_take_metadata_describes_the_actor():
     assert sim["actor_tracking_id"] > 2 ** 56
     auto = SimSource(seed=12).take_metadata()["sim"]["height_m"]
     assert 1.55 <= auto <= 1.95
+
+
+def test_sim_params_drive_the_simulator_and_are_recorded():
+    # Rest until exactly 1.2 s, then the gaze moves: the truth's action segment starts there.
+    late = SimParams(timeline=TimelineParams(onset=(1.2, 1.2)))
+    take = SimSource(seed=3, params=late).simulate(TakePlan(1, (0.3, -0.4, 2.0), (-0.5, 0.5, 1.9)))
+    t = (take.truth["timestamps"] - take.truth["timestamps"][0]) / TICKS_PER_SECOND
+    start = take.truth["segment"][0]
+    assert t[start] <= 1.2 < t[start + 1]
+    default = SimSource(seed=3).simulate(TakePlan(1, (0.3, -0.4, 2.0), (-0.5, 0.5, 1.9)))
+    t0 = (default.truth["timestamps"] - default.truth["timestamps"][0]) / TICKS_PER_SECOND
+    assert 0.18 - 0.04 <= t0[default.truth["segment"][0]] <= 0.4  # the default onset range
+    # Every seed gives a left-handed actor when none is right-handed.
+    lefties = ActorParams(right_handed_probability=0.0)
+    assert {SimSource(seed=s, params=SimParams(actor=lefties)).actor.handedness for s in range(8)} == {"left"}
+    recorded = SimSource(seed=3, params=late).take_metadata()["sim"]["params"]
+    assert recorded["timeline"]["onset"] == (1.2, 1.2)
+    assert recorded["style"]["speed"] == (0.78, 1.08) and recorded["actor"]["right_handed_probability"] == 0.88
 
 
 def test_minimum_jerk_profile():
