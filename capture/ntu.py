@@ -317,36 +317,36 @@ class _Reader:
 
 def _scan_careful(data: bytes, path: Path) -> _Scan:
     check_text(data, path)
-    r = _Reader(data.decode("ascii"), path)
-    line, (token,) = r.next_fields(1, "the frame count line")
-    n_frames = r.integer(line, token, "frame count")
+    reader = _Reader(data.decode("ascii"), path)
+    line, (token,) = reader.next_fields(1, "the frame count line")
+    n_frames = reader.integer(line, token, "frame count")
     if n_frames < 1:
-        r.fail(line, f"frame count is {n_frames}: the file holds no frames")
-    r.n_frames = n_frames
+        reader.fail(line, f"frame count is {n_frames}: the file holds no frames")
+    reader.n_frames = n_frames
     body_frame, body_line, body_ids, body_ints, lean = [], [], [], [], []
     joint_values, joint_states = [], []
     for f in range(n_frames):
-        r.frame, r.body, r.joint = f, None, None
-        line, (token,) = r.next_fields(1, "a body count line")
-        n_bodies = r.integer(line, token, "body count")
+        reader.frame, reader.body, reader.joint = f, None, None
+        line, (token,) = reader.next_fields(1, "a body count line")
+        n_bodies = reader.integer(line, token, "body count")
         if not 0 <= n_bodies <= MAX_BODIES:
-            r.fail(line, f"body count {n_bodies}: a Kinect v2 tracks 0 to {MAX_BODIES} bodies")
+            reader.fail(line, f"body count {n_bodies}: a Kinect v2 tracks 0 to {MAX_BODIES} bodies")
         for k in range(n_bodies):
-            r.body, r.joint = k, None
-            line, fields = r.next_fields(len(BODY_FIELDS), "a body line")
-            body_id = r.integer(line, fields[0], "bodyID")
-            ints = [r.integer(line, fields[c], BODY_FIELDS[c]) for c in _BODY_INT_COLUMNS]
-            leans = [r.number(line, fields[c], BODY_FIELDS[c]) for c in (7, 8)]
-            line, (token,) = r.next_fields(1, "a joint count line")
-            n_joints = r.integer(line, token, "joint count")
+            reader.body, reader.joint = k, None
+            line, fields = reader.next_fields(len(BODY_FIELDS), "a body line")
+            body_id = reader.integer(line, fields[0], "bodyID")
+            ints = [reader.integer(line, fields[c], BODY_FIELDS[c]) for c in _BODY_INT_COLUMNS]
+            leans = [reader.number(line, fields[c], BODY_FIELDS[c]) for c in (7, 8)]
+            line, (token,) = reader.next_fields(1, "a joint count line")
+            n_joints = reader.integer(line, token, "joint count")
             if n_joints != N_JOINTS:
-                r.fail(line, f"joint count {n_joints}: a Kinect v2 body has {N_JOINTS} joints")
+                reader.fail(line, f"joint count {n_joints}: a Kinect v2 body has {N_JOINTS} joints")
             values, states = [], []
             for j in range(N_JOINTS):
-                r.joint = j
-                line, fields = r.next_fields(len(JOINT_FIELDS), "a joint line")
-                values.append([r.number(line, t, n) for t, n in zip(fields[:-1], JOINT_FIELDS)])
-                states.append(r.integer(line, fields[-1], "trackingState"))
+                reader.joint = j
+                line, fields = reader.next_fields(len(JOINT_FIELDS), "a joint line")
+                values.append([reader.number(line, t, n) for t, n in zip(fields[:-1], JOINT_FIELDS)])
+                states.append(reader.integer(line, fields[-1], "trackingState"))
             body_frame.append(f)
             body_line.append(line - N_JOINTS - 1)
             body_ids.append(body_id)
@@ -354,9 +354,9 @@ def _scan_careful(data: bytes, path: Path) -> _Scan:
             lean.append(leans)
             joint_values.append(values)
             joint_states.append(states)
-    r.frame = r.body = r.joint = None
-    if r.pos < r.end:
-        r.fail(r.pos + 1, f"unexpected content after the {n_frames} frames the header promises")
+    reader.frame = reader.body = reader.joint = None
+    if reader.pos < reader.end:
+        reader.fail(reader.pos + 1, f"unexpected content after the {n_frames} frames the header promises")
     n_b = len(body_ids)
     return _Scan(
         n_frames, np.asarray(body_frame, np.int64), np.asarray(body_line, np.int64),

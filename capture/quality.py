@@ -81,18 +81,18 @@ def take_quality(take: Take) -> dict:
     joints, states, _, present = take.track(actor_id)
     implausible = implausible_joints(joints, states)
     joints = np.where(implausible[..., None], np.nan, joints)
-    st = states[present]
-    samples = st.size
+    actor_states = states[present]
+    samples = actor_states.size
     sq, n = _jitter_sums(joints)
     return {
         "id": take.take_id,
         "frames": take.n_frames,
         "actor_tracking_id": actor_id,
         "jitter_mm": _group_jitter(sq, n),
-        "inferred_fraction": round(float((st == INFERRED).sum() / max(samples, 1)), 6),
-        "not_tracked_fraction": round(float((st == NOT_TRACKED).sum() / max(samples, 1)), 6),
-        "inferred_samples": int((st == INFERRED).sum()),
-        "not_tracked_samples": int((st == NOT_TRACKED).sum()),
+        "inferred_fraction": round(float((actor_states == INFERRED).sum() / max(samples, 1)), 6),
+        "not_tracked_fraction": round(float((actor_states == NOT_TRACKED).sum() / max(samples, 1)), 6),
+        "inferred_samples": int((actor_states == INFERRED).sum()),
+        "not_tracked_samples": int((actor_states == NOT_TRACKED).sum()),
         "implausible_samples": int(implausible.sum()),
         "joint_samples": int(samples),
         "gaps_over_50ms": int((gaps > GAP_S).sum()),

@@ -341,7 +341,7 @@ class SimSource:
 
     def simulate(self, plan: TakePlan) -> SimulatedTake:
         rng = np.random.default_rng([self.seed, int(plan.index)])
-        d = self.actor.body
+        dims = self.actor.body
         home, style = self._home(rng)
         if plan.pick is None or plan.place is None:
             drawn = self._draw_goals(rng, home, style)
@@ -361,21 +361,21 @@ class SimSource:
             return p
 
         g1, g2 = grasp_point(pick_level), grasp_point(place_level)
-        k1 = solve_reach(d, g1, hands, half_width, home, style, FLOOR_Y)
-        k2 = solve_reach(d, g2, hands, half_width, k1.stance, style, FLOOR_Y, neutral_yaw=home.yaw)
+        k1 = solve_reach(dims, g1, hands, half_width, home, style, FLOOR_Y)
+        k2 = solve_reach(dims, g2, hands, half_width, k1.stance, style, FLOOR_Y, neutral_yaw=home.yaw)
         rest = self._rest_posture(rng, home)
         back_steps = steps_home(k2.stance, home)
         # Roughly where a hanging hand rests, for the durations of the hand's moves.
-        rest_hand = np.array([home.centre[0], FLOOR_Y + 0.45 * d.height, home.centre[1]])
-        tl = plan_timeline(rng, self.params.timeline, style, rest_hand, g1, g2,
+        rest_hand = np.array([home.centre[0], FLOOR_Y + 0.45 * dims.height, home.centre[1]])
+        timeline = plan_timeline(rng, self.params.timeline, style, rest_hand, g1, g2,
                            (len(k1.steps), len(k2.steps), len(back_steps)))
 
-        n_sim = int(np.ceil(tl.end * FPS)) + 1
+        n_sim = int(np.ceil(timeline.end * FPS)) + 1
         offset = int(rng.integers(10_000_000, 3_000_000_000))
         ticks = frame_times(rng, n_sim, offset, self.noise)
         t = (ticks - ticks[0]) / 1e7
-        pose = self._pose(rng, t, tl, style, home, rest, k1, k2, back_steps, hands, half_width)
-        level = forward_kinematics(d, pose)
+        pose = self._pose(rng, t, timeline, style, home, rest, k1, k2, back_steps, hands, half_width)
+        level = forward_kinematics(dims, pose)
         positions = self._to_camera(level)
 
         keep = ~dropped_frames(rng, n_sim, self.noise_model) if self.noise else np.ones(n_sim, bool)
@@ -385,9 +385,9 @@ class SimSource:
         def first_at_or_after(time_s):
             return int(min(np.searchsorted(t_kept, time_s - 1e-9), len(t_kept) - 1))
 
-        pick_frame, place_frame = first_at_or_after(tl.grasp), first_at_or_after(tl.release)
-        start = int(max(np.searchsorted(t_kept, tl.onset + 1e-9, side="right") - 1, 0))
-        end = first_at_or_after(tl.settle)
+        pick_frame, place_frame = first_at_or_after(timeline.grasp), first_at_or_after(timeline.release)
+        start = int(max(np.searchsorted(t_kept, timeline.onset + 1e-9, side="right") - 1, 0))
+        end = first_at_or_after(timeline.settle)
         carried = ([JOINT["HandLeft"], JOINT["HandRight"]] if hands == "both"
                    else [HAND_LEFT if hands == "left" else HAND_RIGHT])
 
@@ -425,19 +425,19 @@ class SimSource:
             stance=home, steps=[], targets={}, goal=np.zeros(3), object_yaw=home.yaw, shortfall=0.0,
         )
 
-    def _pose(self, rng, t, tl: Timeline, style: Style, home: Stance, rest: Posture,
+    def _pose(self, rng, t, timeline: Timeline, style: Style, home: Stance, rest: Posture,
               k1: Posture, k2: Posture, back_steps, hands: str, half_width: float) -> Pose:
-        d = self.actor.body
+        dims = self.actor.body
         n = len(t)
         keys = [rest, k1, k2, rest]
 
         def body_track(attr):
             return transitions(t, getattr(rest, attr),
-                               [(a, b, getattr(k, attr)) for (a, b), k in zip(tl.body, keys[1:])])
+                               [(a, b, getattr(k, attr)) for (a, b), k in zip(timeline.body, keys[1:])])
 
         # The pelvis moves over the whole of any stepping as well as with the posture.
         root_moves = []
-        for (a, b), k, steps in zip(tl.body, keys[1:], tl.steps):
+        for (a, b), k, steps in zip(timeline.body, keys[1:], timeline.steps):
             if steps:
                 a, b = min(a, steps[0][0]), max(b, steps[-1][1])
             root_moves.append((a, b, k.root_xz))
@@ -450,24 +450,25 @@ class SimSource:
         breathing = 0.008 * np.sin(2 * np.pi * rng.uniform(0.2, 0.35) * t + rng.uniform(0, 6.3))
 
         heel_both = body_track("heel")
-        feet, yaws, heels = feet_tracks(t, home, [k1.steps, k2.steps, back_steps], tl.steps, style.step_lift)
+        feet, yaws, heels = feet_tracks(t, home, [k1.steps, k2.steps, back_steps], timeline.steps, style.step_lift)
 
         # Gaze points 1 m from the eyes in the direction of each target, so that moving
         # between them turns the head at an even angular pace.
-        eye = np.array([home.centre[0], FLOOR_Y + 0.936 * d.height, home.centre[1]])
+        eye = np.array([home.centre[0], FLOOR_Y + 0.936 * dims.height, home.centre[1]])
         rest_gaze = eye + unit(3.0 * forward(home.yaw) - [0.0, 0.55, 0.0])
 
         def look(target):
             return eye + unit(np.asarray(target) - eye)
 
-        gaze = transitions(t, rest_gaze, [(a, b, g) for (a, b), g in zip(tl.gaze, [look(k1.goal), look(k2.goal), rest_gaze])])
+        gaze_targets = [look(k1.goal), look(k2.goal), rest_gaze]
+        gaze = transitions(t, rest_gaze, [(a, b, g) for (a, b), g in zip(timeline.gaze, gaze_targets)])
 
         hand = {s: np.zeros((n, 3)) for s in ("left", "right")}
         hang = {s: np.ones(n) for s in ("left", "right")}
         grip = {s: np.zeros(n) for s in ("left", "right")}
-        r0, r1 = tl.reach
-        c0, c1 = tl.carry
-        b0, b1 = tl.back
+        r0, r1 = timeline.reach
+        c0, c1 = timeline.carry
+        b0, b1 = timeline.back
         bumps = [rng.uniform([-0.02, 0.0, 0.04], [0.02, 0.05, 0.12]),
                  rng.uniform([-0.02, 0.03, 0.0], [0.02, 0.12, 0.06]),
                  rng.uniform([-0.02, -0.02, 0.03], [0.02, 0.03, 0.1])]
@@ -475,7 +476,7 @@ class SimSource:
         def bump_vec(v, yaw):  # (lateral, up, forward) in the body's frame -> world
             return v[0] * leftward(yaw) + v[1] * UP + v[2] * forward(yaw)
 
-        need = 0.7 * (d.arm + d.wrist_hand)
+        need = 0.7 * (dims.arm + dims.wrist_hand)
 
         u_reach = phase_of(t, r0, r1)
         u_carry = phase_of(t, c0, c1)
@@ -487,8 +488,8 @@ class SimSource:
             p1, p2 = k1.targets[side], k2.targets[side]
             carry_path = mid + sign * half_width * leftward(obj_yaw)
             target = np.where((t < c0)[:, None], p1, np.where((t < b0)[:, None], carry_path, p2))
-            s_rest, hang_rest = _keyframe_arm(d, rest, side)
-            s1, s2 = _keyframe_arm(d, k1, side)[0], _keyframe_arm(d, k2, side)[0]
+            s_rest, hang_rest = _keyframe_arm(dims, rest, side)
+            s1, s2 = _keyframe_arm(dims, k1, side)[0], _keyframe_arm(dims, k2, side)[0]
             via = [
                 bump_vec(bumps[0], k1.object_yaw) + _clearance(hang_rest, p1, (s_rest + s1) / 2, need, forward(k1.object_yaw)),
                 bump_vec(bumps[1], obj_yaw) + _clearance(p1, p2, (s1 + s2) / 2, need, forward(k2.object_yaw)),
@@ -498,8 +499,8 @@ class SimSource:
                 target = target + smooth_bump(u)[:, None] * v
             hand[side] = target
             hang[side] = np.where(t < c0, 1 - minimum_jerk(u_reach), minimum_jerk(u_back))
-            close = minimum_jerk(phase_of(t, tl.grasp - 0.12, tl.grasp))
-            open_ = minimum_jerk(phase_of(t, tl.release, tl.release + 0.15))
+            close = minimum_jerk(phase_of(t, timeline.grasp - 0.12, timeline.grasp))
+            open_ = minimum_jerk(phase_of(t, timeline.release, timeline.release + 0.15))
             grip[side] = close - open_
 
         return Pose(

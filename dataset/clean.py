@@ -78,7 +78,7 @@ def fill_gaps(times: np.ndarray, positions: np.ndarray, bad: np.ndarray) -> np.n
 SWAP_CHAINS: tuple[tuple[str, ...], ...] = (
     ("Shoulder",), ("Elbow", "Wrist", "Hand", "HandTip", "Thumb"), ("Hip",), ("Knee", "Ankle", "Foot"),
 )
-_PAIR_OF = {l: p for p, (l, _) in enumerate(LEFT_RIGHT)}
+_PAIR_OF = {left_joint: p for p, (left_joint, _) in enumerate(LEFT_RIGHT)}
 _CHAIN_PAIRS = [[_PAIR_OF[JOINT[b + "Left"]] for b in chain] for chain in SWAP_CHAINS]
 
 
@@ -89,8 +89,8 @@ def find_swaps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
     other's previous places; the parity of those events over time marks the exchanged
     stretches, and the labelling held in most frames is taken to be the right one.
     """
-    left = positions[:, [l for l, _ in LEFT_RIGHT]]
-    right = positions[:, [r for _, r in LEFT_RIGHT]]
+    left = positions[:, [left_joint for left_joint, _ in LEFT_RIGHT]]
+    right = positions[:, [right_joint for _, right_joint in LEFT_RIGHT]]
     straight = (np.linalg.norm(left[1:] - left[:-1], axis=-1)
                 + np.linalg.norm(right[1:] - right[:-1], axis=-1))
     crossed = (np.linalg.norm(left[1:] - right[:-1], axis=-1)
@@ -109,9 +109,9 @@ def find_swaps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
 
 def apply_swaps(positions: np.ndarray, swapped: np.ndarray) -> np.ndarray:
     out = positions.copy()
-    for p, (l, r) in enumerate(LEFT_RIGHT):
+    for p, (left_joint, right_joint) in enumerate(LEFT_RIGHT):
         rows = swapped[:, p]
-        out[rows, l], out[rows, r] = positions[rows, r], positions[rows, l]
+        out[rows, left_joint], out[rows, right_joint] = positions[rows, right_joint], positions[rows, left_joint]
     return out
 
 
@@ -172,11 +172,11 @@ def clean_track(take: Take, tracking_id: int | None = None,
     was_missing = missing.copy()
     hand_states = np.stack([hands[:, 0], hands[:, 2]], axis=1)
     hand_conf = np.stack([hands[:, 1], hands[:, 3]], axis=1)
-    for p, (l, r) in enumerate(LEFT_RIGHT):
+    for p, (left_joint, right_joint) in enumerate(LEFT_RIGHT):
         rows = swapped[:, p]
-        inferred[rows, l], inferred[rows, r] = inferred[rows, r], inferred[rows, l]
-        was_missing[rows, l], was_missing[rows, r] = was_missing[rows, r], was_missing[rows, l]
-        if (l, r) == (JOINT["HandLeft"], JOINT["HandRight"]):
+        for flags in (inferred, was_missing):
+            flags[rows, left_joint], flags[rows, right_joint] = flags[rows, right_joint], flags[rows, left_joint]
+        if (left_joint, right_joint) == (JOINT["HandLeft"], JOINT["HandRight"]):
             hand_states[rows] = hand_states[rows][:, ::-1]
             hand_conf[rows] = hand_conf[rows][:, ::-1]
 
@@ -199,8 +199,8 @@ def clean_track(take: Take, tracking_id: int | None = None,
         "jumps_repaired": int(jumps.sum()),
     }
     repaired = bad.copy()
-    for p, (l, r) in enumerate(LEFT_RIGHT):
-        repaired[:, l] |= swapped[:, p]
-        repaired[:, r] |= swapped[:, p]
+    for p, (left_joint, right_joint) in enumerate(LEFT_RIGHT):
+        repaired[:, left_joint] |= swapped[:, p]
+        repaired[:, right_joint] |= swapped[:, p]
     return CleanTrack(tid, positions, inferred & ~bad, repaired, hand_states, hand_conf,
                       present, counts)

@@ -1,6 +1,6 @@
 """Live sensor sources, driven by fake runtimes with the SDKs' surfaces."""
 
-from types import SimpleNamespace as NS
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,10 +14,11 @@ from reach.capture.skeleton import JOINT_NAMES, N_JOINTS
 
 
 def _sdk_body(tracking_id, joints, states, tracked=True):
-    return NS(is_tracked=tracked, tracking_id=tracking_id,
-              joints=[NS(Position=NS(x=float(p[0]), y=float(p[1]), z=float(p[2])), TrackingState=int(s))
-                      for p, s in zip(joints, states)],
-              hand_left_state=3, hand_left_confidence=1, hand_right_state=2, hand_right_confidence=0)
+    sdk_joints = [SimpleNamespace(Position=SimpleNamespace(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                                  TrackingState=int(s))
+                  for p, s in zip(joints, states)]
+    return SimpleNamespace(is_tracked=tracked, tracking_id=tracking_id, joints=sdk_joints,
+                           hand_left_state=3, hand_left_confidence=1, hand_right_state=2, hand_right_confidence=0)
 
 
 class FakeKinectRuntime:
@@ -40,8 +41,8 @@ class FakeKinectRuntime:
         self.i += 1
         bodies = [_sdk_body(0, np.zeros((25, 3)), np.zeros(25), tracked=False)] * 5
         bodies.append(_sdk_body(72057594037931101, self.joints[k], np.full(25, 2)))
-        return NS(bodies=bodies, relative_time=5_000_000 + k * FRAME_TICKS,
-                  floor_clip_plane=NS(x=0.0, y=0.99, z=0.1, w=0.8))
+        return SimpleNamespace(bodies=bodies, relative_time=5_000_000 + k * FRAME_TICKS,
+                  floor_clip_plane=SimpleNamespace(x=0.0, y=0.99, z=0.1, w=0.8))
 
 
 def test_kinect2_detects_missed_and_repeated_frames(tmp_path):
@@ -93,7 +94,7 @@ class FakeAzure:
     # tracker
     def tracker_update(self):
         usec, bodies = self.frames[self.i]
-        return NS(get_device_timestamp_usec=lambda: usec, get_num_bodies=lambda: len(bodies),
+        return SimpleNamespace(get_device_timestamp_usec=lambda: usec, get_num_bodies=lambda: len(bodies),
                   get_body=lambda k: bodies[k])
 
 
@@ -123,11 +124,12 @@ def test_azure_maps_joints_and_space(tmp_path):
     conf = rng.integers(0, 4, size=(4, 32))
     frames = []
     for t in range(4):
-        body = NS(id=7, joints=[NS(position=NS(x=p[0], y=p[1], z=p[2]), confidence_level=c)
-                                for p, c in zip(mm[t], conf[t])])
+        azure_joints = [SimpleNamespace(position=SimpleNamespace(x=p[0], y=p[1], z=p[2]), confidence_level=c)
+                        for p, c in zip(mm[t], conf[t])]
+        body = SimpleNamespace(id=7, joints=azure_joints)
         frames.append((1_000_000 + t * 33_333, [body]))
     fake = FakeAzure(frames)
-    tracker = NS(update=fake.tracker_update)
+    tracker = SimpleNamespace(update=fake.tracker_update)
     source = AzureSource(device=fake, body_tracker=tracker, tilt_deg=0.0)
     session = Session.create_or_open(tmp_path / "S")
     take = session.read_take(record_take(session, source, TakePlan(1)).take_id)
