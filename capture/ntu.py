@@ -11,9 +11,12 @@ Parsing takes two paths that must agree:
   not expect, including legal but unusual layouts (tabs, double spaces, trailing blank lines);
 - a careful line-by-line one, run when the fast one gives up, that accepts any whitespace and
   stops at the first bad line with an error naming it.
-The value checks (ranges, finiteness, plausible positions) are shared by both and name the
-line of the first offending value. Body ids are 64-bit integers that differ only in their last
-digits, so they are only ever converted as integers, never through a float.
+The value checks (ranges, finiteness, numbers a float32 can hold) are shared by both and name
+the line of the first offending value. Positions no body can have (behind the sensor, absurdly
+far) are not refused: real sensors emit them for inferred and not-tracked joints, and
+plausibility.implausible_joints flags them wherever takes are read. Body ids are 64-bit
+integers that differ only in their last digits, so they are only ever converted as integers,
+never through a float.
 """
 
 from __future__ import annotations
@@ -30,15 +33,11 @@ from . import arrowbuf
 from ..errors import InputFormatError
 from ..fileio import read_input_bytes
 from .frames import Body, BodyFrame
+from .plausibility import too_large_for_float32
 from .skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
 
 # 30 Hz nominal; NTU files carry no timestamps.
 TICKS_PER_FRAME = 333_333
-
-# Plausible camera-space positions. The Kinect v2 sees about 0.5-8 m; anything beyond these
-# bounds is a corrupt value, not a far-away person. NotTracked joints may sit at 0, 0, 0.
-CAMERA_XY_LIMIT_M = 10.0
-CAMERA_Z_RANGE_M = (0.0, 10.0)
 
 BODY_FIELDS = ("bodyID", "clipedEdges", "handLeftConfidence", "handLeftState",
                "handRightConfidence", "handRightState", "isRestricted", "leanX", "leanY",
@@ -318,36 +317,36 @@ class _Reader:
 
 def _scan_careful(data: bytes, path: Path) -> _Scan:
     check_text(data, path)
-    r = _Reader(data.decode("ascii"), path)
-    line, (token,) = r.next_fields(1, "the frame count line")
-    n_frames = r.integer(line, token, "frame count")
+    reader = _Reader(data.decode("ascii"), path)
+    line, (token,) = reader.next_fields(1, "the frame count line")
+    n_frames = reader.integer(line, token, "frame count")
     if n_frames < 1:
-        r.fail(line, f"frame count is {n_frames}: the file holds no frames")
-    r.n_frames = n_frames
+        reader.fail(line, f"frame count is {n_frames}: the file holds no frames")
+    reader.n_frames = n_frames
     body_frame, body_line, body_ids, body_ints, lean = [], [], [], [], []
     joint_values, joint_states = [], []
     for f in range(n_frames):
-        r.frame, r.body, r.joint = f, None, None
-        line, (token,) = r.next_fields(1, "a body count line")
-        n_bodies = r.integer(line, token, "body count")
+        reader.frame, reader.body, reader.joint = f, None, None
+        line, (token,) = reader.next_fields(1, "a body count line")
+        n_bodies = reader.integer(line, token, "body count")
         if not 0 <= n_bodies <= MAX_BODIES:
-            r.fail(line, f"body count {n_bodies}: a Kinect v2 tracks 0 to {MAX_BODIES} bodies")
+            reader.fail(line, f"body count {n_bodies}: a Kinect v2 tracks 0 to {MAX_BODIES} bodies")
         for k in range(n_bodies):
-            r.body, r.joint = k, None
-            line, fields = r.next_fields(len(BODY_FIELDS), "a body line")
-            body_id = r.integer(line, fields[0], "bodyID")
-            ints = [r.integer(line, fields[c], BODY_FIELDS[c]) for c in _BODY_INT_COLUMNS]
-            leans = [r.number(line, fields[c], BODY_FIELDS[c]) for c in (7, 8)]
-            line, (token,) = r.next_fields(1, "a joint count line")
-            n_joints = r.integer(line, token, "joint count")
+            reader.body, reader.joint = k, None
+            line, fields = reader.next_fields(len(BODY_FIELDS), "a body line")
+            body_id = reader.integer(line, fields[0], "bodyID")
+            ints = [reader.integer(line, fields[c], BODY_FIELDS[c]) for c in _BODY_INT_COLUMNS]
+            leans = [reader.number(line, fields[c], BODY_FIELDS[c]) for c in (7, 8)]
+            line, (token,) = reader.next_fields(1, "a joint count line")
+            n_joints = reader.integer(line, token, "joint count")
             if n_joints != N_JOINTS:
-                r.fail(line, f"joint count {n_joints}: a Kinect v2 body has {N_JOINTS} joints")
+                reader.fail(line, f"joint count {n_joints}: a Kinect v2 body has {N_JOINTS} joints")
             values, states = [], []
             for j in range(N_JOINTS):
-                r.joint = j
-                line, fields = r.next_fields(len(JOINT_FIELDS), "a joint line")
-                values.append([r.number(line, t, n) for t, n in zip(fields[:-1], JOINT_FIELDS)])
-                states.append(r.integer(line, fields[-1], "trackingState"))
+                reader.joint = j
+                line, fields = reader.next_fields(len(JOINT_FIELDS), "a joint line")
+                values.append([reader.number(line, t, n) for t, n in zip(fields[:-1], JOINT_FIELDS)])
+                states.append(reader.integer(line, fields[-1], "trackingState"))
             body_frame.append(f)
             body_line.append(line - N_JOINTS - 1)
             body_ids.append(body_id)
@@ -355,9 +354,9 @@ def _scan_careful(data: bytes, path: Path) -> _Scan:
             lean.append(leans)
             joint_values.append(values)
             joint_states.append(states)
-    r.frame = r.body = r.joint = None
-    if r.pos < r.end:
-        r.fail(r.pos + 1, f"unexpected content after the {n_frames} frames the header promises")
+    reader.frame = reader.body = reader.joint = None
+    if reader.pos < reader.end:
+        reader.fail(reader.pos + 1, f"unexpected content after the {n_frames} frames the header promises")
     n_b = len(body_ids)
     return _Scan(
         n_frames, np.asarray(body_frame, np.int64), np.asarray(body_line, np.int64),
@@ -369,19 +368,9 @@ def _scan_careful(data: bytes, path: Path) -> _Scan:
 
 # --- value checks, shared by both paths -----------------------------------------------------
 
-def first_implausible(xyz: np.ndarray) -> np.ndarray:
-    """(..., 3) positions -> (..., 3) bool: coordinates outside what a Kinect v2 can report."""
-    lo, hi = CAMERA_Z_RANGE_M
-    return np.stack([np.abs(xyz[..., 0]) > CAMERA_XY_LIMIT_M,
-                     np.abs(xyz[..., 1]) > CAMERA_XY_LIMIT_M,
-                     (xyz[..., 2] < lo) | (xyz[..., 2] > hi)], axis=-1)
-
-
-def implausible_message(axis: int, value: float) -> str:
-    name = "xyz"[axis]
-    lo, hi = CAMERA_Z_RANGE_M
-    bound = f"|{name}| <= {CAMERA_XY_LIMIT_M:g} m" if axis < 2 else f"{lo:g} <= z <= {hi:g} m"
-    return f"{name} = {value:g} m is outside what a Kinect v2 can report ({bound})"
+def float32_message(axis: int, value: float) -> str:
+    return (f"{'xyz'[axis]} = {value:g} does not fit the 32-bit float a Kinect writes: "
+            "not a sensor's value")
 
 
 def _validate(scan: _Scan, path: Path) -> None:
@@ -418,9 +407,9 @@ def _validate(scan: _Scan, path: Path) -> None:
     states = scan.joint_states
     joint_problem((states < 0) | (states > 2),
                   lambda r, j: f"trackingState {states[r, j]} is outside 0..2")
-    bad_xyz = first_implausible(values[..., :3])
-    joint_problem(bad_xyz.any(axis=2), lambda r, j: implausible_message(
-        int(np.argmax(bad_xyz[r, j])), values[r, j, int(np.argmax(bad_xyz[r, j]))]))
+    huge = too_large_for_float32(values[..., :3])
+    joint_problem(huge.any(axis=2), lambda r, j: float32_message(
+        int(np.argmax(huge[r, j])), values[r, j, int(np.argmax(huge[r, j]))]))
 
     if len(scan.body_ids):
         order = np.lexsort((scan.body_ids, scan.body_frame))

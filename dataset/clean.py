@@ -3,7 +3,9 @@
 Kinect v2 output has three kinds of damage that matter for a dataset (kinect.md): joints the
 sensor did not track (NotTracked; positions meaningless), left and right limbs exchanged for a
 stretch of frames, and limbs recorded in a wrong place for a few frames. Inferred joints carry a
-usable, noisier position and are kept (and counted). Everything here is vectorised over frames:
+usable, noisier position and are kept (and counted), unless the sensor put them where no body
+can be (capture/plausibility.py: behind the sensor, absurdly far): such a joint is treated
+exactly like a NotTracked one, filled from its neighbours in time. Everything here is vectorised over frames:
 the dataset builder runs it on 60,000 frames in well under a second.
 """
 
@@ -14,7 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ReachError
-from ..capture.protocol import STAND_SPOT
+from ..capture.actor import select_actor
+from ..capture.plausibility import implausible_joints
 from ..capture.skeleton import INFERRED, JOINT, JOINT_NAMES, LEFT_RIGHT, NOT_TRACKED
 from ..capture.takefile import Take
 
@@ -37,7 +40,7 @@ class CleanConfig:
     swap_ratio: float = 0.5
     swap_min_jump_m: float = 0.10
     # Beyond these the take is left out rather than repaired.
-    max_missing_fraction: float = 0.5  # of one joint's samples NotTracked or absent
+    max_missing_fraction: float = 0.5  # of one joint's samples NotTracked, implausible or absent
     max_jump_fraction: float = 0.2  # of one joint's samples repaired as jumps
     max_swapped_fraction: float = 0.35  # of frames with a pair exchanged
 
@@ -54,26 +57,6 @@ class CleanTrack:
     hand_confidence: np.ndarray  # (F, 2) int8
     present: np.ndarray  # (F,) bool: the body was in the frame
     counts: dict = field(default_factory=dict)
-
-
-def select_actor(take: Take) -> int:
-    """The actor's tracking id: the body tracked longest, the one nearest the centre of the
-    view among those tracked nearly as long (a bystander crossing the whole take)."""
-    counts = take.body_frames_count()
-    if not counts:
-        raise UnusableTake("no body tracked in any frame")
-    longest = max(counts.values())
-    candidates = sorted(tid for tid, c in counts.items() if c >= 0.8 * longest)
-    if len(candidates) == 1:
-        return candidates[0]
-
-    def off_centre(tid: int) -> float:
-        root = take.joints[take.tracking_id == tid, JOINT["SpineBase"]]
-        x, z = np.median(root[:, 0]), np.median(root[:, 2])
-        # Angle off the sensor's axis, then distance from the nominal standing spot.
-        return abs(np.arctan2(x - STAND_SPOT[0], max(z, 0.1))) + 0.1 * abs(z - STAND_SPOT[1])
-
-    return min(candidates, key=lambda tid: (off_centre(tid), -counts[tid], tid))
 
 
 def fill_gaps(times: np.ndarray, positions: np.ndarray, bad: np.ndarray) -> np.ndarray:
@@ -95,7 +78,7 @@ def fill_gaps(times: np.ndarray, positions: np.ndarray, bad: np.ndarray) -> np.n
 SWAP_CHAINS: tuple[tuple[str, ...], ...] = (
     ("Shoulder",), ("Elbow", "Wrist", "Hand", "HandTip", "Thumb"), ("Hip",), ("Knee", "Ankle", "Foot"),
 )
-_PAIR_OF = {l: p for p, (l, _) in enumerate(LEFT_RIGHT)}
+_PAIR_OF = {left_joint: p for p, (left_joint, _) in enumerate(LEFT_RIGHT)}
 _CHAIN_PAIRS = [[_PAIR_OF[JOINT[b + "Left"]] for b in chain] for chain in SWAP_CHAINS]
 
 
@@ -106,8 +89,8 @@ def find_swaps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
     other's previous places; the parity of those events over time marks the exchanged
     stretches, and the labelling held in most frames is taken to be the right one.
     """
-    left = positions[:, [l for l, _ in LEFT_RIGHT]]
-    right = positions[:, [r for _, r in LEFT_RIGHT]]
+    left = positions[:, [left_joint for left_joint, _ in LEFT_RIGHT]]
+    right = positions[:, [right_joint for _, right_joint in LEFT_RIGHT]]
     straight = (np.linalg.norm(left[1:] - left[:-1], axis=-1)
                 + np.linalg.norm(right[1:] - right[:-1], axis=-1))
     crossed = (np.linalg.norm(left[1:] - right[:-1], axis=-1)
@@ -126,9 +109,9 @@ def find_swaps(positions: np.ndarray, config: CleanConfig) -> np.ndarray:
 
 def apply_swaps(positions: np.ndarray, swapped: np.ndarray) -> np.ndarray:
     out = positions.copy()
-    for p, (l, r) in enumerate(LEFT_RIGHT):
+    for p, (left_joint, right_joint) in enumerate(LEFT_RIGHT):
         rows = swapped[:, p]
-        out[rows, l], out[rows, r] = positions[rows, r], positions[rows, l]
+        out[rows, left_joint], out[rows, right_joint] = positions[rows, right_joint], positions[rows, left_joint]
     return out
 
 
@@ -163,10 +146,14 @@ def clean_track(take: Take, tracking_id: int | None = None,
     Raises UnusableTake (the message says why) when the damage is beyond repair.
     """
     tid = select_actor(take) if tracking_id is None else tracking_id
+    if tid is None:
+        raise UnusableTake("no body tracked in any frame")
     joints, states, hands, present = take.track(tid)
     times = take.times_s
     joints = joints.astype(np.float64)
-    missing = (states == NOT_TRACKED) | ~present[:, None] | ~np.isfinite(joints).all(axis=-1)
+    implausible = implausible_joints(joints, states)
+    missing = ((states == NOT_TRACKED) | implausible | ~present[:, None]
+               | ~np.isfinite(joints).all(axis=-1))
     missing_fraction = missing.mean(axis=0)
     worst = int(np.argmax(missing_fraction))
     if missing_fraction[worst] > config.max_missing_fraction:
@@ -185,11 +172,11 @@ def clean_track(take: Take, tracking_id: int | None = None,
     was_missing = missing.copy()
     hand_states = np.stack([hands[:, 0], hands[:, 2]], axis=1)
     hand_conf = np.stack([hands[:, 1], hands[:, 3]], axis=1)
-    for p, (l, r) in enumerate(LEFT_RIGHT):
+    for p, (left_joint, right_joint) in enumerate(LEFT_RIGHT):
         rows = swapped[:, p]
-        inferred[rows, l], inferred[rows, r] = inferred[rows, r], inferred[rows, l]
-        was_missing[rows, l], was_missing[rows, r] = was_missing[rows, r], was_missing[rows, l]
-        if (l, r) == (JOINT["HandLeft"], JOINT["HandRight"]):
+        for flags in (inferred, was_missing):
+            flags[rows, left_joint], flags[rows, right_joint] = flags[rows, right_joint], flags[rows, left_joint]
+        if (left_joint, right_joint) == (JOINT["HandLeft"], JOINT["HandRight"]):
             hand_states[rows] = hand_states[rows][:, ::-1]
             hand_conf[rows] = hand_conf[rows][:, ::-1]
 
@@ -206,13 +193,14 @@ def clean_track(take: Take, tracking_id: int | None = None,
         "frames": int(len(times)),
         "absent_frames": int((~present).sum()),
         "not_tracked_filled": int(((states == NOT_TRACKED) & present[:, None]).sum()),
+        "implausible_filled": int(implausible.sum()),
         "inferred_kept": int((inferred & ~bad).sum()),
         "swapped_frames_repaired": int(swapped_frames.sum()),
         "jumps_repaired": int(jumps.sum()),
     }
     repaired = bad.copy()
-    for p, (l, r) in enumerate(LEFT_RIGHT):
-        repaired[:, l] |= swapped[:, p]
-        repaired[:, r] |= swapped[:, p]
+    for p, (left_joint, right_joint) in enumerate(LEFT_RIGHT):
+        repaired[:, left_joint] |= swapped[:, p]
+        repaired[:, right_joint] |= swapped[:, p]
     return CleanTrack(tid, positions, inferred & ~bad, repaired, hand_states, hand_conf,
                       present, counts)

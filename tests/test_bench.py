@@ -24,6 +24,7 @@ from reach.bench.capture import bench_capture, bench_sim
 from reach.bench.ntu import bench_ntu_import, synthetic_ntu_recording, write_synthetic_ntu_files
 from reach.capture import ntu
 from reach.capture.ntu import NtuRecording
+from reach.capture.plausibility import outside_view
 from reach.capture.session import Session
 from reach.capture.takefile import read_take
 
@@ -71,7 +72,7 @@ def test_baseline_reader_reads_what_the_importer_reads():
 def test_synthetic_ntu_recording_is_plausible():
     rec, _ = synthetic_ntu_recording(np.random.default_rng(0), 90, 2)
     assert rec.n_frames == 90 and len(rec.distinct_body_ids()) == 2
-    assert not ntu.first_implausible(rec.joints).any()
+    assert not outside_view(rec.joints).any()
     assert isinstance(rec, NtuRecording)
 
 
