@@ -18,7 +18,10 @@ SECTIONS = {
     "import": ("reach.bench.ntu", "bench_ntu_import"),
     "build": ("reach.bench.build", "bench_build"),
     "model": ("reach.bench.model", "bench_model"),
+    "studio": ("reach.bench.studio", "bench_studio"),
 }
+# What `reach bench` runs without --only: the studio's figures need a browser, the rest not.
+DEFAULT_SECTIONS = ("capture", "import", "build", "model")
 
 # figure -> (comparison, target, unit). A comparison of None: shown, not judged.
 TARGETS = {
@@ -32,6 +35,9 @@ TARGETS = {
     "train_ratio": (">=", 0.70, "of matmul"),
     "sample_motions_per_s": (None, None, "motions/s"),
     "sample_ratio": (">=", 0.85, "of matmul"),
+    "studio_open_ms": ("<=", 300, "ms"),
+    "studio_late_fraction": ("<=", 0.01, "of frames"),
+    "studio_server_mb": (None, None, "MB"),
 }
 
 

@@ -7,7 +7,7 @@ import time
 
 import click
 
-from ..bench import SECTIONS, TARGETS, meets_target, run_section
+from ..bench import DEFAULT_SECTIONS, SECTIONS, TARGETS, meets_target, run_section
 from ..fileio import to_json
 
 
@@ -21,7 +21,7 @@ def _verdict(key: str, value: float) -> str:
 
 def _shown(key: str, value) -> str:
     if isinstance(value, float):
-        return f"{value:.1%}" if key.endswith("_ratio") else f"{value:,.4g}"
+        return f"{value:.1%}" if key.endswith(("_ratio", "_fraction")) else f"{value:,.4g}"
     return str(value)
 
 
@@ -34,7 +34,9 @@ def _shown(key: str, value) -> str:
 def bench(only, threads, as_json):
     """Measure recorder cost, replay and simulation speed, NTU import, dataset build time and
     memory, and the model's training and sampling throughput against this machine's fp32
-    matmul rate.
+    matmul rate. `--only studio` measures the studio in a headless Chromium (opening a
+    300-frame take, 30 fps playback, server memory with 600 takes); it is not in the default
+    run, which needs no browser.
 
     FLOPs are counted as 3 x the forward FLOPs torch.utils.flop_counter reports for every
     network pass of an iteration (the gradient penalty's pass counted like the others).
@@ -43,7 +45,7 @@ def bench(only, threads, as_json):
     figures: dict = {}
     details: dict = {}
     with tempfile.TemporaryDirectory(prefix="reach-bench-") as tmp:
-        for name in only or SECTIONS:
+        for name in only or DEFAULT_SECTIONS:
             click.echo(f"[{name}] measuring...", err=True)
             t0 = time.perf_counter()
             options = {"threads": threads} if name == "model" else {}
