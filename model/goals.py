@@ -1,10 +1,11 @@
-"""Goal reaching: the quick metric for metrics.jsonl and the fast preset's auxiliary loss.
+"""Goal reaching during training: the quick metric for metrics.jsonl and the fast preset's
+auxiliary loss, both on the evaluation's one definition (reach.model.measures.goal_errors).
 
-The metric follows model.md: the pick error is the smallest distance over frames from either
-hand (HandLeft, HandRight or their midpoint, for two-handed carries) to the pick goal; the
-place error likewise, over the frames from the pick frame on. The loss is a soft version of
-the pair: a soft minimum over t1 <= t2 of pick distance at t1 plus place distance at t2, so
-it asks for pick, then place, and is differentiable everywhere.
+The metric is measures.goal_summary of measures.goal_errors, flattened into metrics.jsonl's
+keys. The loss is a soft version of the pair (pick error + place error): a soft minimum over
+frames t1 < t2 of the pick distance at t1 plus the place distance at t2, so it asks for pick,
+then place, and is differentiable everywhere. Its hard counterpart, hard_goal_loss, is
+measures.goal_errors' pick + place, not a second implementation of it.
 """
 
 from __future__ import annotations
@@ -12,23 +13,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..capture.skeleton import HAND_LEFT, HAND_RIGHT
-
-SUCCESS_M = 0.10  # the 10 cm wrist-goal threshold WANDR reports
-
-
-def hand_candidates(positions):
-    """(..., T, 3, 3): the left hand, the right hand and their midpoint per frame."""
-    left, right = positions[..., HAND_LEFT, :], positions[..., HAND_RIGHT, :]
-    mid = (left + right) / 2
-    if isinstance(positions, torch.Tensor):
-        return torch.stack([left, right, mid], -2)
-    return np.stack([left, right, mid], -2)
+from .measures import SUCCESS_M, goal_errors, goal_summary, hand_points
 
 
 def hand_distances(positions: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-    """(B, T): the nearest hand candidate's distance to goal (B, 3) in every frame."""
-    diff = hand_candidates(positions) - goal[:, None, None, :]
+    """(B, T): the nearest hand point's distance to goal (B, 3) in every frame."""
+    diff = hand_points(positions) - goal[:, None, None, :]
     return diff.square().sum(-1).clamp_min(1e-12).sqrt().amin(-1)
 
 
@@ -36,36 +26,38 @@ def soft_goal_loss(positions: torch.Tensor, goals_m: torch.Tensor, temperature: 
     """Soft error (B,) in metres of reaching pick then place; goals_m (B, 6) pick then place.
 
     softmin_tau(x) = -tau log sum exp(-x / tau) is below the hard minimum by at most
-    tau log T, and its gradient spreads over the frames close to the minimum.
+    tau log T, and its gradient spreads over the frames close to the minimum. The place at
+    frame t2 pairs with the soft best pick over frames before t2, the evaluation's "place
+    strictly after the pick".
     """
     d_pick = hand_distances(positions, goals_m[:, :3]) / temperature
     d_place = hand_distances(positions, goals_m[:, 3:]) / temperature
     best_pick_so_far = -torch.logcumsumexp(-d_pick, dim=1)
-    return -temperature * torch.logsumexp(-(best_pick_so_far + d_place), dim=1)
+    return -temperature * torch.logsumexp(-(best_pick_so_far[:, :-1] + d_place[:, 1:]), dim=1)
 
 
-def goal_errors(positions, pick, place) -> tuple[np.ndarray, np.ndarray]:
-    """Hard pick and place errors (n,) in metres for positions (n, T, 25, 3), goals (n, 3)."""
-    p = np.asarray(positions, np.float64)
-    cand = hand_candidates(p)
-    d_pick = np.linalg.norm(cand - np.asarray(pick, np.float64)[:, None, None, :], axis=-1).min(-1)
-    d_place = np.linalg.norm(cand - np.asarray(place, np.float64)[:, None, None, :], axis=-1).min(-1)
-    pick_frame = d_pick.argmin(1)
-    after = np.arange(p.shape[1])[None, :] >= pick_frame[:, None]
-    place_err = np.where(after, d_place, np.inf).min(1)
-    return d_pick.min(1), place_err
+def hard_goal_loss(positions, goals_m) -> np.ndarray:
+    """(B,) metres: pick error + place error by measures.goal_errors, the value the soft loss
+    approaches as its temperature goes to 0 (on motions whose closest pick is also the best
+    one to place after). Positions (B, T, 25, 3), goals_m (B, 6), either tensors or arrays."""
+    positions, goals_m = (np.asarray(x.detach().cpu() if isinstance(x, torch.Tensor) else x)
+                          for x in (positions, goals_m))
+    errors = goal_errors(positions, goals_m[:, :3], goals_m[:, 3:])
+    return errors.pick + errors.place
 
 
-def goal_summary(positions, pick, place, threshold: float = SUCCESS_M) -> dict:
-    """Median errors in cm and success rates at `threshold` for pick, place and both."""
-    e_pick, e_place = goal_errors(positions, pick, place)
+def training_goal_metrics(positions, pick, place, threshold: float = SUCCESS_M) -> dict:
+    """metrics.jsonl's goal keys: median errors in cm and success rates at `threshold`, the
+    report's goal_error_cm and success_10cm under flat names."""
+    summary = goal_summary(goal_errors(positions, pick, place), threshold)
+    errors, success = summary["goal_error_cm"], summary["success_10cm"]
     return {
-        "goal_error_pick_cm": float(np.median(e_pick) * 100),
-        "goal_error_place_cm": float(np.median(e_place) * 100),
-        "goal_success_pick": float(np.mean(e_pick <= threshold)),
-        "goal_success_place": float(np.mean(e_place <= threshold)),
-        "goal_success_both": float(np.mean((e_pick <= threshold) & (e_place <= threshold))),
+        "goal_error_pick_cm": errors["pick"],
+        "goal_error_place_cm": errors["place"],
+        "goal_success_pick": success["pick"],
+        "goal_success_place": success["place"],
+        "goal_success_both": success["both"],
     }
 
 
-__all__ = ["SUCCESS_M", "hand_candidates", "hand_distances", "soft_goal_loss", "goal_errors", "goal_summary"]
+__all__ = ["hand_distances", "soft_goal_loss", "hard_goal_loss", "training_goal_metrics"]

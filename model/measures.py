@@ -1,4 +1,5 @@
-"""Quality measures for generated (and real) reach-and-place motions. Pure NumPy.
+"""Quality measures for generated (and real) reach-and-place motions. NumPy (hand_points also
+takes a torch tensor, so that the soft goal loss measures the same hand points).
 
 The paper reports no numbers; these are the field's usual measures, defined in
 shared/reference/model.md ("Measuring quality"). Every function takes motions as positions in
@@ -21,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..capture.skeleton import FEET, HAND_LEFT, HAND_RIGHT, PARENTS
+from ..capture.skeleton import FEET, HANDS, PARENTS, hand_point
+from ..geometry import is_torch
 
 SUCCESS_M = 0.10          # goal success threshold (WANDR's wrist-goal threshold)
 CONTACT_HEIGHT_M = 0.05   # a foot closer to the floor than this is in contact
@@ -44,11 +46,21 @@ def _batch(motions) -> np.ndarray:
 
 
 # --- goals ---------------------------------------------------------------------------------
-def hand_points(motions) -> np.ndarray:
-    """(N, T, 3, 3): HandLeft, HandRight and their midpoint (a two-handed carry's grip)."""
+# Goal error and success have this one definition: `reach evaluate`, the training metric in
+# metrics.jsonl (model.goals.training_goal_metrics) and the hard counterpart of the fast
+# preset's soft goal loss (model.goals.hard_goal_loss) all call goal_errors.
+def hand_points(motions):
+    """(N, T, 3, 3): the effector points of skeleton.HANDS (HandLeft, HandRight, their
+    midpoint for a two-handed carry) in that order, each from skeleton.hand_point.
+
+    NumPy input is checked and batched; a torch tensor (..., T, 25, 3) keeps its type and
+    graph, so the soft goal loss measures the same points.
+    """
+    if is_torch(motions):
+        import torch
+        return torch.stack([hand_point(motions, h) for h in HANDS], dim=-2)
     m = _batch(motions)
-    left, right = m[:, :, HAND_LEFT], m[:, :, HAND_RIGHT]
-    return np.stack([left, right, (left + right) / 2], axis=2)
+    return np.stack([hand_point(m, h) for h in HANDS], axis=2)
 
 
 @dataclass(frozen=True)
@@ -59,13 +71,24 @@ class GoalErrors:
     place_frame: np.ndarray | None = None  # (N,) the same for the place goal, after the pick
 
 
+def place_frames_allowed(pick_frame, frames: int) -> np.ndarray:
+    """(N, T) bool: the frames whose place distance counts, those strictly after the pick
+    frame (a motion must pick before it places); a pick on the last frame allows only it.
+
+    Strictly after, not "from the pick frame on": that is the evaluation's rule, which the
+    training metric's copy (>=) now follows too.
+    """
+    pick_frame = np.asarray(pick_frame)
+    return np.arange(frames)[None, :] > np.minimum(pick_frame, frames - 2)[:, None]
+
+
 def goal_errors(motions, pick, place) -> GoalErrors:
     """Pick and place errors of each motion against its goals ((3,) or (N, 3) each).
 
     The pick error is the smallest distance from HandLeft, HandRight or their midpoint to the
     pick goal over all frames; the place error the same for the place goal over the frames
-    after that pick frame (a motion must pick before it places). When the pick is closest on
-    the last frame there is no later frame, and the last frame is used.
+    after that pick frame (place_frames_allowed). When the pick is closest on the last frame
+    there is no later frame, and the last frame is used.
     """
     pts = hand_points(motions)
     n, t = pts.shape[:2]
@@ -74,8 +97,7 @@ def goal_errors(motions, pick, place) -> GoalErrors:
     d_pick = np.linalg.norm(pts - pick[:, None, None, :], axis=-1).min(axis=2)    # (N, T)
     d_place = np.linalg.norm(pts - place[:, None, None, :], axis=-1).min(axis=2)  # (N, T)
     pick_frame = d_pick.argmin(axis=1)
-    after = np.arange(t)[None, :] > np.minimum(pick_frame, t - 2)[:, None]
-    d_after = np.where(after, d_place, np.inf)
+    d_after = np.where(place_frames_allowed(pick_frame, t), d_place, np.inf)
     return GoalErrors(d_pick.min(axis=1), d_after.min(axis=1), pick_frame, d_after.argmin(axis=1))
 
 
@@ -331,7 +353,7 @@ def precision_recall(generated, real, k: int = 3) -> tuple[float, float]:
 
 
 __all__ = [
-    "SUCCESS_M", "GoalErrors", "goal_errors", "goal_summary", "hand_points", "bone_length_error",
+    "SUCCESS_M", "GoalErrors", "goal_errors", "goal_summary", "hand_points", "place_frames_allowed", "bone_length_error",
     "root_drift", "estimate_floor", "skating_frames", "foot_skating_ratio", "jitter",
     "jitter_per_clip", "high_frequency_energy", "apd", "nearest_goal_groups", "FeatureSpace",
     "frechet_distance", "bootstrap_frechet", "knn_radii", "precision_recall",

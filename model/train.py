@@ -30,7 +30,7 @@ from . import checkpoint as ckpt
 from . import distributed
 from .config import TrainConfig, from_dict
 from .data import MotionData, load
-from .goals import goal_summary, soft_goal_loss
+from .goals import soft_goal_loss, training_goal_metrics
 from .losses import critic_loss, foot_slide_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
 from .networks import build
 
@@ -328,7 +328,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
             goals = goal_source.goals[eval_index.to(device)]
             goals_m = goal_source.goals_m[eval_index.to(device)].cpu().numpy()
             positions = generator(z_eval, goals).cpu().numpy()
-            record.update(goal_summary(positions, goals_m[:, :3], goals_m[:, 3:]))
+            record.update(training_goal_metrics(positions, goals_m[:, :3], goals_m[:, 3:]))
             record["goal_split"] = "val" if val_set is not None else "train"
         generator.train()
         critic.train()

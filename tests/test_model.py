@@ -14,8 +14,9 @@ from reach.errors import InputFormatError, ReachError
 from reach.capture.skeleton import FEET, HAND_LEFT, HAND_RIGHT, bone_lengths
 from reach.model import config as C
 from reach.model import data as D
-from reach.model.goals import goal_errors, goal_summary, soft_goal_loss
+from reach.model.goals import soft_goal_loss, training_goal_metrics
 from reach.model.losses import critic_loss, critic_loss_autograd, foot_slide_loss, jerk_moment_loss, moment_loss
+from reach.model.measures import goal_errors
 from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build, coord_code
 
 from model_fixtures import model_dataset, write_dataset  # noqa: F401  (pytest fixture)
@@ -125,12 +126,12 @@ def _motion_reaching(pick, place, t_pick=10, t_place=20, frames=32):
 def test_goal_errors_take_place_after_pick():
     pick, place = np.array([0.3, 0.0, -0.4]), np.array([-0.3, 0.5, -0.4])
     m = _motion_reaching(pick, place)
-    e_pick, e_place = goal_errors(m[None], pick[None], place[None])
-    assert e_pick[0] == pytest.approx(0) and e_place[0] == pytest.approx(0)
+    e = goal_errors(m[None], pick[None], place[None])
+    assert e.pick[0] == pytest.approx(0) and e.place[0] == pytest.approx(0)
     # Reversed in time, the place goal is reached only before the pick: the place error is large.
-    e_pick, e_place = goal_errors(m[None, ::-1], pick[None], place[None])
-    assert e_pick[0] == pytest.approx(0) and e_place[0] > 0.3
-    s = goal_summary(np.stack([m, m[::-1]]), np.stack([pick] * 2), np.stack([place] * 2))
+    e = goal_errors(m[None, ::-1], pick[None], place[None])
+    assert e.pick[0] == pytest.approx(0) and e.place[0] > 0.3
+    s = training_goal_metrics(np.stack([m, m[::-1]]), np.stack([pick] * 2), np.stack([place] * 2))
     assert s["goal_success_both"] == 0.5 and s["goal_success_pick"] == 1.0
 
 
