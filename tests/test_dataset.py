@@ -273,31 +273,32 @@ def test_mirror_doubles_the_takes_within_their_split(sessions, tmp_path):
     assert np.allclose(lengths[left], lengths[perm[left]])  # a mirrored dataset is symmetric
 
 
-def test_torch_dataset(dataset):
-    import torch
+def test_reader_gives_the_splits_and_the_representations_agree(dataset, tmp_path):
+    from reach.dataset.reader import manifest_array, read_manifest, read_takes, split_rows
+    from reach.dataset.representation import normalise, r_to_a, scale_goals
+    from reach.errors import InputFormatError
 
-    from reach.dataset.representation import denormalise, r_to_a, unscale_goals
-    from reach.dataset.torch_dataset import ReachDataset
-
-    ds = ReachDataset(dataset)
-    assert len(ds) == 16 and ds.bone_lengths.shape == (25,) and ds.reference_rotations.shape == (25, 3, 3)
-    item = ds[0]
-    assert item["goals"].shape == (6,) and item["motion"].shape == (FRAMES, 75)
-    assert item["positions"].shape == (FRAMES, 25, 3) and item["goals_m"].shape == (6,)
-    assert all(v.dtype == torch.float32 for v in item.values())
-    whole = ds.tensors()
-    assert whole["motion"].shape == (16, FRAMES, 75)
-    assert whole["goals"].min() >= -1 - 1e-6 and whole["goals"].max() <= 1 + 1e-6
-    m = ds.manifest
-    np.testing.assert_allclose(unscale_goals(whole["goals"].double(), m["goal_min"], m["goal_max"]).numpy(),
-                               whole["goals_m"].numpy(), atol=1e-5)
+    m = read_manifest(dataset, ("bone_lengths", "reference_rotations", "goal_min", "goal_max"))
+    takes = read_takes(dataset, ("take_id", "split", "pick", "place", "positions", "relative"), FRAMES)
+    train, val = split_rows(takes, "train"), split_rows(takes, "val")
+    assert len(train) == 16 and len(val) == 2 and len(takes["take_id"]) == 18
+    assert takes["positions"].shape == (18, FRAMES, 25, 3) and takes["pick"].shape == (18, 3)
+    lengths = manifest_array(dataset, m, "bone_lengths", (25,))
+    rotations = manifest_array(dataset, m, "reference_rotations", (25, 3, 3))
+    # The training goals span the goal range exactly: scaled, they fill [-1, 1].
+    goals = np.concatenate([takes["pick"], takes["place"]], 1)
+    scaled = scale_goals(goals[train], np.array(m["goal_min"]), np.array(m["goal_max"]))
+    assert scaled.min() == pytest.approx(-1, abs=1e-5) and scaled.max() == pytest.approx(1, abs=1e-5)
+    # The relative representation rebuilds the positions, and its statistics are the training split's.
+    rebuilt = r_to_a(takes["relative"], lengths, rotations)
+    assert np.abs(rebuilt - takes["positions"]).max() < 1e-4
     stats = m["normalisation"]["relative"]
-    rel = denormalise(whole["motion"].double(), stats["mean"], stats["std"]).reshape(16, FRAMES, 25, 3)
-    rebuilt = r_to_a(rel, ds.bone_lengths, ds.reference_rotations)
-    assert (rebuilt - whole["positions"].double()).abs().max() < 1e-4
-    val = ReachDataset(dataset, "val", representation="positions", normalised=False)
-    assert len(val) == 2
-    np.testing.assert_allclose(val[1]["motion"].reshape(FRAMES, 25, 3), val[1]["positions"], atol=1e-6)
+    z = normalise(takes["relative"][train].reshape(-1, 75), np.array(stats["mean"]), np.array(stats["std"]))
+    assert np.abs(z.mean(0)).max() < 1e-4
+    # A manifest without a key the caller needs is a one-line error naming the file and the key.
+    (tmp_path / "manifest.json").write_text(json.dumps({k: v for k, v in m.items() if k != "goal_min"}))
+    with pytest.raises(InputFormatError, match=r"manifest.json: goal_min: missing"):
+        read_manifest(tmp_path, ("goal_min",))
 
 
 def test_library_build_reports_without_writing(sessions, tmp_path):
@@ -310,7 +311,7 @@ def test_label_and_dataset_commands_do_not_import_torch():
     import subprocess
     import sys
     code = ("import sys, reach.cli.label_cmd, reach.cli.dataset_cmd, reach.dataset.build, "
-            "reach.dataset.autolabel, reach.dataset.torch_dataset; "
+            "reach.dataset.autolabel, reach.dataset.reader; "
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
