@@ -29,7 +29,6 @@ from .. import __version__
 from ..geometry import unit_and_length
 from ..errors import ReachError, SessionError, TakeDamagedError
 from ..fileio import atomic_write_json, atomic_write_text, sha256_file
-from ..capture.frames import TICKS_PER_SECOND
 from ..capture.session import Session
 from ..capture.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, mirror_index
 from ..capture.skeleton import hand_point
@@ -37,6 +36,7 @@ from ..capture.takefile import read_take
 from .clean import CleanConfig, UnusableTake, clean_track
 from .labels import Label, LabelStore
 from .representation import a_to_r, r_to_a, reference_rotations
+from .segment import seconds_from_start, segment_and_resample
 
 SCHEMA_VERSION = 1
 SOURCE_FPS = 30
@@ -135,15 +135,6 @@ def floor_plane(floor: np.ndarray) -> np.ndarray | None:
     return plane / norm
 
 
-def resample(times: np.ndarray, values: np.ndarray, t_new: np.ndarray) -> np.ndarray:
-    """Linear interpolation of values (F, ...) sampled at increasing `times` onto `t_new`."""
-    i = np.clip(np.searchsorted(times, t_new, side="right") - 1, 0, len(times) - 2)
-    span = times[i + 1] - times[i]
-    w = np.clip((t_new - times[i]) / np.where(span > 0, span, 1), 0, 1)
-    w = w.reshape(-1, *([1] * (values.ndim - 1)))
-    return values[i] * (1 - w) + values[i + 1] * w
-
-
 def prepare_take(take, label: Label, session: str, options: BuildOptions) -> PreparedTake:
     """Clean, trim, resample and move one labelled take to the body frame.
 
@@ -157,13 +148,10 @@ def prepare_take(take, label: Label, session: str, options: BuildOptions) -> Pre
         raise UnusableTake(f"label frames {pf}, {qf} do not fit the take's {n} frames "
                            "(need pick < place)")
     track = clean_track(take, config=options.clean)
-    times = (take.timestamps - take.timestamps[0]) / TICKS_PER_SECOND
+    times = seconds_from_start(take.timestamps)
     if np.any(np.diff(times) <= 0):
         raise UnusableTake("timestamps do not increase")
-    start, end = label.segment if label.segment else (0, n - 1)
-    start, end = max(0, min(start, pf)), min(n - 1, max(end, qf))
-    t_new = np.linspace(times[start], times[end], options.frames)
-    positions = resample(times, track.positions, t_new)
+    positions, seg = segment_and_resample(times, track.positions, pf, qf, label.segment, options.frames)
 
     plane = floor_plane(take.floor)
     rot = levelling_rotation(plane[:3]) if plane is not None else np.eye(3)
@@ -188,22 +176,15 @@ def prepare_take(take, label: Label, session: str, options: BuildOptions) -> Pre
     else:
         # No floor plane: the feet's low percentile, which sits a few cm above the floor.
         floor_y = float(np.percentile(body[:, list(FEET), 1], 5))
-    span = times[end] - times[start]
-
-    def resampled_frame(f):
-        return int(np.clip(np.rint((times[f] - times[start]) / span * (options.frames - 1)),
-                           0, options.frames - 1))
-
-    pick_r, place_r = resampled_frame(pf), resampled_frame(qf)
+    pick_r, place_r = seg.resampled_frame(pf), seg.resampled_frame(qf)
     if place_r == pick_r:
         raise UnusableTake("pick and place fall on the same resampled frame")
-    segment = slice(start, end + 1)
     return PreparedTake(
         session=session, take=label.take, positions_raw=body,
         pick_raw=pick_raw, place_raw=place_raw, pick_frame=pick_r, place_frame=place_r,
-        hands=hands, floor_y=float(floor_y), duration_s=float(span),
-        source_frames=int(end - start + 1),
-        inferred_fraction=float(track.inferred[segment].mean()),
+        hands=hands, floor_y=float(floor_y), duration_s=seg.span_s,
+        source_frames=seg.source_frames,
+        inferred_fraction=float(track.inferred[seg.rows].mean()),
         recovered=take.status == "recovered", label_source=label.status,
         counts=track.counts,
     )
@@ -498,17 +479,6 @@ def _replace_dir(new: Path, out: Path) -> None:
         os.rename(old, out)
         raise
     shutil.rmtree(old, ignore_errors=True)
-
-
-def read_manifest(dataset) -> dict:
-    path = Path(dataset) / "manifest.json"
-    try:
-        return json.loads(path.read_text())
-    except OSError as exc:
-        raise ReachError(f"{path}: cannot read the dataset manifest ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
-        from ..errors import InputFormatError
-        raise InputFormatError(path, f"line {exc.lineno}", "not valid JSON") from None
 
 
 # --- benchmark -----------------------------------------------------------------------------

@@ -28,7 +28,8 @@ import numpy as np
 
 from ..errors import ReachError
 from ..fileio import atomic_write_json, atomic_write_text
-from . import evaluate as E
+from .evaluate import (EvalConfig, EvalData, add_simulated_truth, data_note, evaluate, goal_pairs_for_diversity,
+                       read_dataset, write_report)
 from .charts import fmt
 
 ABLATIONS = ("no-coord", "absolute-root", "absolute-positions")
@@ -166,7 +167,7 @@ def _finished(run_dir: Path, variant: Variant, iterations: int | None, seed: int
 
 
 def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
-                 base_preset: str = "fast", eval_config: E.EvalConfig | None = None,
+                 base_preset: str = "fast", eval_config: EvalConfig | None = None,
                  progress: Callable[[str], None] | None = None, on_step=None,
                  train_fn=_train_default, load_fn=_load_default, search=(),
                  settings: dict | None = None) -> AblationResult:
@@ -177,11 +178,11 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
     """
     out = Path(out)
     say = progress or (lambda message: None)
-    eval_config = replace(eval_config or E.EvalConfig(), seed=seed)
-    data = E.read_dataset(dataset, search)
-    E.load_truth(data, search)
+    eval_config = replace(eval_config or EvalConfig(), seed=seed)
+    data = read_dataset(dataset, search)
+    add_simulated_truth(data, search)
     rows, timings = {}, {}
-    strip_goals = E.goal_pairs_for_diversity(len(data.val), 3)
+    strip_goals = goal_pairs_for_diversity(len(data.val), 3)
     strips = {}
     for k, variant in enumerate(variants(base_preset), start=1):
         run_dir = out / "runs" / variant.name
@@ -200,12 +201,12 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
             atomic_write_json(run_dir / "ablate.json", {"training_s": seconds})
         say(f"[{k}/5] {variant.name}: evaluating")
         model = load_fn(run_dir)
-        result = E.evaluate(model, data, eval_config)
+        result = evaluate(model, data, eval_config)
         result.report["run"], result.report["dataset"] = str(run_dir), str(dataset)
         result.report["variant"] = {"name": variant.name, "preset": variant.preset,
                                     "ablation": variant.ablation, "iterations": iterations, "seed": seed}
         result.report["training_s"] = timings[variant.name]
-        E.write_report(result, data, run_dir / "evaluation")
+        write_report(result, data, run_dir / "evaluation")
         rows[variant.name] = result.report
         picks, places = data.val.pick[strip_goals], data.val.place[strip_goals]
         strips[variant.name] = np.asarray(model.sample(picks, places, n=len(strip_goals), seed=seed))
@@ -231,7 +232,7 @@ def _recorded_time(run_dir: Path):
         return None
 
 
-def _write_outputs(result: AblationResult, data: E.EvalData, strips: dict, strip_goals,
+def _write_outputs(result: AblationResult, data: EvalData, strips: dict, strip_goals,
                    iterations, seed, base_preset) -> list[Path]:
     from ..dataset.render import render_strip
 
@@ -261,8 +262,8 @@ def _write_outputs(result: AblationResult, data: E.EvalData, strips: dict, strip
     return files
 
 
-def _report(result: AblationResult, data: E.EvalData, iterations, seed, base_preset, table_md) -> str:
-    statement = E.data_note(data.kind)
+def _report(result: AblationResult, data: EvalData, iterations, seed, base_preset, table_md) -> str:
+    statement = data_note(data.kind)
     lines = [
         "# Ablation study", "",
         f"**Data: {statement}.**", "",

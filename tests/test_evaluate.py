@@ -14,7 +14,7 @@ from reach.errors import InputFormatError
 from reach.capture.skeleton import HAND_RIGHT, JOINT
 from reach.dataset.representation import bone_vectors, reference_rotations, retarget
 from reach.geometry import unit
-from reach.model import evaluate as E
+from reach.model import evaluate
 
 from test_measures import rest_pose
 
@@ -92,7 +92,7 @@ class ReplayModel:
     """Returns, for each goal pair, the take of the pool with the nearest goals, plus seeded
     Gaussian noise: as good as the data, up to `noise` metres per joint and frame."""
 
-    def __init__(self, data: E.EvalData, noise: float = 0.0):
+    def __init__(self, data: evaluate.EvalData, noise: float = 0.0):
         self.pool = np.concatenate([data.train.positions, data.val.positions])
         self.goals = np.concatenate([data.train.goals, data.val.goals])
         self.noise, self.frames, self.fps = noise, data.frames, 10.0
@@ -115,10 +115,10 @@ class FrozenModel:
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    return E.read_dataset(write_dataset(tmp_path_factory.mktemp("ds") / "DS"))
+    return evaluate.read_dataset(write_dataset(tmp_path_factory.mktemp("ds") / "DS"))
 
 
-FAST = E.EvalConfig(bootstrap=40, floor_draws=3, diversity_goals=4, diversity_k=5)
+FAST = evaluate.EvalConfig(bootstrap=40, floor_draws=3, diversity_goals=4, diversity_k=5)
 
 
 def test_reads_the_contract(data):
@@ -129,7 +129,7 @@ def test_reads_the_contract(data):
 
 
 def test_a_model_that_replays_the_data_scores_like_the_data(data):
-    r = E.evaluate(ReplayModel(data), data, FAST).report
+    r = evaluate.evaluate(ReplayModel(data), data, FAST).report
     assert REQUIRED <= set(r)
     assert r["success_10cm"] == {"pick": 1.0, "place": 1.0, "both": 1.0}
     assert r["goal_error_cm"]["pick"] == pytest.approx(0.0, abs=1e-4)
@@ -146,8 +146,8 @@ def test_a_model_that_replays_the_data_scores_like_the_data(data):
 
 
 def test_noise_shows_as_jitter_and_bone_error_not_as_goal_failure(data):
-    clean = E.evaluate(ReplayModel(data), data, FAST).report
-    noisy = E.evaluate(ReplayModel(data, noise=0.01), data, FAST).report
+    clean = evaluate.evaluate(ReplayModel(data), data, FAST).report
+    noisy = evaluate.evaluate(ReplayModel(data, noise=0.01), data, FAST).report
     assert noisy["jitter"]["generated"] > 5 * clean["jitter"]["generated"]
     assert noisy["extra"]["high_frequency_energy"]["generated"] > 2 * clean["extra"]["high_frequency_energy"]["generated"]
     assert 0.01 < noisy["bone_length_error"] < 0.2
@@ -156,7 +156,7 @@ def test_noise_shows_as_jitter_and_bone_error_not_as_goal_failure(data):
 
 
 def test_a_collapsed_model_fails_goals_diversity_and_recall(data):
-    r = E.evaluate(FrozenModel(), data, FAST).report
+    r = evaluate.evaluate(FrozenModel(), data, FAST).report
     assert r["apd"]["generated"] == 0.0
     assert r["jitter"]["generated"] == 0.0
     assert r["success_10cm"]["both"] < 0.2
@@ -167,16 +167,16 @@ def test_a_collapsed_model_fails_goals_diversity_and_recall(data):
 
 def test_deterministic_for_a_seed(data):
     model = ReplayModel(data, noise=0.01)
-    a = E.evaluate(model, data, FAST).report
-    b = E.evaluate(model, data, FAST).report
+    a = evaluate.evaluate(model, data, FAST).report
+    b = evaluate.evaluate(model, data, FAST).report
     assert json.dumps(a) == json.dumps(b)
-    c = E.evaluate(model, data, E.EvalConfig(**{**FAST.__dict__, "seed": 5})).report
+    c = evaluate.evaluate(model, data, evaluate.EvalConfig(**{**FAST.__dict__, "seed": 5})).report
     assert c["jitter"]["generated"] != a["jitter"]["generated"]
     assert c["seeds"]["samples"] == 5
 
 
 def test_sample_counts(data):
-    r = E.evaluate(ReplayModel(data), data, E.EvalConfig(**{**FAST.__dict__, "samples": 30})).report
+    r = evaluate.evaluate(ReplayModel(data), data, evaluate.EvalConfig(**{**FAST.__dict__, "samples": 30})).report
     assert r["extra"]["sizes"]["generated"] == 30
     assert r["extra"]["sizes"]["distribution_sets"] == 12
     assert r["extra"]["sizes"]["diversity_goal_pairs"] == 4
@@ -185,8 +185,8 @@ def test_sample_counts(data):
 def test_report_files(data, tmp_path):
     import cv2
 
-    result = E.evaluate(ReplayModel(data, noise=0.005), data, FAST)
-    files = E.write_report(result, data, tmp_path / "out")
+    result = evaluate.evaluate(ReplayModel(data, noise=0.005), data, FAST)
+    files = evaluate.write_report(result, data, tmp_path / "out")
     names = {p.name for p in files}
     assert {"report.json", "report.md", "goal_error.png", "jitter.png", "frechet.png",
             "apd.png", "precision_recall.png", "foot_skating.png", "bone_length_error.png"} <= names
@@ -203,16 +203,16 @@ def test_report_files(data, tmp_path):
 
 def test_bad_datasets_name_the_file(tmp_path, data):
     with pytest.raises(InputFormatError, match="manifest.json"):
-        E.read_dataset(tmp_path / "nothing")
+        evaluate.read_dataset(tmp_path / "nothing")
     root = write_dataset(tmp_path / "short", n_train=8, n_val=4)
     manifest = json.loads((root / "manifest.json").read_text())
     manifest["frames"] = 16
     (root / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(InputFormatError, match=r"takes.parquet: column positions"):
-        E.read_dataset(root)
+    with pytest.raises(InputFormatError, match=r"takes.parquet: row 0, column positions: expected 1200 values, got 2400"):
+        evaluate.read_dataset(root)
     pq.write_table(pq.read_table(root / "takes.parquet").drop(["floor_y"]), root / "takes.parquet")
     with pytest.raises(InputFormatError, match=r"takes.parquet"):
-        E.read_dataset(root)
+        evaluate.read_dataset(root)
 
 
 # --- the ablation study, on fake training -------------------------------------------------
@@ -346,7 +346,7 @@ def test_evaluate_command_on_a_trained_run(tiny_run):
     assert json.loads((out / "report.json").read_text()) == report
     assert {"report.md", "samples.png", "jitter.png", "goal_error.png"} <= {p.name for p in out.iterdir()}
     # Deterministic for a seed: the library gives the same report again.
-    again = E.evaluate_run(run, None, None, E.EvalConfig(seed=3)).report
+    again = evaluate.evaluate_run(run, None, None, evaluate.EvalConfig(seed=3)).report
     assert json.dumps(again, sort_keys=True) == json.dumps(
         {**report, "run": again["run"], "dataset": again["dataset"]}, sort_keys=True)
 
@@ -387,9 +387,9 @@ def test_ablate_command_trains_and_compares_every_variant(tiny_run):
 
 
 def test_simulated_data_is_said_so_and_its_truth_is_resampled_like_the_takes(sim_dataset):
-    data = E.read_dataset(sim_dataset / "DS")
+    data = evaluate.read_dataset(sim_dataset / "DS")
     assert data.kind == "simulated"
-    E.load_truth(data)
+    evaluate.add_simulated_truth(data)
     originals = [t for t, m in zip(data.val.take_ids, data.val.mirrored) if not m]
     assert data.truth_ids == originals and len(originals) == 6   # mirror images left out
     rows = [data.val.take_ids.index(t) for t in data.truth_ids]
@@ -402,7 +402,7 @@ def test_simulated_data_is_said_so_and_its_truth_is_resampled_like_the_takes(sim
     # The sensor's noise shows as jitter the noise-free truth does not have.
     from reach.model import measures
     assert measures.jitter(data.truth, data.truth_fps) < measures.jitter(data.val.positions[rows], data.val.fps[rows])
-    report = E.evaluate(ReplayModel(data), data, FAST).report
+    report = evaluate.evaluate(ReplayModel(data), data, FAST).report
     assert set(report["jitter"]) == {"generated", "real", "truth"}
     assert report["data"]["kind"] == "simulated" and "simulator" in report["data"]["statement"]
 
@@ -417,25 +417,25 @@ def test_sessions_are_found_by_their_hashes_not_their_names(sim_dataset, tmp_pat
 
     moved = tmp_path / "elsewhere"
     shutil.copytree(sim_dataset / "DS", moved / "DS")
-    data = E.read_dataset(moved / "DS")
+    data = evaluate.read_dataset(moved / "DS")
     assert data.kind == "simulated"          # from the manifest's sensor kind
-    E.load_truth(data)
+    evaluate.add_simulated_truth(data)
     assert data.truth is None                # no session to read the truth from
-    E.load_truth(data, search=[sim_dataset])
+    evaluate.add_simulated_truth(data, search=[sim_dataset])
     assert len(data.truth_ids) == 6
     # A different session under the same name is not taken for it.
     shutil.copytree(sim_dataset / "S1", moved / "S1")
     take = sorted((moved / "S1" / "takes").glob("*.arrows"))[0]
     take.write_bytes(take.read_bytes() + b"\0")
-    assert E.find_sessions(data.manifest, moved / "DS") == {}
+    assert evaluate.find_sessions(data.manifest, moved / "DS") == {}
 
 
 def test_the_runs_dataset_is_found_from_another_folder(tiny_run, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert E.run_dataset(tiny_run / "RUN").resolve() == (tiny_run / "DS").resolve()
+    assert evaluate.run_dataset(tiny_run / "RUN").resolve() == (tiny_run / "DS").resolve()
     config = json.loads((tiny_run / "RUN" / "config.json").read_text())
     broken = tmp_path / "RUN2"
     broken.mkdir()
     (broken / "config.json").write_text(json.dumps({**config, "dataset": "nowhere/DS"}))
     with pytest.raises(InputFormatError, match=r"config.json: dataset: nowhere/DS .*--dataset"):
-        E.run_dataset(broken)
+        evaluate.run_dataset(broken)

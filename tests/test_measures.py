@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from reach.capture.skeleton import FEET, HAND_LEFT, HAND_RIGHT, JOINT, PARENTS, TOPOLOGICAL_ORDER, bone_lengths
-from reach.model import measures as M
+from reach.model import measures
 
 # Offsets of each joint from its parent in a standing pose, metres (facing -z, left at -x).
 _OFFSETS = {
@@ -42,11 +42,11 @@ def test_goal_error_zero_when_hand_passes_through_goals():
     path = np.linspace([0.0, 0.0, -0.6], [0.6, 0.6, -0.6], 20)
     m[0, :, HAND_RIGHT] = path
     pick, place = path[5], path[15]
-    err = M.goal_errors(m, pick, place)
+    err = measures.goal_errors(m, pick, place)
     assert err.pick[0] == pytest.approx(0.0, abs=1e-12)
     assert err.place[0] == pytest.approx(0.0, abs=1e-12)
     assert err.pick_frame[0] == 5 and err.place_frame[0] == 15
-    s = M.goal_summary(err)
+    s = measures.goal_summary(err)
     assert s["success_10cm"] == {"pick": 1.0, "place": 1.0, "both": 1.0}
     assert s["goal_error_cm"]["pick"] == pytest.approx(0.0, abs=1e-9)
 
@@ -58,13 +58,13 @@ def test_place_counts_only_after_the_pick():
     m[0, :, [HAND_LEFT, HAND_RIGHT]] = [0.0, 0.0, -2.0]
     m[0, 5, HAND_RIGHT] = place
     m[0, 20, HAND_RIGHT] = pick
-    err = M.goal_errors(m, pick, place)
+    err = measures.goal_errors(m, pick, place)
     assert err.pick[0] == pytest.approx(0.0)
     assert err.place[0] == pytest.approx(np.linalg.norm(place - [0.0, 0.0, -2.0]))
     # Without the pick in between, the same visit counts.
     m[0, 20, HAND_RIGHT] = [0.0, 0.0, -2.0]
     m[0, 2, HAND_RIGHT] = pick
-    assert M.goal_errors(m, pick, place).place[0] == pytest.approx(0.0)
+    assert measures.goal_errors(m, pick, place).place[0] == pytest.approx(0.0)
 
 
 def test_two_handed_carry_uses_the_midpoint():
@@ -72,14 +72,14 @@ def test_two_handed_carry_uses_the_midpoint():
     goal = np.array([0.1, 0.3, -0.5])
     m[0, :, HAND_LEFT] = goal - [0.2, 0, 0]
     m[0, :, HAND_RIGHT] = goal + [0.2, 0, 0]
-    err = M.goal_errors(m, goal, goal)
+    err = measures.goal_errors(m, goal, goal)
     assert err.pick[0] == pytest.approx(0.0) and err.place[0] == pytest.approx(0.0)
 
 
 def test_success_rates_and_medians_on_known_errors():
-    err = M.GoalErrors(pick=np.array([0.05, 0.08, 0.20, 0.30]),
+    err = measures.GoalErrors(pick=np.array([0.05, 0.08, 0.20, 0.30]),
                        place=np.array([0.09, 0.30, 0.05, 0.02]), pick_frame=np.zeros(4, int))
-    s = M.goal_summary(err)
+    s = measures.goal_summary(err)
     assert s["goal_error_cm"]["pick"] == pytest.approx(14.0)
     assert s["goal_error_cm"]["place"] == pytest.approx(7.0)
     assert s["success_10cm"] == {"pick": 0.5, "place": 0.75, "both": 0.25}
@@ -89,15 +89,15 @@ def test_success_rates_and_medians_on_known_errors():
 def test_bone_length_error():
     m = still(8, 2)
     ref = bone_lengths(rest_pose())
-    assert M.bone_length_error(m, ref) == pytest.approx(0.0, abs=1e-12)
-    assert M.bone_length_error(m * 1.1, ref) == pytest.approx(0.1)
+    assert measures.bone_length_error(m, ref) == pytest.approx(0.0, abs=1e-12)
+    assert measures.bone_length_error(m * 1.1, ref) == pytest.approx(0.1)
 
 
 def test_root_drift_is_the_horizontal_path_length():
     m = still(11)
     m[0] += np.linspace(0, 1, 11)[:, None, None] * [[3.0, 5.0, 4.0]]   # y does not count
-    assert M.root_drift(m) == pytest.approx(5.0)
-    assert M.root_drift(still(11)) == 0.0
+    assert measures.root_drift(m) == pytest.approx(5.0)
+    assert measures.root_drift(still(11)) == 0.0
 
 
 # --- feet ----------------------------------------------------------------------------------
@@ -113,30 +113,30 @@ def _sliding(speed_m_s, height_m, fps=30.0, frames=40):
 
 def test_foot_sliding_at_floor_height_skates_every_frame():
     m, floor = _sliding(1.0, 0.0)
-    assert M.skating_frames(m, floor, 30.0).all()
-    assert M.foot_skating_ratio(m, floor, 30.0) == 1.0
+    assert measures.skating_frames(m, floor, 30.0).all()
+    assert measures.foot_skating_ratio(m, floor, 30.0) == 1.0
 
 
 def test_feet_do_not_skate_when_still_slow_or_lifted():
     m, floor = _sliding(0.0, 0.0)
-    assert M.foot_skating_ratio(m, floor, 30.0) == 0.0
+    assert measures.foot_skating_ratio(m, floor, 30.0) == 0.0
     m, floor = _sliding(0.3, 0.0)
-    assert M.foot_skating_ratio(m, floor, 30.0) == 0.0
+    assert measures.foot_skating_ratio(m, floor, 30.0) == 0.0
     m, floor = _sliding(1.0, 0.2)   # swinging through the air, not skating
-    assert M.foot_skating_ratio(m, floor, 30.0) == 0.0
+    assert measures.foot_skating_ratio(m, floor, 30.0) == 0.0
 
 
 def test_a_single_fast_step_is_filtered_by_the_moving_average():
     # One frame of 1 m/s among still frames: raw speed exceeds 0.5, its 5-frame mean (0.2) does not.
     m, floor = _sliding(0.0, 0.0)
     m[0, 10:, FEET[0], 0] += 1.0 / 30.0
-    assert M.foot_skating_ratio(m, floor, 30.0) == 0.0
+    assert measures.foot_skating_ratio(m, floor, 30.0) == 0.0
 
 
 def test_skating_counts_half_the_frames_when_half_slide():
     m, floor = _sliding(1.0, 0.0, frames=41)
     m[0, 20:, :, 0] = m[0, 20, :, 0]  # feet stop at frame 20
-    frames = M.skating_frames(m, floor, 30.0)[0]
+    frames = measures.skating_frames(m, floor, 30.0)[0]
     assert frames[:19].all() and not frames[22:].any()
 
 
@@ -144,14 +144,14 @@ def test_floor_estimate_is_where_the_feet_rest():
     m = still(50)
     rest = m[0, 0, list(FEET), 1].min()
     m[0, 30:40, FEET[0], 1] += 0.25   # one foot lifted for a step
-    assert M.estimate_floor(m) == pytest.approx(rest)
+    assert measures.estimate_floor(m) == pytest.approx(rest)
 
 
 # --- jitter --------------------------------------------------------------------------------
 def test_straight_line_motion_has_zero_jitter():
     m = still(32)
     m[0] += np.linspace(0, 1, 32)[:, None, None] * [[0.4, -0.1, 0.3]]
-    assert M.jitter(m, 10.0) == pytest.approx(0.0, abs=1e-9)
+    assert measures.jitter(m, 10.0) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_cubic_motion_has_its_third_derivative_as_jitter():
@@ -159,9 +159,9 @@ def test_cubic_motion_has_its_third_derivative_as_jitter():
     t = np.arange(32) / fps
     m = still(32, 2)
     m[:, :, :, 2] += c * t[:, None] ** 3        # x'''(t) = 6c everywhere, every joint
-    assert M.jitter_per_clip(m, fps) == pytest.approx([6 * c, 6 * c])
+    assert measures.jitter_per_clip(m, fps) == pytest.approx([6 * c, 6 * c])
     # The clip's own fps matters: the same frames played twice as fast jerk 8x as hard.
-    assert M.jitter_per_clip(m, [fps, 2 * fps]) == pytest.approx([6 * c, 48 * c])
+    assert measures.jitter_per_clip(m, [fps, 2 * fps]) == pytest.approx([6 * c, 48 * c])
 
 
 def test_high_frequency_energy_separates_smooth_from_noisy():
@@ -171,22 +171,22 @@ def test_high_frequency_energy_separates_smooth_from_noisy():
     smooth[0, :, :, 0] += 0.3 * np.sin(2 * np.pi * t / 64)[:, None]
     noisy = still(64)
     noisy[0] += rng.normal(0, 0.01, noisy[0].shape).cumsum(0)  # random walk: white velocity
-    assert M.high_frequency_energy(smooth) < 1e-3
-    assert 0.35 < M.high_frequency_energy(noisy) < 0.65
+    assert measures.high_frequency_energy(smooth) < 1e-3
+    assert 0.35 < measures.high_frequency_energy(noisy) < 0.65
 
 
 # --- diversity -----------------------------------------------------------------------------
 def test_apd_of_copies_is_zero_and_of_known_offsets_is_known():
-    assert M.apd(still(16, 5)) == pytest.approx(0.0, abs=1e-9)
+    assert measures.apd(still(16, 5)) == pytest.approx(0.0, abs=1e-9)
     m = still(16, 3)
     m[1, 3, 7, 0] += 1.0    # sample 1 is 1 m from sample 0
     m[2, 3, 7, 0] += 3.0    # sample 2 is 3 m from sample 0, 2 m from sample 1
-    assert M.apd(m) == pytest.approx((1 + 3 + 2) * 2 / 6)
+    assert measures.apd(m) == pytest.approx((1 + 3 + 2) * 2 / 6)
 
 
 def test_nearest_goal_groups():
     pool = np.array([[0.0] * 6, [1.0] * 6, [0.1] * 6, [5.0] * 6])
-    groups = M.nearest_goal_groups(np.array([[0.0] * 6, [4.0] * 6]), pool, 2)
+    groups = measures.nearest_goal_groups(np.array([[0.0] * 6, [4.0] * 6]), pool, 2)
     assert groups.tolist() == [[0, 2], [3, 1]]
 
 
@@ -194,9 +194,9 @@ def test_nearest_goal_groups():
 def test_frechet_of_identical_sets_is_zero_and_of_a_shift_is_its_square():
     rng = np.random.default_rng(1)
     a = rng.normal(size=(200, 8))
-    assert M.frechet_distance(a, a) == pytest.approx(0.0, abs=1e-8)
+    assert measures.frechet_distance(a, a) == pytest.approx(0.0, abs=1e-8)
     d = np.array([1.0, -2.0, 0.5, 0, 0, 0, 0, 3.0])
-    assert M.frechet_distance(a, a + d) == pytest.approx(d @ d, rel=1e-8)
+    assert measures.frechet_distance(a, a + d) == pytest.approx(d @ d, rel=1e-8)
 
 
 def test_frechet_of_scaled_whitened_set():
@@ -205,55 +205,55 @@ def test_frechet_of_scaled_whitened_set():
     a -= a.mean(0)
     a = a @ np.linalg.inv(np.linalg.cholesky(np.cov(a, rowvar=False))).T  # sample cov = I
     b = a * [2.0, 3.0]
-    assert M.frechet_distance(a, b) == pytest.approx((2 - 1) ** 2 + (3 - 1) ** 2, rel=1e-8)
+    assert measures.frechet_distance(a, b) == pytest.approx((2 - 1) ** 2 + (3 - 1) ** 2, rel=1e-8)
 
 
 def test_frechet_handles_singular_covariance():
     a = np.zeros((10, 4))
     a[:, 0] = np.arange(10)
-    assert M.frechet_distance(a, a) == pytest.approx(0.0, abs=1e-6)
+    assert measures.frechet_distance(a, a) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_bootstrap_interval_brackets_the_distance():
     rng = np.random.default_rng(3)
     a, b = rng.normal(size=(80, 4)), rng.normal(size=(80, 4)) + 1.0
-    value = M.frechet_distance(a, b)
-    low, high = M.bootstrap_frechet(a, b, n_boot=100, seed=0)
+    value = measures.frechet_distance(a, b)
+    low, high = measures.bootstrap_frechet(a, b, n_boot=100, seed=0)
     assert low < value < high
-    assert (low, high) == M.bootstrap_frechet(a, b, n_boot=100, seed=0)
+    assert (low, high) == measures.bootstrap_frechet(a, b, n_boot=100, seed=0)
 
 
 def test_feature_space_has_at_most_16_fixed_features():
     rng = np.random.default_rng(4)
     train = still(8, 40) + rng.normal(0, 0.05, (40, 8, 25, 3))
-    fs = M.FeatureSpace.fit(train, 16)
+    fs = measures.FeatureSpace.fit(train, 16)
     f = fs.transform(train)
     assert f.shape == (40, 16)
     assert np.allclose(f.mean(0), 0, atol=1e-9)
     assert np.allclose(fs.components @ fs.components.T, np.eye(16), atol=1e-9)
     var = f.var(0)
     assert np.all(np.diff(var) <= 1e-9)   # principal axes in order of variance
-    assert np.array_equal(f, M.FeatureSpace.fit(train, 16).transform(train))
+    assert np.array_equal(f, measures.FeatureSpace.fit(train, 16).transform(train))
     with pytest.raises(ValueError):
-        M.FeatureSpace.fit(train, 17)
+        measures.FeatureSpace.fit(train, 17)
 
 
 # --- precision / recall --------------------------------------------------------------------
 def test_precision_recall_of_identical_sets_is_one():
     a = np.random.default_rng(5).normal(size=(100, 16))
-    assert M.precision_recall(a, a, k=3) == (1.0, 1.0)
+    assert measures.precision_recall(a, a, k=3) == (1.0, 1.0)
 
 
 def test_precision_recall_of_disjoint_sets_is_zero():
     rng = np.random.default_rng(6)
     a = rng.normal(size=(100, 16))
-    assert M.precision_recall(a + 100.0, a, k=3) == (0.0, 0.0)
+    assert measures.precision_recall(a + 100.0, a, k=3) == (0.0, 0.0)
 
 
 def test_mode_collapse_keeps_precision_and_loses_recall():
     rng = np.random.default_rng(7)
     real = np.concatenate([rng.normal(size=(100, 2)), rng.normal(size=(100, 2)) + 50.0])
     generated = rng.normal(size=(200, 2)) * 0.5   # all in the first mode
-    precision, recall = M.precision_recall(generated, real, k=3)
+    precision, recall = measures.precision_recall(generated, real, k=3)
     assert precision > 0.95
     assert 0.3 < recall <= 0.5
