@@ -234,7 +234,7 @@ class DriftingModel(ReplayModel):
 
 
 def _fake_study(data):
-    from reach.model import ablate as A
+    from reach.model import ablate
 
     models = {"default": ReplayModel(data), "paper": FrozenModel(), "no-coord": SmoothedModel(data),
               "absolute-root": DriftingModel(data), "absolute-positions": ReplayModel(data, noise=0.01)}
@@ -248,13 +248,13 @@ def _fake_study(data):
         trained.append(variant.name)
         return 1.5
 
-    return A, models, trained, train_fn
+    return ablate, models, trained, train_fn
 
 
 def test_ablation_study_measures_each_claim(data, tmp_path):
-    A, models, trained, train_fn = _fake_study(data)
+    ablate, models, trained, train_fn = _fake_study(data)
     out = tmp_path / "study"
-    result = A.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
+    result = ablate.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
                             load_fn=lambda run_dir: models[run_dir.name])
     assert trained == ["default", "paper", "no-coord", "absolute-root", "absolute-positions"]
     verdicts = {(c["variant"], c["measure"]): c["verdict"] for c in result.claims}
@@ -278,12 +278,12 @@ def test_ablation_study_measures_each_claim(data, tmp_path):
         assert (out / "strips" / f"{name}.png").stat().st_size > 1000
         assert (out / "runs" / name / "evaluation" / "report.json").exists()
     # Run again: finished variants are evaluated, not retrained.
-    A.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
+    ablate.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
                    load_fn=lambda run_dir: models[run_dir.name])
     assert len(trained) == 5
     # Other settings in the same folder are refused rather than mixed in.
     with pytest.raises(Exception, match="other settings"):
-        A.run_ablation(data.path, out, iterations=4, seed=0, eval_config=FAST, train_fn=train_fn,
+        ablate.run_ablation(data.path, out, iterations=4, seed=0, eval_config=FAST, train_fn=train_fn,
                        load_fn=lambda run_dir: models[run_dir.name])
 
 
