@@ -36,7 +36,7 @@ from ..capture.takefile import read_take
 from .clean import CleanConfig, UnusableTake, clean_track
 from .labels import Label, LabelStore
 from .representation import a_to_r, r_to_a, reference_rotations
-from .segment import seconds_from_start, segment_and_resample
+from .segment import segment_and_resample
 
 SCHEMA_VERSION = 1
 SOURCE_FPS = 30
@@ -148,7 +148,7 @@ def prepare_take(take, label: Label, session: str, options: BuildOptions) -> Pre
         raise UnusableTake(f"label frames {pf}, {qf} do not fit the take's {n} frames "
                            "(need pick < place)")
     track = clean_track(take, config=options.clean)
-    times = seconds_from_start(take.timestamps)
+    times = take.times_s
     if np.any(np.diff(times) <= 0):
         raise UnusableTake("timestamps do not increase")
     positions, seg = segment_and_resample(times, track.positions, pf, qf, label.segment, options.frames)

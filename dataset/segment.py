@@ -17,7 +17,8 @@ from ..capture.frames import TICKS_PER_SECOND
 
 
 def seconds_from_start(timestamps) -> np.ndarray:
-    """Kinect RelativeTime ticks (100 ns) -> seconds since the take's first frame."""
+    """Kinect RelativeTime ticks (100 ns) -> seconds since the take's first frame: what
+    Take.times_s gives for a take file, for timestamps read from elsewhere (a truth file)."""
     ticks = np.asarray(timestamps)
     return (ticks - ticks[0]) / TICKS_PER_SECOND
 

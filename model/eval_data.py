@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..capture.skeleton import N_JOINTS
-from ..dataset.reader import TAKES_FILE, manifest_array, read_manifest, read_takes, split_rows
+from ..dataset.reader import MANIFEST_FILE, TAKES_FILE, manifest_array, read_manifest, read_takes, split_rows
 from ..errors import InputFormatError
 from ..fileio import read_json_object
 from .eval_provenance import data_kind, find_sessions
@@ -105,7 +105,7 @@ def run_dataset(run_dir: Path) -> Path:
     recorded = Path(config["dataset"])
     # A relative path was relative to wherever training ran: try there, then beside the run.
     for path in (recorded, run_dir / recorded, run_dir.parent / recorded.name):
-        if (path / "manifest.json").exists():
+        if (path / MANIFEST_FILE).exists():
             return path
     raise InputFormatError(config_path, "dataset", f"{recorded} is not a dataset folder seen from "
                            "here; pass --dataset")
