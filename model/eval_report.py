@@ -15,7 +15,8 @@ from .charts import (GENERATED_BGR, REAL_BGR, TRUTH_BGR, bar_chart, fmt, headroo
 from .eval_data import EvalData, goal_pairs_for_diversity
 
 if TYPE_CHECKING:
-    from .evaluate import Evaluation
+    from .evaluate import Evaluation  # evaluate imports this module to write its report
+
 
 def write_report(result: Evaluation, data: EvalData, out) -> list[Path]:
     """report.json, report.md and the PNGs into `out`; each file written whole or not at all."""

@@ -29,6 +29,7 @@ from .eval_truth import add_simulated_truth
 
 SAMPLES_PER_GOAL = 4
 
+
 @dataclass
 class EvalConfig:
     samples: int | None = None   # generated motions for the per-sample measures
