@@ -50,7 +50,7 @@ def make_session(root: Path, n_takes: int = 600, long_frames: int = 300, seed: i
     from .build import make_sim_session
     from .ntu import synthetic_ntu_recording
 
-    session = make_sim_session(root, n_takes - 1, seed=seed)
+    make_sim_session(root, n_takes - 1, seed=seed)
     rec, extra = synthetic_ntu_recording(np.random.default_rng(seed), long_frames, 1)
     path = root.parent / "S001C001P001R001A001.skeleton"
     path.write_bytes(format_ntu_skeleton(rec, **extra))

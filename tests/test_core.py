@@ -4,14 +4,12 @@ geometry, progress."""
 from __future__ import annotations
 
 import io
-import json
 import math
 import os
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
