@@ -13,18 +13,21 @@ from .catalogue import encode_arrays
 
 class DatasetView:
     def __init__(self, root):
-        from ..dataset.torch_dataset import load_split
+        from ..dataset.reader import read_manifest, read_takes
 
         self.root = Path(root)
-        self.manifest, self.arrays = load_split(self.root, "all")
-        import pyarrow.parquet as pq
-
-        table = pq.read_table(self.root / "takes.parquet", columns=["split", "session"])
-        self.split = [str(s) for s in table.column("split").to_pylist()]
-        self.session = [str(s) for s in table.column("session").to_pylist()]
+        self.manifest = read_manifest(self.root)
+        self.arrays = read_takes(self.root, ["take_id", "session", "split", "mirrored", "pick", "place",
+                                             "pick_frame", "place_frame", "positions"],
+                                 int(self.manifest["frames"]))
+        self.arrays["positions"] = self.arrays["positions"].astype(np.float32)
+        self.split = [str(s) for s in self.arrays["split"]]
+        self.session = [str(s) for s in self.arrays["session"]]
         card = self.root / "README.md"
         self.card = card.read_text(encoding="utf-8") if card.is_file() else ""
-        self.fps = float(self.manifest.get("frames", 32)) / max(float(self.manifest.get("mean_duration_s", 1.0)), 1e-6)
+        duration = float(self.manifest.get("mean_duration_s") or 0.0)
+        frames = int(self.manifest["frames"])
+        self.fps = frames / duration if duration > 0 else 30.0
 
     def __len__(self) -> int:
         return len(self.split)

@@ -184,17 +184,16 @@ def rewrite_labels(session, take, **cells):
 
 
 @pytest.mark.parametrize("cell", ["nan", "inf", "-1e308", "40"])
-def test_a_non_finite_or_far_goal_in_labels_leaves_the_take_out(session, tmp_path, cell):
+def test_a_non_finite_or_far_goal_in_labels_is_refused_naming_the_cell(session, tmp_path, cell):
+    """labels.csv is where a label's goals enter: a cell that is not a finite goal within
+    reach is refused there (file and line named), and nothing is built from it."""
     rewrite_labels(session, "0002", pick_x=cell)
     out = tmp_path / "D"
     proc = reach("build-dataset", session, "--out", out, check=False)
-    assert proc.returncode == 3, proc.stderr
-    assert "left out: S/0002: label pick goal" in proc.stderr
-    manifest = parse_json_strict((out / "manifest.json").read_text())
-    [left] = manifest["left_out"]
-    assert left["take"] == "0002" and "finite within +-10" in left["reason"]
-    used = pq.read_table(out / "takes.parquet").column("take_id").to_pylist()
-    assert used == ["S/0001", "S/0003"]
+    assert proc.returncode == 1, proc.stderr
+    [line] = [l for l in proc.stderr.splitlines() if l.startswith("Error")]
+    assert "labels.csv: line 3" in line and "pick" in line, line
+    assert not out.exists()
 
 
 def test_a_non_finite_number_in_session_json_is_refused_naming_file_and_field(session, tmp_path):
