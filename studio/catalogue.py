@@ -72,6 +72,7 @@ class Catalogue:
             self.sessions[key] = OpenSession(key, s)
         self._lock = threading.Lock()
         self._quality: dict[tuple, dict] = {}
+        self._states: dict[Path, tuple] = {}
 
     # --- lookup --------------------------------------------------------------------------
     def resolve(self, take_key: str) -> tuple[Session, str, Path]:
@@ -110,8 +111,30 @@ class Catalogue:
         label = LabelStore(s.root).load().get(tid, Label(tid))
         return self._row(skey, s, tid, path, label, s.info.get("takes_rejected", {}).get(tid), True)
 
-    def _row(self, skey, session, tid, path, label, rejected_reason, with_quality) -> dict:
+    def _state(self, path: Path) -> dict:
+        """take_state, cached until the take file, its sidecar or its recording lock changes
+        (the page asks for the list every second or two)."""
+        from ..capture.takefile import sidecar_path
+        from ..locking import lock_path
+
+        def stamp(p):
+            try:
+                st = p.stat()
+                return st.st_size, st.st_mtime_ns
+            except OSError:
+                return None
+        signature = (stamp(path), stamp(sidecar_path(path)), lock_path(path).exists())
+        with self._lock:
+            cached = self._states.get(path)
+        if cached is not None and cached[0] == signature and not signature[2]:
+            return cached[1]
         state = take_state(path)
+        with self._lock:
+            self._states[path] = (signature, state)
+        return state
+
+    def _row(self, skey, session, tid, path, label, rejected_reason, with_quality) -> dict:
+        state = self._state(path)
         label_json = label.to_json()
         row = {
             "id": f"{skey}/{tid}",

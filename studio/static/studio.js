@@ -75,7 +75,7 @@ const view = {};
 
 function initView() {
   const host = $("view3d");
-  view.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+  view.renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });
   view.renderer.setPixelRatio(1);
   host.appendChild(view.renderer.domElement);
   view.scene = new THREE.Scene();
@@ -331,15 +331,29 @@ function handCurves(take) {
   return { speed, toPick: dist(label.pick), toPlace: dist(label.place) };
 }
 
+let plotCache = null;
 function drawPlots() {
   const canvas = $("plots");
-  const w = canvas.width = canvas.clientWidth || 900, h = canvas.height;
+  const w = canvas.clientWidth || 900, h = canvas.height;
+  if (canvas.width !== w) canvas.width = w;
   const g = canvas.getContext("2d");
-  g.clearRect(0, 0, w, h);
   const take = state.take;
-  if (!take || take.F < 2) return;
-  const label = Object.assign({}, take.header.label || {}, state.pending);
+  if (!take || take.F < 2) { g.clearRect(0, 0, w, h); return; }
   const x = (f) => 30 + (w - 40) * f / (take.F - 1);
+  const key = JSON.stringify([w, take.F, take.header.label, state.pending]);
+  if (!plotCache || plotCache.key !== key || plotCache.take !== take) {
+    const off = document.createElement("canvas");
+    off.width = w; off.height = h;
+    drawCurves(off.getContext("2d"), take, w, h, x);
+    plotCache = { key, take, canvas: off };
+  }
+  g.clearRect(0, 0, w, h);
+  g.drawImage(plotCache.canvas, 0, 0);
+  g.strokeStyle = "#000"; g.lineWidth = 1; g.beginPath(); g.moveTo(x(state.frame), 0); g.lineTo(x(state.frame), h); g.stroke();
+}
+
+function drawCurves(g, take, w, h, x) {
+  const label = Object.assign({}, take.header.label || {}, state.pending);
   const seg = label.segment;
   if (Array.isArray(seg)) {
     g.fillStyle = "rgba(80,120,200,0.10)";
@@ -371,7 +385,6 @@ function drawPlots() {
   };
   mark(label.pick_frame, css(PICK_RGB));
   mark(label.place_frame, css(PLACE_RGB));
-  g.strokeStyle = "#000"; g.lineWidth = 1; g.beginPath(); g.moveTo(x(state.frame), 0); g.lineTo(x(state.frame), h); g.stroke();
 }
 
 function seek(f) {
@@ -440,8 +453,12 @@ function sortedTakes() {
 
 function needsReview(t) { return t.review && t.label_status !== "confirmed" && t.label_status !== "rejected"; }
 
+let listSignature = "";
 function renderList() {
   const body = $("takes").querySelector("tbody");
+  const signature = JSON.stringify([state.takes, $("sort").value, $("filter-status").value, $("search").value]);
+  if (signature === listSignature) { markCurrent(); return; }
+  listSignature = signature;
   body.replaceChildren();
   for (const t of sortedTakes()) {
     const tr = document.createElement("tr");
@@ -465,6 +482,12 @@ function renderList() {
   const select = $("filter-status");
   const have = new Set([...select.options].map((o) => o.value));
   for (const s of Object.keys(counts)) if (!have.has(s)) { const o = document.createElement("option"); o.value = o.textContent = s; select.appendChild(o); }
+}
+
+function markCurrent() {
+  for (const tr of $("takes").querySelectorAll("tbody tr.current")) tr.className = "";
+  const tr = $("takes").querySelector(`tbody tr[data-key="${CSS.escape(state.key || "")}"]`);
+  if (tr) tr.className = "current";
 }
 
 function currentRow() { return state.takes.find((t) => t.id === state.key); }
@@ -492,7 +515,7 @@ async function openTake(key) {
   probe.firstFrameMs = null;
   state.key = probe.key = key;
   state.pending = {};
-  renderList();
+  markCurrent();
   const row = currentRow();
   if (row) showLabel(row);
   const response = await api(`/api/takes/${encodeURIComponent(key)}/frames`);
