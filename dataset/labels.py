@@ -13,10 +13,11 @@ from __future__ import annotations
 import csv
 import io
 import os
+import threading
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from ..checks import ValueRangeError, finite_number, position
+from ..checks import MAX_POSITION_M, ValueRangeError, finite_number, position
 from ..errors import InputFormatError, ReachError
 from ..fileio import (append_line, atomic_write_text, check_inside, open_regular,
                       parse_json_strict, to_json)
@@ -114,15 +115,13 @@ class Label:
                 raise InputFormatError(path, where, str(exc)) from None
 
         def vec(prefix):
-            vals = [real(f"{prefix}_{a}") for a in "xyz"]
+            # Each coordinate finite and within MAX_POSITION_M of the camera (checks.position's
+            # bound, checked per cell: this runs for every label of every load).
+            vals = [real(f"{prefix}_{a}", low=-MAX_POSITION_M, high=MAX_POSITION_M) for a in "xyz"]
             if all(v is None for v in vals):
                 return None
             if any(v is None for v in vals):
                 raise InputFormatError(path, where, f"{prefix} needs all of x, y and z")
-            try:
-                position(vals, f"{prefix} goal")
-            except ValueRangeError as exc:
-                raise InputFormatError(path, where, str(exc)) from None
             return tuple(vals)
 
         take = text("take")
@@ -152,6 +151,12 @@ class Label:
             review=review in ("true", "1", "yes"), confidence=real("confidence", low=0.0, high=1.0),
             reason=text("reason"), notes=text("notes"), version=version,
         )
+
+
+# Labels a process has read, by labels.csv path: (signature of both files, labels, warnings,
+# whether the log ends in a torn line). Labels are frozen, so sharing them is safe.
+_LOAD_CACHE: dict[str, tuple] = {}
+_CACHE_GUARD = threading.Lock()
 
 
 class StaleLabel(ReachError):
@@ -266,9 +271,22 @@ class LabelStore:
         """Every take's current label. Changes the log holds and the CSV lacks are replayed
         into the CSV first (with a warning)."""
         # Reading needs no lock (the CSV is only ever replaced whole, by a rename), so a
-        # read-only session can be listed and built from; only a replay writes.
+        # read-only session can be listed and built from; only a replay writes. A process that
+        # loads again (the studio, every second or two) reuses what it read while neither
+        # file has changed.
+        signature = self._signature()
+        with _CACHE_GUARD:
+            cached = _LOAD_CACHE.get(str(self.path.resolve()))
+        if cached is not None and cached[0] == signature:
+            _, labels, warnings, self._log_ends_open = cached
+            for w in warnings:
+                self._warn(w)
+            return dict(labels)
         labels = self._read_csv()
         if not self._replayed(labels, self._read_log()):
+            with _CACHE_GUARD:
+                _LOAD_CACHE[str(self.path.resolve())] = (signature, dict(labels), list(self.warnings),
+                                                         self._log_ends_open)
             return labels
         try:
             with self._lock():
@@ -288,6 +306,17 @@ class LabelStore:
             self._warn(f"{self.path}: lacks {len(missing)} change(s) recorded in {self.log_path.name}; "
                        f"used them from the log but could not rewrite it ({exc.strerror or exc})")
         return labels
+
+    def _signature(self) -> tuple:
+        """What identifies the two files' contents: a rewrite renames a new file into place
+        (new inode), an append grows the log."""
+        def stamp(p: Path):
+            try:
+                st = p.stat()
+            except OSError:
+                return None
+            return st.st_ino, st.st_size, st.st_mtime_ns
+        return stamp(self.path), stamp(self.log_path)
 
     def get(self, take_id) -> Label:
         tid = normalise_take_id(take_id)
