@@ -56,9 +56,15 @@ def evaluate(run, dataset, samples, seed, as_json, out, search):
     (against the real takes, and their noise-free truth on simulated data), diversity,
     Frechet distance with its floor, and precision/recall. Deterministic for a seed.
     """
-    from ..model.evaluate import EvalConfig, evaluate_run
+    from ..model.checkpoint import CONFIG_FILE, RUN_FILES
+    from ..model.evaluate import EvalConfig, evaluate_run, run_dataset
+    from ..model.overlap import refuse_overlap
 
     out = out or run / "evaluation"
+    # The report folder must be neither the dataset (nor inside it) nor one of the run's files.
+    measured = dataset if dataset is not None else run_dataset(run) if (run / CONFIG_FILE).exists() else None
+    refuse_overlap([("--out", out)], [("the dataset", measured),
+                                      *((f"the run's {name}", run / name) for name in RUN_FILES)])
     result = evaluate_run(run, dataset, out, EvalConfig(samples=samples, seed=seed), progress=_err,
                           search=search)
     if as_json:

@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import csv
-import json
-import sys
-import time
 from pathlib import Path
 
 import click
 
-from ..model.config import ABLATIONS, DEVICES, PRESETS
-
-GOAL_COLUMNS = ("pick_x", "pick_y", "pick_z", "place_x", "place_y", "place_z")
+from ..checks import ValueRangeError, finite_number, position
+from ..fileio import to_json
+from ..model.config import ABLATIONS, DEVICES, FLOAT_BOUNDS, PRESETS, check_setting
+from .progress import Progress
 
 
 def _err(message: str) -> None:
@@ -34,6 +31,28 @@ def _metrics_line(m: dict) -> str:
     return "  ".join(parts)
 
 
+def _setting(name: str):
+    """A click callback refusing a non-finite value of setting `name`, or one outside its
+    practical bound (model/config.FLOAT_BOUNDS), where the option enters."""
+    def callback(ctx, param, value):
+        if value is None:
+            return None
+        try:
+            return check_setting(name, value)
+        except ValueRangeError as exc:
+            raise click.BadParameter(str(exc)) from None
+    return callback
+
+
+def _minutes(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        return finite_number(value, "--minutes", low=0.0, low_open=True, high=FLOAT_BOUNDS["time_limit_s"][1] / 60)
+    except ValueRangeError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
 @click.command()
 @click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
@@ -45,16 +64,17 @@ def _metrics_line(m: dict) -> str:
 @click.option("--iterations", type=click.IntRange(min=1), default=None, help="Generator steps.")
 @click.option("--batch-size", type=click.IntRange(min=2), default=None)
 @click.option("--n-critic", type=click.IntRange(min=1), default=None, help="Critic steps per generator step.")
-@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=None, help="Adam learning rate.")
-@click.option("--goal-weight", type=click.FloatRange(min=0), default=None,
-              help="Weight of the auxiliary goal-reaching loss (0 turns it off).")
+@click.option("--lr", type=float, default=None, callback=_setting("lr"),
+              help=f"Adam learning rate, in (0, {FLOAT_BOUNDS['lr'][1]:g}].")
+@click.option("--goal-weight", type=float, default=None, callback=_setting("goal_weight"),
+              help=f"Weight of the auxiliary goal-reaching loss, 0 (off) to {FLOAT_BOUNDS['goal_weight'][1]:g}.")
 @click.option("--seed", type=int, default=None)
 @click.option("--device", type=click.Choice(DEVICES), default=None, help="auto: CUDA when there is one.")
 @click.option("--checkpoint-every", type=click.IntRange(min=1), default=None)
 @click.option("--threads", type=click.IntRange(min=0), default=None,
               help="CPU threads (default 0: every core this process may use, shared among torchrun's local ranks).")
 @click.option("--eval-every", type=click.IntRange(min=1), default=None, help="Iterations between metrics lines.")
-@click.option("--minutes", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--minutes", type=float, default=None, callback=_minutes,
               help="Wall-clock budget: stop at this many minutes or --iterations, whichever comes "
                    "first (the learning-rate schedule follows the budget), and write model.pt.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -69,9 +89,18 @@ def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, 
     (losses, the critic's score on held-out takes, goal error of generated samples at held-out
     goals). Ctrl-C writes RUN/checkpoint.pt and stops (exit 130); --resume continues it and ends
     with the weights an uninterrupted run would have. Works under torchrun (DDP).
+
+    RUN is locked while it trains: a second train or --resume on it fails at once. The
+    dataset's files are checked against the sha256 its manifest lists. A loss that goes
+    non-finite stops training (exit 1) and keeps the last good checkpoint.
     """
+    from ..model.checkpoint import RUN_FILES
     from ..model.config import load_toml, resolve
+    from ..model.overlap import refuse_overlap
     from ..model.train import train as run_training
+
+    if config_file is not None:
+        refuse_overlap([(f"run file {name}", out / name) for name in RUN_FILES], [("--config", config_file)])
 
     overrides = dict(preset=preset, ablation=ablation, iterations=iterations, batch_size=batch_size,
                      n_critic=n_critic, lr=lr, goal_weight=goal_weight, seed=seed, device=device,
@@ -86,28 +115,27 @@ def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, 
     else:
         config = resolve(load_toml(config_file) if config_file else {}, overrides)
 
-    interactive = sys.stderr.isatty()
-    state = {"bar": None, "t0": None, "i0": None}
+    state = {"bar": None, "i0": 0}
 
     def on_step(i, total, losses):
-        if state["bar"] is None:
-            state["bar"] = click.progressbar(length=total, label="training", file=sys.stderr, show_eta=True,
-                                             show_pos=True, item_show_func=lambda s: s)
-            state["bar"].__enter__()
-            state["bar"].update(i - 1)
-            state["t0"], state["i0"] = time.perf_counter(), i - 1
-        rate = (i - state["i0"]) / max(time.perf_counter() - state["t0"], 1e-9)
-        state["bar"].update(1, f"{rate:.2f} it/s  {_fmt_losses(losses)}")
+        if state["bar"] is None:  # the first step of this process: a resumed run starts part-way
+            state["i0"] = i - 1
+            label = "training" if i == 1 else f"training from iteration {i - 1}"
+            state["bar"] = Progress(total - state["i0"], label, "it")
+        state["bar"].set(i - state["i0"], _fmt_losses(losses))
 
-    def on_metrics(m):
-        if not interactive:
-            _err(_metrics_line(m))
+    def note(message):
+        if state["bar"] is not None:
+            state["bar"].message(message)
+        else:
+            _err(message)
 
     try:
-        result = run_training(dataset, out, config, resume=resume, on_step=on_step, on_metrics=on_metrics, log=_err)
+        result = run_training(dataset, out, config, resume=resume, on_step=on_step,
+                              on_metrics=lambda m: note(_metrics_line(m)), log=note)
     finally:
         if state["bar"] is not None:
-            state["bar"].__exit__(None, None, None)
+            state["bar"].close()
     if not result.main:  # the other ranks under torchrun: rank 0 reports
         if result.interrupted:
             raise click.exceptions.Exit(130)
@@ -116,16 +144,15 @@ def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, 
                "seconds": round(result.seconds, 3), "model": None if result.interrupted else str(result.model_path),
                "checkpoint": str(result.run / "checkpoint.pt"), "metrics": result.last_metrics}
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        click.echo(to_json(summary, indent=2, what="summary"))
     elif not result.interrupted:
-        if result.last_metrics and interactive:
-            _err(_metrics_line(result.last_metrics))
         click.echo(f"model: {result.model_path}")
     if result.interrupted:
         raise click.exceptions.Exit(130)
 
 
 def _xyz(ctx, param, value):
+    """X,Y,Z in metres, each finite and within MAX_POSITION_M, or a usage error (exit 2)."""
     if value is None:
         return None
     try:
@@ -134,37 +161,10 @@ def _xyz(ctx, param, value):
         parts = []
     if len(parts) != 3:
         raise click.BadParameter(f"expected X,Y,Z in metres, got {value!r}")
-    return parts
-
-
-def read_goals_csv(path: Path):
-    """(m, 6) goals in metres from a CSV with columns pick_x ... place_z (others ignored)."""
-    import numpy as np
-
-    from ..errors import InputFormatError
-
     try:
-        f = open(path, newline="")
-    except FileNotFoundError:
-        raise InputFormatError(path, None, "no such file") from None
-    with f:
-        reader = csv.DictReader(f)
-        missing = [c for c in GOAL_COLUMNS if c not in (reader.fieldnames or [])]
-        if missing:
-            raise InputFormatError(path, "line 1", f"missing column(s) {', '.join(missing)} "
-                                                   f"(need {', '.join(GOAL_COLUMNS)}, metres in the body frame)")
-        rows = []
-        for row in reader:
-            try:
-                values = [float(row[c]) for c in GOAL_COLUMNS]
-            except (TypeError, ValueError):
-                raise InputFormatError(path, f"line {reader.line_num}", "a goal coordinate is not a number") from None
-            if not all(np.isfinite(values)):
-                raise InputFormatError(path, f"line {reader.line_num}", "a goal coordinate is not finite")
-            rows.append(values)
-    if not rows:
-        raise InputFormatError(path, None, "no goal rows")
-    return np.array(rows)
+        return position(parts, "goal").tolist()
+    except ValueRangeError as exc:
+        raise click.BadParameter(str(exc)) from None
 
 
 @click.command()
@@ -172,7 +172,10 @@ def read_goals_csv(path: Path):
 @click.option("--pick", callback=_xyz, default=None, metavar="X,Y,Z", help="Pick goal, metres, body frame.")
 @click.option("--place", callback=_xyz, default=None, metavar="X,Y,Z", help="Place goal, metres, body frame.")
 @click.option("--goals", "goals_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="CSV of goal pairs (columns pick_x,pick_y,pick_z,place_x,place_y,place_z) instead of --pick/--place.")
+              help="CSV of goal pairs instead of --pick/--place: columns body_pick_x, body_pick_y, body_pick_z, "
+                   "body_place_x, body_place_y, body_place_z, metres in the body frame (not a capture "
+                   "protocol's camera-space pick_x...; files with bare pick_x ... place_z columns are read "
+                   "as body-frame goals, as before).")
 @click.option("--n", type=click.IntRange(min=1), default=None,
               help="Samples per goal pair (default 8 for one pair, 1 per pair with --goals; steps with --interpolate).")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -186,7 +189,8 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
     """Generate motions from RUN (a run folder or its model.pt) for goal pairs and export them.
 
     Goals are in metres in the dataset's body frame (root at the origin at frame 0, Y up,
-    facing -Z). BVH: one file per sample, numbered when there are several, in centimetres;
+    facing -Z), finite and within 10 m. --out may not be one of the inputs (the goals file,
+    the run's files). BVH: one file per sample, numbered when there are several, in centimetres;
     a BVH joint has one rotation for all its children, so the six second children of the
     joints with several (hips, shoulders, thumbs) carry position channels, and with
     --ablation absolute-positions (bones free to stretch) every joint does.
@@ -194,9 +198,12 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
     import numpy as np
 
     from ..model.bvh import rest_offsets
+    from ..model.checkpoint import MODEL_FILE, RUN_FILES
     from ..model.distributed import resolve_device
-    from ..model.export import FORMATS, MAX_PICTURED, export
+    from ..model.export import FORMATS, MAX_PICTURED, bvh_paths, export
     from ..model.generate import load_model
+    from ..model.goals_file import read_goals_csv
+    from ..model.overlap import refuse_overlap
 
     if out.suffix.lower() not in FORMATS:
         raise click.BadParameter(f"unknown format {out.suffix or '(none)'!r}; use one of {', '.join(FORMATS)}",
@@ -207,6 +214,10 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
         raise click.UsageError("give --pick and --place (or --goals FILE.csv)")
     if interpolate and goals_file is not None:
         raise click.UsageError("--interpolate walks between two seeds for one goal pair: use --pick and --place")
+    folder = run if run.is_dir() else run.parent
+    inputs = [("--goals", goals_file), ("the model", run if not run.is_dir() else run / MODEL_FILE),
+              *((f"the run's {name}", folder / name) for name in RUN_FILES)]
+    refuse_overlap([("--out", out)], inputs)
     model = load_model(run, device=resolve_device(device))
     if goals_file is not None:
         pairs = read_goals_csv(goals_file)
@@ -217,6 +228,9 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
         goals = np.repeat(np.array([pick + place]), per_pair, 0)
     for message in model.out_of_range(goals[::per_pair]):
         _err(f"warning: {message}")
+    if out.suffix.lower() == ".bvh":  # one file per sample: none of them may be an input either
+        refuse_overlap([("--out", p) for p in bvh_paths(out, max(per_pair, 2) if interpolate else len(goals))],
+                       inputs)
     if interpolate:
         seed_b = seed + 1 if seed_b is None else seed_b
         positions = model.interpolate(goals[0, :3], goals[0, 3:], seed, seed_b, max(per_pair, 2))
@@ -232,7 +246,7 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
     summary = {"files": [str(f) for f in files], "samples": int(len(positions)), "frames": model.frames,
                "fps": model.fps}
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        click.echo(to_json(summary, indent=2, what="summary"))
     else:
         for f in files:
             click.echo(str(f))

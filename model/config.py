@@ -28,11 +28,37 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..checks import finite_number
 from ..errors import InputFormatError, ReachError
 
 ABLATIONS = ("none", "no-coord", "absolute-root", "absolute-positions")
 PRESETS = ("fast", "paper")
 DEVICES = ("auto", "cpu", "cuda")
+
+
+# Practical bounds of the real-valued settings, (low, high, low excluded): far beyond any value
+# that trains (the presets use lr 1e-3 and 1e-4, loss weights up to 15, lambda 10), near
+# enough to refuse a typo such as 1e9 before it trains to NaN. Options, TOML files and saved
+# configurations are all checked against this one table.
+FLOAT_BOUNDS = {
+    "lr": (0.0, 0.1, True),
+    "gp_lambda": (0.0, 1000.0, False),
+    "latent_std": (0.0, 100.0, True),
+    "goal_weight": (0.0, 1000.0, False),
+    "goal_temperature": (0.0, 1.0, True),     # metres
+    "moment_weight": (0.0, 1000.0, False),
+    "smooth_weight": (0.0, 1000.0, False),
+    "foot_weight": (0.0, 1000.0, False),
+    "lr_decay": (0.0, 1.0, True),
+    "time_limit_s": (0.0, 30 * 86400.0, False),  # a month
+}
+
+
+def check_setting(name: str, value, where: str | None = None) -> float:
+    """`value` of the real-valued setting `name` as a float, or ValueRangeError (a
+    ReachError) naming the setting and its bound when it is not finite or outside it."""
+    low, high, low_open = FLOAT_BOUNDS[name]
+    return finite_number(value, name, low=low, high=high, low_open=low_open, where=where)
 
 
 @dataclass
@@ -73,6 +99,8 @@ class TrainConfig:
         return d
 
     def validate(self) -> "TrainConfig":
+        for name in FLOAT_BOUNDS:
+            check_setting(name, getattr(self, name), where="configuration")
         checks = [
             (self.preset in PRESETS, f"preset must be one of {', '.join(PRESETS)}"),
             (self.ablation in ABLATIONS, f"ablation must be one of {', '.join(ABLATIONS)}"),
@@ -80,17 +108,13 @@ class TrainConfig:
             (self.iterations >= 1, "iterations must be at least 1"),
             (self.batch_size >= 2, "batch_size must be at least 2"),
             (self.n_critic >= 1, "n_critic must be at least 1"),
-            (self.lr > 0, "lr must be positive"),
-            (len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas), "betas must be two numbers in [0, 1)"),
+            (len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas),  # NaN fails both comparisons
+             "betas must be two numbers in [0, 1)"),
             (self.latent_dim >= 1, "latent_dim must be at least 1"),
             (self.latent_distribution in ("normal", "uniform"), "latent_distribution must be normal or uniform"),
-            (self.goal_temperature > 0, "goal_temperature must be positive"),
-            (min(self.goal_weight, self.moment_weight, self.smooth_weight, self.foot_weight) >= 0, "loss weights must not be negative"),
-            (0 < self.lr_decay <= 1, "lr_decay must be in (0, 1]"),
             (self.checkpoint_every >= 1 and self.eval_every >= 1, "checkpoint_every and eval_every must be at least 1"),
             (self.eval_samples >= 2, "eval_samples must be at least 2"),
             (self.threads >= 0, "threads must not be negative"),
-            (self.time_limit_s >= 0, "time_limit_s must not be negative"),
         ]
         for ok, message in checks:
             if not ok:
@@ -132,6 +156,8 @@ def _coerce(name: str, value, source: str):
             if isinstance(value, bool):
                 raise TypeError
             out = float(value)
+            if name in FLOAT_BOUNDS:  # TOML reads nan and inf; JSON reads 1e999 as inf
+                out = check_setting(name, out, where=source)
         else:
             if not isinstance(value, str):
                 raise TypeError
@@ -195,5 +221,5 @@ def from_dict(d: dict, source: str = "config") -> TrainConfig:
     return TrainConfig(**{**_ABSENT_IN_OLDER_RUNS, **from_mapping(d, source)}).validate()
 
 
-__all__ = ["TrainConfig", "ABLATIONS", "PRESETS", "DEVICES", "PAPER", "preset", "load_toml",
+__all__ = ["TrainConfig", "FLOAT_BOUNDS", "check_setting", "ABLATIONS", "PRESETS", "DEVICES", "PAPER", "preset", "load_toml",
            "from_mapping", "resolve", "from_dict"]

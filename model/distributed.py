@@ -30,6 +30,12 @@ class Ranks:
         return self.world > 1
 
 
+def is_main_process() -> bool:
+    """Whether this process is rank 0 (or the only one), read from torchrun's environment
+    before any process group exists: rank 0 alone takes the run folder's lock."""
+    return int(os.environ.get("RANK", "0")) == 0
+
+
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise ReachError("--device cuda: no CUDA device is available (use --device auto or cpu)")
@@ -90,4 +96,4 @@ def cpu_threads(ranks: Ranks) -> int:
     return max(1, cores // max(ranks.local_world, 1))
 
 
-__all__ = ["Ranks", "resolve_device", "setup", "teardown", "any_rank", "gather", "cpu_threads"]
+__all__ = ["Ranks", "is_main_process", "resolve_device", "setup", "teardown", "any_rank", "gather", "cpu_threads"]

@@ -5,6 +5,9 @@
 - .bvh: one file per sample (numbered NAME_001.bvh ... when n > 1); see model/bvh.py.
 - .mp4 / .gif / .webm: all samples side by side, pick goal pink, place goal cyan.
 - .png: a strip of frames over time, one band per sample.
+
+Positions are checked finite before anything is written: a NaN reaching OpenCV surfaces as a
+screenful of overload signatures, and in the other formats as a file of NaN.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import finite_array
 from ..errors import ReachError
 from ..fileio import atomic_path
 from ..capture.skeleton import JOINT_NAMES, PARENTS
@@ -57,6 +61,8 @@ def export(path, positions, pick, place, fps: float, offsets=None, extra: dict |
     n = positions.shape[0]
     if ext not in FORMATS:
         raise ReachError(f"{path}: unknown output format {ext or '(none)'!r}; use one of {', '.join(FORMATS)}")
+    finite_array(positions, "sampled positions", where=str(path))
+    finite_array(np.concatenate([pick, place], -1), "goals", where=str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     if ext == ".npz":
         with atomic_path(path) as tmp:
@@ -86,10 +92,16 @@ def export(path, positions, pick, place, fps: float, offsets=None, extra: dict |
     motions = [positions[i] for i in range(shown)]
     goals = [(pick[i], place[i]) for i in range(shown)]
     titles = [f"sample {i}" for i in range(shown)]
-    if ext == ".png":
-        render_strip(motions, goals, out_png=path, titles=titles)
-    else:
-        render_animation(motions, goals, path, fps=fps, titles=titles)
+    import cv2
+
+    try:
+        if ext == ".png":
+            render_strip(motions, goals, out_png=path, titles=titles)
+        else:
+            render_animation(motions, goals, path, fps=fps, titles=titles)
+    except cv2.error as exc:  # OpenCV's message lists every overload of the failing call
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        raise ReachError(f"{path}: drawing failed in OpenCV ({lines[0] if lines else 'cv2.error'})") from None
     return [path]
 
 

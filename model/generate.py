@@ -8,6 +8,10 @@
 Needs only the model file: the dataset's shape, reference pose, whitening statistics and goal
 range travel inside it. Sample i of a seed is the same whatever n is, so
 m.sample(..., n=8, seed=0)[:4] equals m.sample(..., n=4, seed=0).
+
+Goals must be finite and within reach/checks.MAX_POSITION_M of the root, and a model file
+must hold finite numbers and a plausible clock (checked on load): a NaN goal or weight would
+otherwise come out as all-NaN motions written with success.
 """
 
 from __future__ import annotations
@@ -17,8 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..checks import ValueRangeError, finite_number, position
 from ..errors import GoalError, InputFormatError
 from . import checkpoint as ckpt
+from .dataset_check import MAX_MEAN_DURATION_S
 from .networks import REPRESENTATIONS, Generator, MotionSpace
 
 SAMPLE_BATCH = 512  # motions per forward pass: its activations stay in cache (measured: 4096 runs slower)
@@ -31,12 +37,13 @@ class ReachModel:
         self.payload = payload
         self.device = torch.device(device)
         self.frames = int(payload["frames"])
-        self.fps = float(payload["fps"])
-        self.mean_duration_s = float(payload["mean_duration_s"])
+        self.mean_duration_s = finite_number(payload["mean_duration_s"], "mean_duration_s", low=0.0, low_open=True,
+                                             high=MAX_MEAN_DURATION_S, where=source)
+        self.fps = finite_number(payload["fps"], "fps", low=0.0, low_open=True, where=source)
         self.latent_dim = int(payload["latent_dim"])
         self.ablation = str(payload["ablation"])
         self.latent_distribution = payload["latent"]["distribution"]
-        self.latent_std = float(payload["latent"]["std"])
+        self.latent_std = finite_number(payload["latent"]["std"], "latent.std", low=0.0, low_open=True, where=source)
         self.joint_names = list(payload["skeleton"]["joint_names"])
         self.parents = list(payload["skeleton"]["parents"])
         self.bone_lengths = payload["bone_lengths"].numpy().astype(np.float64)
@@ -83,10 +90,8 @@ class ReachModel:
                 a = np.repeat(a[None], n, 0)
             if a.shape != (n, 3):
                 raise GoalError(f"{name} must have shape (3,) or ({n}, 3), got {a.shape}")
-            if not np.all(np.isfinite(a)):
-                raise GoalError(f"{name} holds a non-finite coordinate")
             out.append(a)
-        return np.concatenate(out, 1)
+        return check_goals(np.concatenate(out, 1))
 
     def out_of_range(self, goals: np.ndarray, margin: float = 0.0) -> list[str]:
         """One message per goal coordinate outside the training range (with the range)."""
@@ -106,7 +111,7 @@ class ReachModel:
     def generate(self, z: torch.Tensor, goals_m: np.ndarray, batch_size: int = SAMPLE_BATCH) -> np.ndarray:
         """Positions (n, frames, 25, 3) float32 for latent codes (n, latent) and goals (n, 6) m."""
         n = z.shape[0]
-        goals = torch.as_tensor(np.asarray(goals_m, np.float32), device=self.device)
+        goals = torch.as_tensor(check_goals(goals_m).astype(np.float32), device=self.device)
         out = np.empty((n, self.frames, len(self.joint_names), 3), np.float32)
         space = self.generator.space
         with torch.inference_mode():
@@ -140,6 +145,19 @@ class ReachModel:
         return self.generate(z.float(), self.goals(pick, place, n))
 
 
+def check_goals(goals_m) -> np.ndarray:
+    """(n, 6) goals in metres as float64, or GoalError when a coordinate is not finite or lies
+    beyond MAX_POSITION_M (naming the goal pair and the coordinate)."""
+    goals = np.asarray(goals_m, dtype=np.float64)
+    if goals.ndim != 2 or goals.shape[1] != 6:
+        raise GoalError(f"goals must have shape (n, 6), pick then place, got {goals.shape}")
+    try:
+        position(goals, "goal")
+    except ValueRangeError as exc:
+        raise GoalError(str(exc)) from None
+    return goals
+
+
 def load_model(path, device="cpu") -> ReachModel:
     """A model file (RUN/model.pt, or the run folder holding it) ready to sample."""
     path = Path(path)
@@ -149,4 +167,4 @@ def load_model(path, device="cpu") -> ReachModel:
     return ReachModel(payload, device=device, source=str(path))
 
 
-__all__ = ["ReachModel", "load_model", "SAMPLE_BATCH"]
+__all__ = ["ReachModel", "load_model", "check_goals", "SAMPLE_BATCH"]

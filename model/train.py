@@ -8,12 +8,19 @@ Determinism: every random draw of a step (batch indices, latent codes, penalty e
 comes from one torch.Generator whose state is checkpointed with the models, the optimisers
 and the global torch, NumPy and Python states; evaluation uses its own fixed latents. So a run
 interrupted and resumed on CPU ends with the weights of one left alone.
+
+One run folder, one training: the folder is locked (reach/locking.exclusive) for the whole
+run, so a second `reach train` or `train --resume` on it fails at once and writes nothing.
+A loss or weight that goes non-finite stops training with a message; checkpoint.pt keeps the
+last good state and no model.pt is written from the diverged weights.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import math
 import random
 import signal
 import time
@@ -25,16 +32,19 @@ import numpy as np
 import torch
 
 from ..errors import ReachError
-from ..fileio import atomic_path, atomic_write_json
+from ..fileio import append_line, atomic_path, atomic_write_json, to_json
+from ..locking import exclusive
 from . import checkpoint as ckpt
 from . import distributed
+from .checkpoint import CHECKPOINT_FILE, CONFIG_FILE, METRICS_FILE, MODEL_FILE, RUN_FILES
 from .config import TrainConfig, from_dict
+from .dataset_check import verify_dataset
 from .data import MotionData, load
 from .goals import goal_summary, soft_goal_loss
 from .losses import critic_loss, foot_slide_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
 from .networks import build
+from .overlap import refuse_overlap
 
-CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, MODEL_FILE = "config.json", "metrics.jsonl", "checkpoint.pt", "model.pt"
 EVAL_SEED_OFFSET = 7919  # evaluation latents never share a stream with training draws
 
 
@@ -212,10 +222,8 @@ def _truncate_metrics(path: Path, iteration: int) -> None:
         tmp.write_text("".join(k + "\n" for k in kept))
 
 
-def _append_line(path: Path, record: dict) -> None:
-    with open(path, "a") as f:
-        f.write(json.dumps(record) + "\n")
-        f.flush()
+class TrainingDiverged(ReachError):
+    """A loss or a weight went non-finite: training stopped, the last good checkpoint kept."""
 
 
 def _weights_digest(*modules) -> str:
@@ -238,22 +246,29 @@ def train(dataset, out, config: TrainConfig | None = None, resume: bool = False,
     after every evaluation, log(message) for notices; all on the main rank only.
     """
     out = Path(out)
-    log = log or (lambda message: None)
+    main = distributed.is_main_process()
+    log = log if log and main else (lambda message: None)
     started = time.perf_counter()
-    saved = None
-    if resume:
-        saved = ckpt.load(out / CHECKPOINT_FILE, ckpt.CHECKPOINT_FORMAT)
-        config = from_dict(saved["config"], str(out / CHECKPOINT_FILE))
-    else:
-        config = (config or TrainConfig()).validate()
-        if (out / CHECKPOINT_FILE).exists() or (out / MODEL_FILE).exists():
-            raise ReachError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
+    refuse_overlap([(f"run file {name}", out / name) for name in RUN_FILES], [("the dataset", Path(dataset))])
+    # The other ranks under torchrun share rank 0's folder; rank 0 holds the lock for them.
+    held = exclusive(out.resolve(), "in use by another `reach train` (or `train --resume`); wait for it to "
+                                    "finish or choose another --out") if main else contextlib.nullcontext()
+    with held:
+        saved = None
+        if resume:
+            saved = ckpt.load(out / CHECKPOINT_FILE, ckpt.CHECKPOINT_FORMAT)
+            config = from_dict(saved["config"], str(out / CHECKPOINT_FILE))
+        else:
+            config = (config or TrainConfig()).validate()
+            if (out / CHECKPOINT_FILE).exists() or (out / MODEL_FILE).exists():
+                raise ReachError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
+        verify_dataset(dataset, log)
 
-    ranks, device = distributed.setup(config.device)
-    try:
-        return _train(dataset, out, config, saved, ranks, device, started, on_step, on_metrics, log)
-    finally:
-        distributed.teardown(ranks)
+        ranks, device = distributed.setup(config.device)
+        try:
+            return _train(dataset, out, config, saved, ranks, device, started, on_step, on_metrics, log)
+        finally:
+            distributed.teardown(ranks)
 
 
 def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metrics, log) -> TrainResult:
@@ -334,7 +349,17 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
         critic.train()
         return record
 
+    def diverged(iteration: int, what: str) -> TrainingDiverged:
+        kept = (f"{out / CHECKPOINT_FILE} keeps iteration {last_checkpoint}" if last_checkpoint is not None
+                else "no checkpoint was written yet")
+        return TrainingDiverged(f"training diverged at iteration {iteration}: {what} is not finite; stopped, "
+                                f"{kept}, no model.pt written; lower --lr or the loss weights and train again")
+
     def write_checkpoint(iteration: int) -> None:
+        nonlocal last_checkpoint
+        bad = ckpt.first_non_finite({"generator": generator.state_dict(), "critic": critic.state_dict()})
+        if distributed.any_rank(bad is not None, ranks, device):
+            raise diverged(iteration, bad or "a weight on another rank")
         states = distributed.gather(ckpt.rng_state(draws), ranks)
         if not main:
             return
@@ -345,9 +370,11 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
             "world_size": ranks.world,
             "dataset": {"path": str(dataset), "takes_sha256": data.sha256},
         })
+        last_checkpoint = iteration
 
     losses: dict = {}
     last_metrics = None
+    last_checkpoint = start if saved is not None else None
     iteration = start
     interrupted = False
     budget_start = time.perf_counter()
@@ -364,6 +391,9 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
             lr = config.lr * (1 - (1 - config.lr_decay) * done_fraction(iteration))
             losses = stepper.iteration(lr)
             iteration += 1
+            bad = sorted(k for k, v in losses.items() if not math.isfinite(v))
+            if distributed.any_rank(bool(bad), ranks, device):
+                raise diverged(iteration, ", ".join(bad) or "a loss on another rank")
             if config.time_limit_s > 0:
                 out_of_time = distributed.any_rank(
                     time.perf_counter() - budget_start >= config.time_limit_s, ranks, device)
@@ -373,7 +403,11 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
                 on_step(iteration, config.iterations, losses)
             if main and (iteration % config.eval_every == 0 or iteration == config.iterations or out_of_time):
                 last_metrics = evaluate(iteration, losses)
-                _append_line(out / METRICS_FILE, last_metrics)
+                bad = sorted(k for k, v in last_metrics.items() if isinstance(v, float) and not math.isfinite(v))
+                if bad:  # the step's update broke the weights after its losses were taken
+                    raise diverged(iteration, ", ".join(bad))
+                append_line(out / METRICS_FILE, to_json(last_metrics, what=str(out / METRICS_FILE)), root=out,
+                            sync=False)
                 if on_metrics:
                     on_metrics(last_metrics)
             stopping = distributed.any_rank(stop.requested, ranks, device)
@@ -400,4 +434,4 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
     return TrainResult(out, iteration, interrupted, time.perf_counter() - started, last_metrics, main)
 
 
-__all__ = ["train", "TrainResult", "sample_latent", "CONFIG_FILE", "METRICS_FILE", "CHECKPOINT_FILE", "MODEL_FILE"]
+__all__ = ["train", "TrainResult", "TrainingDiverged", "sample_latent", "RUN_FILES", "CONFIG_FILE", "METRICS_FILE", "CHECKPOINT_FILE", "MODEL_FILE"]
