@@ -106,7 +106,7 @@ def test_goals_file_and_bad_input(tiny_run, tmp_path):  # noqa: F811
     assert list(z["goal_index"]) == [0, 0, 1, 1]
     goals.write_text("pick_x,pick_y,pick_z,place_x,place_y,place_z\n0.2,-0.2,oops,-0.2,0.4,-0.45\n")
     proc = reach("sample", tiny_run, "--goals", goals, "--out", tmp_path / "h.npz", check=False)
-    assert proc.returncode == 1 and f"Error: {goals}: line 2: a goal coordinate is not a number" in proc.stderr
+    assert proc.returncode == 1 and f"Error: {goals}: line 2: pick_z (metres) must be a number, not 'oops'" in proc.stderr
     assert not (tmp_path / "h.npz").exists()
     proc = reach("sample", tiny_run, "--pick", "1,2", "--place", PLACE, "--out", tmp_path / "x.npz", check=False)
     assert proc.returncode == 2 and "expected X,Y,Z" in proc.stderr

@@ -20,7 +20,7 @@ from reach.model.config import resolve
 from reach.model.generate import load_model
 from reach.model.train import train
 
-from cli_helpers import reach, reach_json
+from cli_helpers import reach
 from model_fixtures import model_dataset  # noqa: F401  (pytest fixture)
 
 # One thread: these batches are tiny, and on a shared machine two spinning OpenMP threads per
@@ -35,8 +35,12 @@ def _generator_weights(path):
 
 def test_train_50_iterations_leaves_model_metrics_and_checkpoint(model_dataset, tmp_path):  # noqa: F811
     run = tmp_path / "RUN"
-    summary = reach_json("train", model_dataset, "--out", run, "--iterations", "50", *SMALL, "--json")
+    proc = reach("train", model_dataset, "--out", run, "--iterations", "50", *SMALL, "--json")
+    summary = json.loads(proc.stdout)
     assert summary["iteration"] == 50 and not summary["interrupted"]
+    # Progress in a log (stderr is a pipe here): plain lines with rate and time left, and the metrics lines.
+    assert "training: 100% 50/50 it, " in proc.stderr and " left" in proc.stderr, proc.stderr
+    assert proc.stderr.count("goal error pick") == 5
     for name in ("model.pt", "checkpoint.pt", "metrics.jsonl", "config.json"):
         assert (run / name).exists(), name
     model = torch.load(run / "model.pt", map_location="cpu", weights_only=True)
