@@ -134,7 +134,8 @@ def load(path, expected_format: str) -> dict:
                                            f"({str(exc).splitlines()[0] if str(exc) else 'UnpicklingError'})") from None
     except Exception as exc:  # a truncated or foreign file: unpickling raises many types
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise InputFormatError(path, None, f"not a readable {expected_format} file ({type(exc).__name__}: {detail})") from None
+        raise InputFormatError(path, None, f"not a readable {expected_format} file "
+                                           f"({type(exc).__name__}: {detail})") from None
     if not isinstance(payload, dict) or payload.get("format") != expected_format:
         raise InputFormatError(path, "format", f"not a {expected_format} file")
     if payload.get("version") != VERSION:

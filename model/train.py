@@ -434,4 +434,5 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
     return TrainResult(out, iteration, interrupted, time.perf_counter() - started, last_metrics, main)
 
 
-__all__ = ["train", "TrainResult", "TrainingDiverged", "sample_latent", "RUN_FILES", "CONFIG_FILE", "METRICS_FILE", "CHECKPOINT_FILE", "MODEL_FILE"]
+__all__ = ["train", "TrainResult", "TrainingDiverged", "sample_latent", "RUN_FILES", "CONFIG_FILE", "METRICS_FILE",
+           "CHECKPOINT_FILE", "MODEL_FILE"]
