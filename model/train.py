@@ -361,6 +361,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
         if distributed.any_rank(bad is not None, ranks, device):
             raise diverged(iteration, bad or "a weight on another rank")
         states = distributed.gather(ckpt.rng_state(draws), ranks)
+        last_checkpoint = iteration
         if not main:
             return
         ckpt.save(out / CHECKPOINT_FILE, {
@@ -370,7 +371,6 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
             "world_size": ranks.world,
             "dataset": {"path": str(dataset), "takes_sha256": data.sha256},
         })
-        last_checkpoint = iteration
 
     losses: dict = {}
     last_metrics = None
