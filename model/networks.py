@@ -209,27 +209,26 @@ def to_reference(module: nn.Module) -> nn.Module:
     """
     if isinstance(module, TimeConv):
         reference = ReferenceConv(module.c_in, module.c_out, module.stride, module.upsample, module.cond,
-                                  None if module.code is None else module.code.shape[0])
+                                  None if module.code is None else module.code.shape[0]).to(module.weight.dtype)
         reference.conv.weight.data.copy_(module.weight.permute(2, 0, 1))
         reference.conv.bias.data.copy_(module.bias)
-        return reference.to(module.weight.dtype)
+        return reference
+    dtype = module.dense.weight.dtype
     if isinstance(module, Generator):
         reference = ReferenceGenerator(module.frames, module.space, module.latent_dim, module.coord,
-                                       module.goals_every_level)
+                                       module.goals_every_level).to(dtype)
         w0, t0 = GENERATOR_WIDTHS[0], module.t0
         dense = reference.dense
         dense.weight.data.copy_(module.dense.weight.view(t0, w0, -1).transpose(0, 1).reshape(w0 * t0, -1))
         dense.bias.data.copy_(module.dense.bias.view(t0, w0).T.reshape(-1))
     elif isinstance(module, Critic):
-        reference = ReferenceCritic(module.frames, module.coord)
+        reference = ReferenceCritic(module.frames, module.coord).to(dtype)
         t, c = module.frames // 8, module.convs[-1].c_out
         reference.dense.weight.data.copy_(module.dense.weight.view(-1, t, c).transpose(1, 2).reshape(-1, t * c))
         reference.dense.bias.data.copy_(module.dense.bias)
         reference.out.load_state_dict(module.out.state_dict())
     else:
         raise TypeError(f"no reference for {type(module).__name__}")
-    dtype = module.dense.weight.dtype
-    reference.to(dtype)
     for mine, theirs in zip(module.convs, reference.convs):
         theirs.load_state_dict(to_reference(mine).state_dict())
     return reference
