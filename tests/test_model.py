@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 
 import numpy as np
 import pytest
 import torch
-from torch.nn import functional as F
 
 from reach.errors import InputFormatError, ReachError
 from reach.capture.skeleton import FEET, HAND_LEFT, HAND_RIGHT, bone_lengths
@@ -16,34 +16,39 @@ from reach.model import config as C
 from reach.model import data as D
 from reach.model.goals import goal_errors, goal_summary, soft_goal_loss
 from reach.model.losses import critic_loss, critic_loss_autograd, foot_slide_loss, jerk_moment_loss, moment_loss
-from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build, coord_code
+from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build, coord_code, to_reference
 
 from model_fixtures import model_dataset, write_dataset  # noqa: F401  (pytest fixture)
 
 
-def _explicit_conv(conv: TimeConv, x, cond=None):
-    """Conv1d on the explicit concatenation [x (upsampled), cond repeated, coord code]."""
-    if conv.upsample:
-        x = torch.repeat_interleave(x, 2, 1)
-    parts = [x]
-    if cond is not None:
-        parts.append(cond[:, None].expand(-1, x.shape[1], -1))
-    if conv.code is not None:
-        parts.append(conv.code.to(x.dtype).expand(x.shape[0], -1, -1))
-    w = conv.weight.permute(2, 0, 1)  # (out, in, tap): Conv1d's layout
-    return F.conv1d(torch.cat(parts, -1).transpose(1, 2), w, conv.bias, stride=conv.stride, padding=1).transpose(1, 2)
+def _reference_conv(conv: TimeConv, x, cond=None):
+    """The reference row (nn.Upsample, nn.Conv1d on [x, cond repeated, coord code]) with the
+    fast conv's weights, on channels-last x like the fast conv's."""
+    return to_reference(conv)(x.transpose(1, 2), cond).transpose(1, 2)
 
 
 @pytest.mark.parametrize("kind", [dict(), dict(stride=2), dict(upsample=True), dict(upsample=True, code_frames=16),
                                   dict(stride=2, cond=6, code_frames=16), dict(cond=6, code_frames=16)])
-def test_time_conv_is_conv1d_on_the_concatenation(kind):
+def test_time_conv_differentiates_twice_like_the_reference_conv(kind):
+    """The autograd gradient penalty differentiates through the critic's convolutions twice:
+    the weights' gradient of a penalty-like function of x's gradient equals the reference's,
+    and the double backward agrees with finite differences (gradgradcheck)."""
     torch.manual_seed(0)
     conv = TimeConv(7, 5, **kind).double()
+    reference = to_reference(conv)
     frames = 8 if kind.get("upsample") else 16
     x = torch.randn(3, frames, 7, dtype=torch.float64, requires_grad=True)
     cond = torch.randn(3, 6, dtype=torch.float64) if kind.get("cond") else None
-    torch.testing.assert_close(conv(x, cond), _explicit_conv(conv, x, cond), rtol=1e-12, atol=1e-12)
-    # The gradient penalty differentiates twice through the critic's convolutions.
+    y = conv(x, cond)
+    y_ref = reference(x.transpose(1, 2), cond).transpose(1, 2)
+    torch.testing.assert_close(y, y_ref, rtol=1e-12, atol=1e-12)
+    w, v = torch.randn_like(y), torch.randn_like(x)
+    second = []
+    for out, weight in [(y, conv.weight), (y_ref, reference.conv.weight)]:  # (the bias leaves x's gradient alone)
+        (gx,) = torch.autograd.grad((out * w).sum(), x, create_graph=True)
+        second.append(torch.autograd.grad((gx.square() * v).sum(), weight)[0])
+    assert second[1].abs().max() > 0
+    torch.testing.assert_close(second[0].permute(2, 0, 1), second[1], rtol=1e-10, atol=1e-10)
     assert torch.autograd.gradgradcheck(lambda v: conv(v, cond), (x,))
 
 
@@ -266,14 +271,20 @@ def test_dataset_errors_name_file_and_place(tmp_path):
 
 
 @pytest.mark.parametrize("kind", [dict(), dict(upsample=True, code_frames=16, cond=6), dict(cond=6, code_frames=8)])
-def test_time_conv_sampling_path_equals_the_training_path(kind):
+def test_time_conv_with_and_without_autograd_is_the_reference_conv(kind):
+    """In float32, as training and sampling run: with autograd and under inference_mode (the
+    upsampling rows' sampling path), each against the reference conv in float64 with the same
+    weights."""
     torch.manual_seed(1)
     conv = TimeConv(7, 5, **kind)
     x, cond = torch.randn(4, 8, 7), torch.randn(4, 6)
-    trained = conv(x, cond if kind.get("cond") else None)
+    cond = cond if kind.get("cond") else None
+    expected = _reference_conv(copy.deepcopy(conv).double(), x.double(), None if cond is None else cond.double())
+    trained = conv(x, cond)
     with torch.inference_mode():
-        sampled = conv(x, cond if kind.get("cond") else None)
-    torch.testing.assert_close(sampled, trained, rtol=1e-6, atol=1e-6)
+        sampled = conv(x, cond)
+    torch.testing.assert_close(trained.double(), expected.detach(), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(sampled.double(), expected.detach(), rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("frames", [1, 2, 3, 8])  # no interior frames, end frames only, one interior, many
@@ -286,11 +297,12 @@ def test_upsampling_sample_path_with_folded_affine_and_order_is_the_conv(frames,
     cond = cond if extras.get("cond") else None
     scale, shift = torch.rand(5, dtype=torch.float64) + 0.5, torch.randn(5, dtype=torch.float64)
     order = [3, 0, 4, 1, 2]
-    expected = _explicit_conv(conv, x, cond) * scale + shift
     with torch.no_grad():
+        reference = _reference_conv(conv, x, cond)
+        expected = reference * scale + shift
         plain = conv.sample(x, cond)
         folded = conv.sample(x, cond, conv.sample_weights(frames, scale, shift, order))
-    torch.testing.assert_close(plain, _explicit_conv(conv, x, cond), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(plain, reference, rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(folded, expected[..., order], rtol=1e-12, atol=1e-12)
 
 
