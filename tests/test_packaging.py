@@ -107,7 +107,7 @@ def test_installed_package_runs_each_stage_outside_the_source(installed, tmp_pat
 
     # The console script pip wrote, and the help of the commands of each stage.
     help_text = _run(installed, work, installed / "bin" / "reach", "--help").stdout
-    for command in ("capture", "label", "build-dataset", "train", "evaluate", "bench", "demo"):
+    for command in ("capture", "label", "build-dataset", "train", "evaluate", "bench", "demo", "studio"):
         assert command in help_text
     for command in ("capture", "train", "bench"):
         assert "Usage:" in _run(installed, work, "-m", "reach.cli.main", command, "--help").stdout
@@ -127,3 +127,27 @@ def test_installed_package_runs_each_stage_outside_the_source(installed, tmp_pat
     built = json.loads(_run(installed, work, "-m", "reach.cli.main", "build-dataset", session,
                             "--out", work / "D", "--json", ok=(0, 3)).stdout)
     assert built and (work / "D" / "manifest.json").is_file()
+
+
+def test_installed_studio_serves_its_page_and_vendored_files(installed, tmp_path):
+    """The studio's static files are package data: the installed copy serves them."""
+    session = tmp_path / "S"
+    shutil.copytree(FIXTURES / "sim" / "lab1", session)
+    code = (
+        "import sys\n"
+        "from pathlib import Path\n"
+        "from starlette.testclient import TestClient\n"
+        "from reach.studio.app import static_root\n"
+        "from reach.studio.server import build\n"
+        "app, token, _ = build([sys.argv[1]], by='t', token='tok')\n"
+        "c = TestClient(app)\n"
+        "page = c.get('/?token=tok')\n"
+        "three = c.get('/static/vendor/three/three.module.js')\n"
+        "licence = c.get('/static/vendor/three/LICENSE')\n"
+        "takes = c.get('/api/takes', headers={'Authorization': 'Bearer tok'}).json()['takes']\n"
+        "print(static_root(), page.status_code, three.status_code, licence.status_code, len(takes))\n"
+        "assert 'reach studio' in page.text and 'MIT' in licence.text\n"
+    )
+    root, *codes = _run(installed, tmp_path, "-c", code, session).stdout.split()
+    assert Path(root).resolve().is_relative_to(installed.resolve())
+    assert codes == ["200", "200", "200", "7"]
