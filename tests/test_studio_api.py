@@ -211,3 +211,53 @@ def test_a_take_being_recorded_shows_as_recording_and_refuses_edits(session):
     row = c.get("/api/takes/lab1%2F0008", headers=auth()).json()
     assert row["status"] != "recording" and row["take_status"] == "complete"
     assert not (session / "labels.csv").read_text().count("0008,rejected")
+
+
+# --- with a model and a dataset -----------------------------------------------------------
+
+from model_fixtures import model_dataset, tiny_run  # noqa: E402,F401  (pytest fixtures)
+
+
+def test_dataset_browsing_by_split(session, model_dataset):
+    app, _, _ = build([session], dataset_path=model_dataset, by="t", token=TOKEN)
+    c = TestClient(app)
+    index = c.get("/api/dataset", headers=auth()).json()
+    assert index["splits"] == {"train": 10, "val": 2}
+    assert sum(t["mirrored"] for t in index["takes"]) == 6
+    assert "# " in index["card"]  # the dataset card (markdown) comes along
+    header, times, joints, states = decode_frames(c.get("/api/dataset/takes/3/frames", headers=auth()).content)
+    assert header["frames"] == 32 and header["bodies"] == 1 and header["frame_space"] == "body"
+    from reach.dataset.reader import read_takes
+    positions = read_takes(model_dataset, ["positions"], 32)["positions"][3]
+    np.testing.assert_allclose(joints[:, 0], positions, atol=1e-6)
+    assert c.get("/api/dataset/takes/99/frames", headers=auth()).status_code == 400
+    assert client_for(session).get("/api/dataset", headers=auth()).status_code == 404
+
+
+def test_generate_samples_beside_the_nearest_real_takes(session, tiny_run, model_dataset):
+    app, _, _ = build([session], model_path=tiny_run, by="t", token=TOKEN)  # dataset from the run's config
+    c = TestClient(app)
+    r = c.post("/api/generate", headers=auth(), json={"pick": [0.3, -0.6, -0.4], "place": [-0.3, 0.4, -0.5], "n": 3})
+    assert r.status_code == 200, r.text
+    header, times, joints, states = decode_frames(r.content)
+    assert header["kinds"] == ["sample"] * 3 + ["real"] * 2 and header["bodies"] == 5
+    from reach.model.generate import load_model
+    expected = load_model(tiny_run).sample([0.3, -0.6, -0.4], [-0.3, 0.4, -0.5], n=3, seed=0)
+    np.testing.assert_allclose(np.moveaxis(joints[:, :3], 1, 0), expected, atol=1e-5)
+    from reach.dataset.reader import read_takes
+    goals = read_takes(model_dataset, ["pick", "place"], 32)
+    d = (np.linalg.norm(goals["pick"] - [0.3, -0.6, -0.4], axis=1)
+         + np.linalg.norm(goals["place"] - [-0.3, 0.4, -0.5], axis=1))
+    assert [t["index"] for t in header["nearest"]] == list(np.argsort(d, kind="stable")[:2])
+    for bad in ({"pick": [float("nan"), 0, 0], "place": [0, 0, 0]}, {"pick": [0, 0], "place": [0, 0, 0]},
+                {"pick": [0, 50, 0], "place": [0, 0, 0]}, {"pick": [0, 0, 0], "place": [0, 0, 0], "n": 1000}):
+        body = json.dumps(bad).replace("NaN", "1e999")
+        assert c.post("/api/generate", headers={**auth(), "Content-Type": "application/json"},
+                      content=body).status_code == 400, bad
+
+
+def test_only_loopback_counts_as_local():
+    from reach.studio.server import is_loopback
+
+    assert all(map(is_loopback, ["127.0.0.1", "localhost", "::1", "127.5.0.1"]))
+    assert not any(map(is_loopback, ["0.0.0.0", "192.168.1.4", "::", "example.org"]))

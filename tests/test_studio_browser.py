@@ -193,3 +193,48 @@ def test_second_page_editing_a_stale_label_is_refused(session, browser):
     finally:
         studio.stop()
     assert labels(session)["0002"]["status"] == "confirmed"
+
+
+def test_notes_are_shown_as_text_and_undo_restores(session, browser):
+    hostile = '<img src=x onerror="window.__pwned = 1">'
+    studio = Studio(session)
+    try:
+        page = open_page(browser, studio.url)
+        choose(page, "lab1/0006")
+        page.keyboard.press("n")
+        page.fill("#ask-text", hostile)
+        page.press("#ask-text", "Enter")
+        page.wait_for_function("document.getElementById('message').textContent.startsWith('Saved')", timeout=10000)
+        assert hostile in page.text_content("#label-fields")
+        assert page.evaluate("document.querySelectorAll('#label-fields img, #takes img').length") == 0
+        assert page.evaluate("window.__pwned === undefined")
+        assert labels(session)["0006"]["notes"] == hostile
+        page.keyboard.press("u")
+        page.wait_for_function("document.getElementById('message').textContent === 'Undone.'", timeout=10000)
+    finally:
+        studio.stop()
+    assert labels(session)["0006"]["notes"] == ""
+    notes = [r["new"]["notes"] for r in log_records(session) if r["take"] == "0006" and r["action"] == "studio"]
+    assert notes == [hostile, ""]
+
+
+def test_a_take_being_recorded_appears_and_its_view_follows_the_stream(session, browser):
+    studio = Studio(session)
+    capture = None
+    try:
+        page = open_page(browser, studio.url)
+        capture = subprocess.Popen([sys.executable, "-m", "reach.cli.main", "capture", str(session), "--source",
+                                    "sim", "--takes", "1", "--seed", "3", "--yes", "--speed", "1"],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        page.wait_for_selector("#takes tr[data-key='lab1/0008'] td.status-recording", timeout=30000)
+        page.click("#takes tr[data-key='lab1/0008']")
+        page.wait_for_function("__studio.key === 'lab1/0008' && __studio.firstFrameMs !== null", timeout=15000)
+        first = page.evaluate("__studio.frame")
+        page.wait_for_function(f"__studio.frame > {first} + 10", timeout=20000)  # it follows the newest frame
+        assert capture.wait(timeout=60) == 0, capture.stderr.read()
+        page.wait_for_selector("#takes tr[data-key='lab1/0008'] td.status-auto, "
+                               "#takes tr[data-key='lab1/0008'] td.status-unlabeled", timeout=15000)
+    finally:
+        if capture is not None and capture.poll() is None:
+            capture.kill()
+        studio.stop()
