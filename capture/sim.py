@@ -250,8 +250,11 @@ class SimSource:
 
     def __init__(self, seed: int = 0, *, height_m: float | None = None,
                  noise: bool = True, second_body_probability: float = 0.15,
-                 params: SimParams = SimParams()):
+                 params: SimParams = SimParams(), obj=None):
+        from ..markers.object import ObjectDescription
+
         self.seed = int(seed)
+        self.object = obj or ObjectDescription()  # the box the actor carries (its truth below)
         self.noise = bool(noise)
         self.second_body_probability = float(second_body_probability)
         self.params = params
@@ -405,6 +408,7 @@ class SimSource:
             "actor_tracking_id": self.actor.tracking_id,
             "planned_pick": planned_pick.astype(float),
             "planned_place": planned_place.astype(float),
+            **self._object_truth(truth_pos, t_kept, hands, pick_frame, place_frame, plan.index),
         }
         holding = np.zeros(len(ticks), bool)
         holding[pick_frame:place_frame] = True
@@ -414,6 +418,19 @@ class SimSource:
         turned = np.clip(np.abs(wrap_angle(pose.yaw + pose.twist - home.yaw))[keep] / 1.2, 0.0, 1.0)
         frames = self._sensor_frames(rng, truth_pos, ticks, t_kept, hand_state, quiet, turned)
         return SimulatedTake(frames, truth)
+
+    def _object_truth(self, positions, times, hands, pick_frame, place_frame, index) -> dict:
+        """The box's own resting places: the hand grips it at an offset from its centre, so
+        object_pick/object_place differ from the hand's pick/place. Drawn from a generator of
+        their own, so the motion a seed gives is unchanged."""
+        from .sim_camera import grip_offset, object_track
+
+        rng = np.random.default_rng([self.seed, int(index), 13])
+        offset = grip_offset(hands, self.object, rng)
+        yaws = rng.uniform(-0.6, 0.6, 2)
+        track = object_track(positions, times, hands, pick_frame, place_frame, offset, tuple(yaws))
+        return {"object_pick": track.object_pick, "object_place": track.object_place,
+                "object_offset": offset, "object_yaw": yaws}
 
     # -- posture at rest, timing and per-frame pose tracks
 

@@ -1,0 +1,114 @@
+"""Finding the box's ArUco markers in a colour frame.
+
+Detection runs on the full-resolution frame with CORNER_REFINE_APRILTAG: OpenCV's default
+refinement leaves corners 0.3-0.7 px inside the marker, which makes depth come out long, and
+at 960x540 or with small markers no set-up met the accuracy goal (issue 13). AprilTag
+refinement has its own bias on small markers: issue 13 measured it pushing corners outward by
+about +0.45 px on markers under about 35 px wide, so corners of markers narrower than
+SMALL_MARKER_PX are moved back towards the marker's centre by SMALL_MARKER_BIAS_PX. That
+constant is a measurement, not the issue's figure: on this project's simulated camera (OpenCV
+5.1, JPEG 90) the outward shift on 22-35 px markers measured +0.02..+0.05 px (n = 70 markers,
+4-6 m), so it is set to 0.04 px; tests/test_markers_detect.py measures it again and fails if
+the corrected corners are off by more than 0.1 px on average. A real camera's figure should be
+measured the same way (a marker sheet at 4-6 m) and set here. 15 cm markers at 1.5-3.5 m are
+45-105 px wide, where no correction applies.
+The result is a plain dict (JSON-able) so the colour writer can store it beside each frame.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from ..errors import ReachError
+from .object import DICTIONARY
+
+REFINE = "apriltag"
+SMALL_MARKER_PX = 35.0
+SMALL_MARKER_BIAS_PX = 0.04
+
+
+class DetectionError(ReachError):
+    """Stored detections that cannot be used (an unknown dictionary, malformed corners)."""
+
+
+def make_detector() -> "cv2.aruco.ArucoDetector":
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_APRILTAG
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    return cv2.aruco.ArucoDetector(dictionary, params)
+
+
+def marker_width_px(corners: np.ndarray) -> float:
+    """A marker's apparent width: the mean length of its four sides (px)."""
+    c = np.asarray(corners, float)
+    return float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).mean())
+
+
+def correct_bias(corners: np.ndarray, bias_px: float = SMALL_MARKER_BIAS_PX,
+                 below_px: float = SMALL_MARKER_PX) -> np.ndarray:
+    """Corners (4, 2) of a marker narrower than `below_px` moved `bias_px` towards its centre
+    along each corner's diagonal; wider markers unchanged."""
+    c = np.asarray(corners, float)
+    if marker_width_px(c) >= below_px:
+        return c
+    centre = c.mean(axis=0)
+    d = c - centre
+    return c - bias_px * d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+class Detector:
+    """A reusable detector (building one per frame costs more than detecting)."""
+
+    def __init__(self, correct: bool = True):
+        self._detector = make_detector()
+        self.correct = correct
+
+    def __call__(self, image_bgr: np.ndarray) -> dict:
+        if image_bgr is None or image_bgr.ndim not in (2, 3) or image_bgr.dtype != np.uint8:
+            raise ValueError("a detector needs an 8-bit image")
+        grey = image_bgr if image_bgr.ndim == 2 else cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
+        corners, ids, _ = self._detector.detectMarkers(grey)
+        out_ids, out_corners = [], []
+        if ids is not None:
+            for mid, c in sorted(zip(ids.ravel().tolist(), corners), key=lambda t: t[0]):
+                c = c.reshape(4, 2).astype(float)
+                if self.correct:
+                    c = correct_bias(c)
+                out_ids.append(int(mid))
+                out_corners.append([[round(float(x), 3), round(float(y), 3)] for x, y in c])
+        return {"ids": out_ids, "corners": out_corners, "dictionary": DICTIONARY,
+                "refine": REFINE, "bias_corrected": self.correct,
+                "width": int(grey.shape[1]), "height": int(grey.shape[0])}
+
+
+_shared: Detector | None = None
+
+
+def detect_markers(image_bgr: np.ndarray) -> dict:
+    """The colour writer's detector: {"ids", "corners" ([[x, y] x 4] per marker, ArUco's
+    corner order, full-resolution pixels), "dictionary", "refine", "bias_corrected",
+    "width", "height"}."""
+    global _shared
+    if _shared is None:
+        _shared = Detector()
+    return _shared(image_bgr)
+
+
+def check_detection(det, where: str) -> tuple[list[int], np.ndarray]:
+    """The ids and corners (N, 4, 2) of a stored detection, refusing what cannot be used."""
+    if not isinstance(det, dict):
+        raise DetectionError(f"{where}: a detection must be an object, not {type(det).__name__}")
+    dictionary = det.get("dictionary", DICTIONARY)
+    if dictionary != DICTIONARY:
+        raise DetectionError(f"{where}: markers of dictionary {dictionary!r}; only {DICTIONARY} "
+                             "is known")
+    ids, corners = det.get("ids", []), det.get("corners", [])
+    try:
+        arr = np.asarray(corners, float).reshape(len(ids), 4, 2)
+        ids = [int(i) for i in ids]
+    except (TypeError, ValueError):
+        raise DetectionError(f"{where}: corners must be four [x, y] per marker id") from None
+    if not np.isfinite(arr).all():
+        raise DetectionError(f"{where}: corners must be finite numbers")
+    return ids, arr

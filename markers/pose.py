@@ -1,0 +1,160 @@
+"""From marker detections to the box: its centre in the skeleton's camera space per frame,
+and where it rested before it was lifted (the pick) and after it was released (the place).
+
+Each marker's pose comes from solvePnP with SOLVEPNP_IPPE_SQUARE (the marker's four corners,
+its printed size, the camera's intrinsics and distortion); the best of them starts a joint fit
+of every corner of every marker seen on the box (their places on the box are known), which
+pins depth down far better than one marker can. The centre is then taken into the skeleton's
+camera space through the camera's colour_to_camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .camera import CameraModel
+from .detect import check_detection
+from .object import ObjectDescription
+
+REST_TOLERANCE_M = 0.04  # a measurement further than this from the resting place has moved
+REST_MIN_S = 0.3  # the box must be seen still this long to count as resting
+MOVED_M = 0.05  # pick and place closer than this: the box never moved
+
+
+@dataclass(frozen=True)
+class BoxPose:
+    centre: np.ndarray  # (3,) skeleton camera space, metres
+    rotation: np.ndarray  # (3, 3) box frame -> skeleton camera space
+    markers: int  # how many of the box's markers the fit used
+    reprojection_px: float  # RMS corner reprojection error of the fit
+
+
+def _marker_points(size: float) -> np.ndarray:
+    h = size / 2  # SOLVEPNP_IPPE_SQUARE's required order: TL, TR, BR, BL, y up
+    return np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
+
+
+def box_pose(ids, corners, camera: CameraModel, obj: ObjectDescription) -> BoxPose | None:
+    """The box's pose from one frame's markers (ids, corners (N, 4, 2) px at the camera's
+    resolution), or None when none of the box's markers is seen. Markers of other ids are
+    ignored (another object's, or a misread)."""
+    K, dist = camera.matrix, camera.dist
+    seen = [(int(i), np.asarray(c, np.float64).reshape(4, 2)) for i, c in zip(ids, corners)
+            if obj.face_of(int(i)) is not None]
+    if not seen:
+        return None
+    best = None
+    for mid, c in seen:
+        n_sol, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+            _marker_points(obj.marker_size), c, K, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        for k in range(n_sol):
+            err = float(np.ravel(errs)[k])
+            if best is None or err < best[0]:
+                best = (err, mid, rvecs[k], tvecs[k])
+    _, mid, rvec, tvec = best
+    # Box frame -> marker frame: the marker's x is the face's right, its y the face's up.
+    face_centre, normal, right, down = obj.face_frame(obj.face_of(mid))
+    A = np.stack([right, -down, normal])
+    Rm, _ = cv2.Rodrigues(rvec)
+    R_box = Rm @ A
+    t_box = tvec.ravel() - R_box @ face_centre
+    rvec_box, _ = cv2.Rodrigues(R_box)
+    obj_pts = np.concatenate([obj.marker_corners(m) for m, _ in seen])
+    img_pts = np.concatenate([c for _, c in seen])
+    ok, rvec_box, tvec_box = cv2.solvePnP(obj_pts, img_pts, K, dist, rvec_box.copy(),
+                                          t_box.reshape(3, 1).copy(), useExtrinsicGuess=True,
+                                          flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok or not np.isfinite(tvec_box).all():
+        return None
+    proj, _ = cv2.projectPoints(obj_pts, rvec_box, tvec_box, K, dist)
+    rms = float(np.sqrt(((proj.reshape(-1, 2) - img_pts) ** 2).sum(1).mean()))
+    R_fit, _ = cv2.Rodrigues(rvec_box)
+    to_cam = camera.colour_to_camera[:3, :3]
+    return BoxPose(camera.to_skeleton(tvec_box.ravel()), to_cam @ R_fit, len(seen), rms)
+
+
+@dataclass
+class MarkerGoals:
+    """What the markers say about a take: the box centre per frame (NaN where unseen), the
+    pick and place (None where the box was not seen resting), and why not."""
+
+    centres: np.ndarray  # (F, 3)
+    pick: np.ndarray | None = None
+    place: np.ndarray | None = None
+    pick_frames: tuple[int, int] | None = None  # the resting stretch used, inclusive
+    place_frames: tuple[int, int] | None = None
+    seen_fraction: float = 0.0
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def found(self) -> bool:
+        return self.pick is not None and self.place is not None
+
+
+def track_box(detections, camera: CameraModel, obj: ObjectDescription, where: str = "take",
+              max_reprojection_px: float = 3.0) -> np.ndarray:
+    """The box centre (F, 3) per frame from per-frame detections (None: no frame or no
+    detection there). Detections made at another resolution than the camera's are scaled."""
+    out = np.full((len(detections), 3), np.nan)
+    for f, det in enumerate(detections):
+        if det is None:
+            continue
+        ids, corners = check_detection(det, f"{where}: frame {f}")
+        if not ids:
+            continue
+        w, h = det.get("width", camera.width), det.get("height", camera.height)
+        cam = camera if (w, h) == (camera.width, camera.height) else camera.scaled(int(w), int(h))
+        pose = box_pose(ids, corners, cam, obj)
+        if pose is not None and pose.reprojection_px <= max_reprojection_px:
+            out[f] = pose.centre
+    return out
+
+
+def _resting_run(centres: np.ndarray, order: np.ndarray) -> list[int]:
+    """The frames (in `order`) the box stays at its first resting place: from the first
+    measurements until three in a row lie over REST_TOLERANCE_M from where it rested."""
+    valid = [int(f) for f in order if np.isfinite(centres[f, 0])]
+    if len(valid) < 3:
+        return []
+    ref = np.median(centres[valid[:5]], axis=0)
+    run, out_in_row = [], 0
+    for f in valid:
+        if np.linalg.norm(centres[f] - ref) > REST_TOLERANCE_M:
+            out_in_row += 1
+            if out_in_row >= 3:
+                break
+            continue
+        out_in_row = 0
+        run.append(f)
+        if len(run) <= 15:  # the reference settles on the run's own first frames
+            ref = np.median(centres[run], axis=0)
+    return run
+
+
+def marker_goals(detections, times_s, camera: CameraModel, obj: ObjectDescription,
+                 where: str = "take") -> MarkerGoals:
+    """The box's resting places before the lift and after the release, each the median of
+    the box centre over the stretch it rested there."""
+    times_s = np.asarray(times_s, float)
+    centres = track_box(detections, camera, obj, where)
+    n = len(centres)
+    seen = np.isfinite(centres[:, 0])
+    g = MarkerGoals(centres, seen_fraction=float(seen.mean()) if n else 0.0)
+    if seen.sum() < 6:
+        g.reasons.append(f"markers: the box was seen in {int(seen.sum())} of {n} frames")
+        return g
+    for name, order in (("pick", np.arange(n)), ("place", np.arange(n)[::-1])):
+        run = sorted(_resting_run(centres, order))
+        if len(run) < 5 or times_s[run[-1]] - times_s[run[0]] < REST_MIN_S:
+            when = "before it was lifted" if name == "pick" else "after it was released"
+            g.reasons.append(f"markers: the object did not come to rest {when}")
+            continue
+        setattr(g, name, np.median(centres[run], axis=0))
+        setattr(g, f"{name}_frames", (run[0], run[-1]))
+    if g.found and np.linalg.norm(g.place - g.pick) < MOVED_M:
+        g.reasons.append("markers: the object never moved")
+        g.pick = g.place = None
+    return g
