@@ -446,9 +446,13 @@ def frames_from_goals(take: Take, pick, place, hands: str | None = None,
 
 
 def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool = False,
-                  progress=None, by: str = "auto") -> dict:
+                  progress=None, by: str = "auto", goals: str = "hands", marker_source=None) -> dict:
     """Propose labels for a session's unlabeled takes (and, with redo, re-propose automatic
-    ones). Confirmed and rejected labels are never touched. Returns counts."""
+    ones). Confirmed and rejected labels are never touched. Returns counts.
+
+    With `goals` markers or both, `marker_source(take_id, take)` gives the take's
+    markers.pose.MarkerGoals (None without colour); a ReachError from it (a missing
+    calibration, an unknown dictionary) is a warning and the take keeps its hand goals."""
     from ..errors import TakeDamagedError
     from ..capture.session import now_iso
     from ..capture.takefile import read_take
@@ -491,6 +495,15 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
                 f"take {tid}, its file name")
         p = propose(take, config)
         label = p.to_label(by=by, at=at, notes=old.notes)
+        if goals != "hands" and marker_source is not None:
+            from ..errors import ReachError
+            try:
+                measured = marker_source(tid, take)
+            except ReachError as exc:
+                summary["warnings"].append(f"{path}: {exc}; hand goals only")
+                measured = None
+            label = apply_marker_goals(label, measured, session_object_of(session), goals)
+            summary["marker_goals"] = summary.get("marker_goals", 0) + int(label.goal_source == "markers")
         proposals.append(label)
         if label.status == "auto":
             summary["proposed"] += 1
@@ -508,6 +521,11 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
     # Proposals took a while: a label a person changed meanwhile keeps their change.
     store.propose(fresh, by=by, based_on={tid: label.version for tid, label in current.items()})
     return summary
+
+
+def session_object_of(session):
+    from ..markers.object import session_object
+    return session_object(session)
 
 
 def session_truth_errors(session, store) -> dict:
@@ -579,3 +597,65 @@ def truth_errors(labels: dict[str, Label], truths: dict[str, dict]) -> dict:
 def load_truth(path) -> dict:
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
+
+
+# --- goals from the object's markers -------------------------------------------------------
+GOAL_MODES = ("markers", "hands", "both")
+
+
+def apply_marker_goals(label: Label, goals, obj, mode: str = "both") -> Label:
+    """`label` (hand-derived goals) with what the markers measured (`goals`, a
+    markers.pose.MarkerGoals, or None when the take has no colour or calibration).
+
+    The label keeps the hand goals, which the dataset uses: the model generates hand motion,
+    so its goal condition is where the hand goes, and the box's centre lies a grip away from it
+    (about 13 cm for a one-handed top grip). The markers are the independent check: where the
+    object's resting places and the hand goals disagree by more than the box's half-diagonal
+    plus 3 cm, or the object never came to rest, the take is flagged for review."""
+    from dataclasses import replace
+
+    if mode == "hands" or goals is None:
+        return replace(label, goal_source="hands")
+    reasons = [label.reason] if label.reason else []
+    reasons += goals.reasons
+    review = label.review or bool(goals.reasons)
+    changes = {}
+    if goals.pick is not None:
+        changes["marker_pick"] = tuple(round(float(v), 5) for v in goals.pick)
+    if goals.place is not None:
+        changes["marker_place"] = tuple(round(float(v), 5) for v in goals.place)
+    limit = obj.half_diagonal + 0.03
+    for name in ("pick", "place"):
+        hand, mark = getattr(label, name), getattr(goals, name)
+        if hand is not None and mark is not None:
+            d = float(np.linalg.norm(np.subtract(hand, mark)))
+            if d > limit:
+                review = True
+                reasons.append(f"markers: {name} {d * 100:.0f} cm from the hand goal "
+                               f"(over the box's half-diagonal + 3 cm, {limit * 100:.0f} cm)")
+    return replace(label, review=review, reason="; ".join(reasons),
+                   goal_source="markers" if goals.found else "hands", **changes)
+
+
+def marker_truth_errors(labels: dict[str, Label], truths: dict[str, dict]) -> dict:
+    """Marker-measured object positions against the sim's object_pick/object_place (takes
+    whose truth has them), beside how many takes had marker goals at all."""
+    errs, found, total = [], 0, 0
+    for tid, truth in sorted(truths.items()):
+        if "object_pick" not in truth:
+            continue
+        total += 1
+        label = labels.get(tid)
+        if label is None or label.marker_pick is None or label.marker_place is None:
+            continue
+        found += 1
+        errs += [float(np.linalg.norm(np.subtract(label.marker_pick, truth["object_pick"]))),
+                 float(np.linalg.norm(np.subtract(label.marker_place, truth["object_place"])))]
+    if not total:
+        return {"takes": 0}
+    out = {"takes": total, "found_fraction": round(found / total, 4)}
+    if errs:
+        e = np.array(errs) * 100
+        out.update(median_cm=round(float(np.median(e)), 2), p95_cm=round(float(np.percentile(e, 95)), 2))
+        out["passes"] = out["median_cm"] <= 1.0 and out["p95_cm"] <= 2.5 and found / total >= 0.98
+    return out

@@ -31,7 +31,13 @@ COLUMNS = [
     "take", "status", "pick_frame", "place_frame", "pick_x", "pick_y", "pick_z",
     "place_x", "place_y", "place_z", "segment_start", "segment_end", "hands",
     "labelled_by", "labelled_at", "review", "confidence", "reason", "notes", "version",
+    # Where the object itself was measured (its markers) beside the hand goals above; files
+    # written before these columns read as without them.
+    "marker_pick_x", "marker_pick_y", "marker_pick_z",
+    "marker_place_x", "marker_place_y", "marker_place_z", "goal_source",
 ]
+# Where a label's goals were checked from: the object's markers, the hands alone, or a person.
+GOAL_SOURCES = ("markers", "hands", "manual")
 # Labels an automatic pass must leave alone: a person decided them.
 HUMAN_STATUSES = ("confirmed", "rejected")
 
@@ -55,6 +61,9 @@ class Label:
     reason: str = ""
     notes: str = ""
     version: int = 0
+    marker_pick: Vec3 | None = None
+    marker_place: Vec3 | None = None
+    goal_source: str = ""
 
     @property
     def usable(self) -> bool:
@@ -69,6 +78,8 @@ class Label:
         pick = self.pick or (None, None, None)
         place = self.place or (None, None, None)
         seg = self.segment or (None, None)
+        mpick = self.marker_pick or (None, None, None)
+        mplace = self.marker_place or (None, None, None)
         return {
             "take": self.take, "status": self.status,
             "pick_frame": num(self.pick_frame, "d"), "place_frame": num(self.place_frame, "d"),
@@ -80,6 +91,9 @@ class Label:
             "labelled_at": self.labelled_at, "review": "true" if self.review else "false",
             "confidence": num(self.confidence, ".3f"), "reason": self.reason, "notes": self.notes,
             "version": str(self.version),
+            **{f"marker_pick_{a}": num(v, ".5f") for a, v in zip("xyz", mpick)},
+            **{f"marker_place_{a}": num(v, ".5f") for a, v in zip("xyz", mplace)},
+            "goal_source": self.goal_source,
         }
 
     def to_json(self) -> dict:
@@ -88,6 +102,12 @@ class Label:
         d["pick"] = list(self.pick) if self.pick else None
         d["place"] = list(self.place) if self.place else None
         d["segment"] = list(self.segment) if self.segment else None
+        d.pop("marker_pick")
+        d.pop("marker_place")
+        d["marker_goals"] = ({"pick": list(self.marker_pick) if self.marker_pick else None,
+                              "place": list(self.marker_place) if self.marker_place else None}
+                             if self.marker_pick or self.marker_place else None)
+        d["goal_source"] = self.goal_source or ("manual" if self.status == "confirmed" else "hands")
         return d
 
     @classmethod
@@ -140,6 +160,10 @@ class Label:
         version = integer("version") or 0
         if version < 0:
             raise InputFormatError(path, where, f"version must be 0 or more, not {version}")
+        goal_source = text("goal_source")
+        if goal_source not in ("", *GOAL_SOURCES):
+            raise InputFormatError(path, where, f"goal_source must be one of {', '.join(GOAL_SOURCES)}, "
+                                   f"not {goal_source!r}")
         start, end = integer("segment_start"), integer("segment_end")
         if (start is None) != (end is None):
             raise InputFormatError(path, where, "segment needs both segment_start and segment_end")
@@ -151,6 +175,7 @@ class Label:
             labelled_by=text("labelled_by"), labelled_at=text("labelled_at"),
             review=review in ("true", "1", "yes"), confidence=real("confidence", low=0.0, high=1.0),
             reason=text("reason"), notes=text("notes"), version=version,
+            marker_pick=vec("marker_pick"), marker_place=vec("marker_place"), goal_source=goal_source,
         )
 
 
@@ -382,9 +407,12 @@ def check_label(label: Label) -> None:
     if label.take != normalise_take_id(label.take):
         raise ReachError(f"take id {label.take!r} is not in its normal form "
                          f"({normalise_take_id(label.take)})")
-    for name, goal in (("pick", label.pick), ("place", label.place)):
+    for name, goal in (("pick", label.pick), ("place", label.place),
+                       ("marker pick", label.marker_pick), ("marker place", label.marker_place)):
         if goal is not None:
             position(goal, f"take {label.take}: {name} goal")
+    if label.goal_source not in ("", *GOAL_SOURCES):
+        raise ReachError(f"take {label.take}: goal_source must be one of {', '.join(GOAL_SOURCES)}")
     if label.confidence is not None:
         finite_number(label.confidence, f"take {label.take}: confidence", low=0.0, high=1.0)
 

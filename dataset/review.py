@@ -37,7 +37,7 @@ def relabel(session, take_id: str, old: Label, pick_frame: int | None = None,
         old, pick_frame=measured.pick_frame, place_frame=measured.place_frame,
         pick=tuple(pick) if pick is not None else tuple(float(v) for v in measured.pick),
         place=tuple(place) if place is not None else tuple(float(v) for v in measured.place),
-        segment=measured.segment, hands=measured.hands, confidence=None)
+        segment=measured.segment, hands=measured.hands, confidence=None, goal_source="manual")
 
 
 def label_rows(session, store: LabelStore | None = None) -> list[dict]:
