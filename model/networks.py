@@ -196,7 +196,6 @@ def build(frames: int, ablation: str, latent_dim: int, space_arrays: dict,
     return Generator(frames, space, latent_dim, coord, goals_every_level), Critic(frames, coord)
 
 
-
 def to_reference(module: nn.Module) -> nn.Module:
     """The reference network (reference.py) of a Generator, Critic or TimeConv, with the same
     weights: the same function in plain torch layers.
