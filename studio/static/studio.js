@@ -109,8 +109,34 @@ function resize() {
   render();
 }
 
-function buildBodies(take) {
+const shared = {};
+function sharedParts() {
+  // One set of joint meshes' geometries and materials for every take: a take change only
+  // makes its bones' small buffers (and frees the last take's).
+  if (!shared.sphere) {
+    shared.sphere = new THREE.SphereGeometry(0.018, 10, 8);
+    shared.ring = new THREE.TorusGeometry(0.02, 0.005, 6, 16);
+    shared.actorSolid = new THREE.MeshLambertMaterial({ color: 0x333333 });
+    shared.otherSolid = new THREE.MeshLambertMaterial({ color: 0xaaaaaa });
+    shared.actorRing = new THREE.MeshBasicMaterial({ color: 0x333333 });
+    shared.otherRing = new THREE.MeshBasicMaterial({ color: 0xaaaaaa });
+    shared.bones = new THREE.LineBasicMaterial({ vertexColors: true });
+  }
+  return shared;
+}
+
+function freeBodies() {
+  for (const part of view.bodyParts || []) {
+    part.bones.geometry.dispose();
+    part.solid.dispose();
+    part.hollow.dispose();
+  }
   view.bodies.clear();
+}
+
+function buildBodies(take) {
+  freeBodies();
+  const parts = sharedParts();
   view.bodyParts = [];
   const parents = state.info.parents;
   const kinds = take.header.kinds || [];
@@ -131,13 +157,10 @@ function buildBodies(take) {
     const geometry = new THREE.BufferGeometry();
     geometry.setAttribute("position", new THREE.BufferAttribute(positions, 3));
     geometry.setAttribute("color", new THREE.BufferAttribute(colors, 3));
-    const bones = new THREE.LineSegments(geometry, new THREE.LineBasicMaterial({ vertexColors: true }));
+    const bones = new THREE.LineSegments(geometry, parts.bones);
     bones.frustumCulled = false;
-    const jointColour = actor ? 0x333333 : 0xaaaaaa;
-    const solid = new THREE.InstancedMesh(new THREE.SphereGeometry(0.018, 10, 8),
-      new THREE.MeshLambertMaterial({ color: jointColour }), take.J);
-    const hollow = new THREE.InstancedMesh(new THREE.TorusGeometry(0.02, 0.005, 6, 16),
-      new THREE.MeshBasicMaterial({ color: jointColour }), take.J);
+    const solid = new THREE.InstancedMesh(parts.sphere, actor ? parts.actorSolid : parts.otherSolid, take.J);
+    const hollow = new THREE.InstancedMesh(parts.ring, actor ? parts.actorRing : parts.otherRing, take.J);
     solid.frustumCulled = hollow.frustumCulled = false;
     group.add(bones, solid, hollow);
     view.bodies.add(group);
@@ -222,6 +245,7 @@ function setGoals(label, offset = [0, 0, 0]) {
 }
 
 function setTrails(take) {
+  for (const line of view.trails.children) { line.geometry.dispose(); line.material.dispose(); }
   view.trails.clear();
   const hands = state.info.hands;  // {left: index, right: index}
   for (const [side, c] of [["left", LEFT_RGB], ["right", RIGHT_RGB]]) {
