@@ -31,12 +31,27 @@ class Body:
 
 
 @dataclass
+class ColourImage:
+    """One colour camera frame as the source delivered it, at full sensor resolution.
+
+    The colour camera runs on its own clock: `device_timestamp` is its time in 100-ns ticks
+    (the same unit as BodyFrame.timestamp, not necessarily the same instant), `host_time_ns`
+    when the host received it, for lining the two streams up."""
+
+    device_timestamp: int
+    host_time_ns: int
+    image: np.ndarray  # (H, W, 3) uint8, BGR
+
+
+@dataclass
 class BodyFrame:
-    """One sensor frame: its RelativeTime (100-ns ticks), bodies, and floor plane if known."""
+    """One sensor frame: its RelativeTime (100-ns ticks), bodies, and floor plane if known.
+    `colour`: the colour frame that arrived with it, when the source delivers colour."""
 
     timestamp: int
     bodies: list[Body] = field(default_factory=list)
     floor: tuple[float, float, float, float] | None = None  # unit normal x, y, z and w (m)
+    colour: ColourImage | None = None
 
     @property
     def time_s(self) -> float:

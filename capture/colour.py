@@ -1,0 +1,538 @@
+"""Colour video beside the skeleton: `takes/NNNN.colour.arrows` and its sidecar.
+
+A colour stream is an Arrow IPC stream, one row per stored frame: the colour camera's own
+timestamp (100-ns ticks), the host time it arrived, the frame as JPEG, and what a marker
+detector found on the full-resolution frame (JSON text, null without a detector). It keeps
+the skeleton stream's guarantees: batches are written and flushed at most `flush_interval_s`
+apart (0.25 s, so a kill -9 loses at most about half a second), the stream format keeps every
+complete batch readable when the file is cut short, and `NNNN.colour.json` (frames, drops,
+sha256) is written only when the take ends, so a stream without it reads back as recovered.
+
+Colour must never delay the skeleton: `ColourWriter.submit` only puts the frame on a bounded
+queue; detection, downscaling, JPEG encoding and writing happen in the writer's own thread
+(OpenCV releases the GIL while it works). A frame that finds the queue full is dropped and
+counted, never waited for.
+
+The camera model (`colour_camera`) travels with the take, in the skeleton stream's metadata
+and in the colour stream's: image size, pinhole intrinsics, OpenCV's five distortion
+coefficients, and the 4x4 transform from colour camera coordinates (OpenCV's: +X right, +Y
+down, +Z forward) to the skeleton's camera space (metres).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pyarrow as pa
+
+from .. import __version__
+from ..errors import InputFormatError, ReachError, TakeDamagedError
+from ..fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
+from . import arrowbuf
+from .frames import TICKS_PER_SECOND, ColourImage
+
+FORMAT_VERSION = 1
+META_KEY = b"reach.colour"
+SUFFIX = ".colour.arrows"
+SIDECAR_SUFFIX = ".colour.json"
+DEFAULT_SIZE = (1280, 720)
+DEFAULT_QUALITY = 90
+QUEUE_FRAMES = 8  # about a quarter second of 30 Hz video waiting to be encoded
+
+SCHEMA_FIELDS = [
+    pa.field("device_timestamp", pa.int64(), nullable=False),  # colour camera clock, 100-ns ticks
+    pa.field("host_time_ns", pa.int64(), nullable=False),
+    pa.field("jpeg", pa.binary(), nullable=False),
+    pa.field("detections", pa.utf8()),  # JSON from the detector on the full frame, or null
+]
+
+
+class ColourError(ReachError):
+    """A colour stream, frame or camera model that cannot be used (one line, names the file)."""
+
+
+# --- the camera model ----------------------------------------------------------------------
+
+def check_camera(camera, where: str) -> dict:
+    """A camera model checked and normalised (plain floats and ints): width and height
+    positive, focal lengths positive, every number finite, five distortion coefficients, and
+    a rigid 4x4 colour-to-camera transform. `where` names the file or device it came from."""
+    if not isinstance(camera, dict):
+        raise ColourError(f"{where}: colour camera model missing or not an object")
+
+    def number(key, positive=False):
+        v = camera.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ColourError(f"{where}: colour camera {key}: expected a finite number, got {v!r}")
+        if positive and v <= 0:
+            raise ColourError(f"{where}: colour camera {key}: must be positive, got {v!r}")
+        return v
+
+    width, height = number("width", True), number("height", True)
+    if int(width) != width or int(height) != height:
+        raise ColourError(f"{where}: colour camera width and height must be whole pixels")
+    out = {"width": int(width), "height": int(height)}
+    for key in ("fx", "fy"):
+        out[key] = float(number(key, True))
+    for key in ("cx", "cy"):
+        out[key] = float(number(key))
+    dist = camera.get("distortion")
+    try:
+        d = np.asarray(dist, dtype=np.float64)
+    except (TypeError, ValueError):
+        d = np.zeros(0)
+    if d.shape != (5,) or not np.isfinite(d).all():
+        raise ColourError(f"{where}: colour camera distortion: expected five finite numbers "
+                          f"[k1, k2, p1, p2, k3], got {dist!r}")
+    out["distortion"] = [float(v) for v in d]
+    m = camera.get("colour_to_camera")
+    try:
+        t = np.asarray(m, dtype=np.float64)
+    except (TypeError, ValueError):
+        t = np.zeros(0)
+    if t.shape != (4, 4) or not np.isfinite(t).all():
+        raise ColourError(f"{where}: colour camera colour_to_camera: expected a 4x4 matrix of "
+                          "finite numbers")
+    r = t[:3, :3]
+    if (not np.allclose(t[3], [0, 0, 0, 1], atol=1e-9)
+            or not np.allclose(r @ r.T, np.eye(3), atol=1e-4) or abs(abs(np.linalg.det(r)) - 1) > 1e-4):
+        raise ColourError(f"{where}: colour camera colour_to_camera: not a rigid transform "
+                          "(rotation and translation, last row 0 0 0 1)")
+    if np.linalg.norm(t[:3, 3]) > 1.0:
+        raise ColourError(f"{where}: colour camera colour_to_camera: the colour camera sits "
+                          f"{np.linalg.norm(t[:3, 3]):.2f} m from the skeleton's origin; expected "
+                          "centimetres (is the translation in millimetres?)")
+    out["colour_to_camera"] = [[float(v) for v in row] for row in t]
+    return out
+
+
+# Kinect v2 camera space has +X to the sensor's left and +Y up; OpenCV camera coordinates
+# have +X right in the image and +Y down: the axes flip in X and Y, Z stays.
+CV_TO_KINECT = np.diag([-1.0, -1.0, 1.0])
+
+
+def nominal_kinect2_camera() -> dict:
+    """The Kinect v2 colour camera as published, for the simulator: 1920x1080, about 84
+    degrees across (fx = 960 / tan(42 deg) = 1066 px), no distortion, sitting about 5 cm to
+    the sensor's right of the depth camera (the skeleton's origin) and looking the same way."""
+    t = np.eye(4)
+    t[:3, :3] = CV_TO_KINECT
+    t[:3, 3] = (-0.052, 0.0, 0.0)
+    f = 960.0 / math.tan(math.radians(42.0))
+    return check_camera({"width": 1920, "height": 1080, "fx": f, "fy": f, "cx": 959.5,
+                         "cy": 539.5, "distortion": [0.0] * 5,
+                         "colour_to_camera": t.tolist()}, "nominal Kinect v2 colour camera")
+
+
+# --- paths ---------------------------------------------------------------------------------
+
+def colour_path(take_path) -> Path:
+    """`takes/NNNN.colour.arrows` beside `takes/NNNN.arrows`."""
+    p = Path(take_path)
+    return p.with_name(p.name[: -len(".arrows")] + SUFFIX)
+
+
+def colour_sidecar_path(stream_path) -> Path:
+    p = Path(stream_path)
+    return p.with_name(p.name[: -len(SUFFIX)] + SIDECAR_SUFFIX)
+
+
+# --- writing -------------------------------------------------------------------------------
+
+def _var_array(values: list, arrow_type) -> pa.Array:
+    """A binary or utf8 array from bytes (None for null), built from its buffers: pa.array
+    would import pandas, a quarter second the capture path need not pay."""
+    valid = np.array([v is not None for v in values], bool)
+    lengths = np.array([0 if v is None else len(v) for v in values], np.int64)
+    offsets = np.zeros(len(values) + 1, np.int64)
+    np.cumsum(lengths, out=offsets[1:])
+    if offsets[-1] >= 2**31:
+        raise ColourError("colour batch over 2 GiB")
+    data = b"".join(v for v in values if v is not None)
+    bitmap, nulls = None, 0
+    if not valid.all():
+        bitmap = pa.py_buffer(np.packbits(valid.astype(np.uint8), bitorder="little"))
+        nulls = int((~valid).sum())
+    return pa.Array.from_buffers(arrow_type, len(values),
+                                 [bitmap, pa.py_buffer(offsets.astype(np.int32)), pa.py_buffer(data)],
+                                 null_count=nulls)
+
+
+def _int64(values: list) -> pa.Array:
+    return pa.Array.from_buffers(pa.int64(), len(values), [None, pa.py_buffer(np.array(values, np.int64))])
+
+
+class _HashingFile:
+    """Write-only file object that hashes what passes through (closing needs no re-read)."""
+
+    def __init__(self, raw):
+        self.raw, self.sha, self.closed = raw, hashlib.sha256(), False
+
+    def write(self, data):
+        self.sha.update(data)
+        return self.raw.write(data)
+
+    def flush(self):
+        self.raw.flush()
+
+    def writable(self):
+        return True
+
+    def tell(self):
+        return self.raw.tell()
+
+    def close(self):
+        self.closed = True
+
+
+_STOP = object()
+
+
+class ColourWriter:
+    """Stores one take's colour frames. `submit(image)` from the recording loop (never
+    blocks), `close()` or `abandon()` when the take ends.
+
+    `camera`: the take's colour camera model (check_camera); `size`: (width, height) frames
+    are stored at; `quality`: JPEG quality; `detector(image_bgr) -> dict`: run on each
+    full-resolution frame before it is downscaled, its JSON-able result stored with the frame.
+    """
+
+    def __init__(self, path, camera: dict, size=DEFAULT_SIZE, quality: int = DEFAULT_QUALITY,
+                 detector: Callable[[np.ndarray], dict] | None = None, *,
+                 take_id: str | None = None, flush_interval_s: float = 0.25,
+                 queue_frames: int = QUEUE_FRAMES):
+        import cv2  # only a take with colour pays for OpenCV
+
+        self._cv2 = cv2
+        self.path = Path(path)
+        self.camera = check_camera(camera, str(self.path))
+        self.size = (int(size[0]), int(size[1]))
+        if min(self.size) < 16:
+            raise ColourError(f"colour size {self.size[0]}x{self.size[1]} is too small")
+        self.quality = int(quality)
+        self.detector = detector
+        self.take_id = take_id
+        self.flush_interval_s = flush_interval_s
+        self.frames = 0
+        self.drops = 0
+        self.detector_errors = 0
+        self.first_timestamp: int | None = None
+        self.last_timestamp: int | None = None
+        self.error: BaseException | None = None
+        self.closed = False
+        meta = {"format_version": FORMAT_VERSION, "reach_version": __version__, "take_id": take_id,
+                "colour_camera": self.camera, "stored_size": list(self.size), "jpeg_quality": self.quality,
+                "detector": None if detector is None else getattr(detector, "name",
+                                                                  getattr(detector, "__name__", "detector"))}
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self._file = os.fdopen(fd, "wb", buffering=0)
+        self._hashing = _HashingFile(self._file)
+        self._schema = pa.schema(SCHEMA_FIELDS, metadata={META_KEY: to_json(meta, what="colour metadata").encode()})
+        self._writer = pa.ipc.new_stream(pa.PythonFile(self._hashing, mode="w"), self._schema)
+        self._queue: queue.Queue = queue.Queue(maxsize=max(1, int(queue_frames)))
+        self._reset()
+        self._thread = threading.Thread(target=self._run, name=f"colour {self.path.name}", daemon=True)
+        self._thread.start()
+
+    def submit(self, colour: ColourImage) -> bool:
+        """Hand a frame to the worker; False (and counted as a drop) when it is behind."""
+        if self.closed or self.error is not None:
+            self.drops += 1
+            return False
+        try:
+            self._queue.put_nowait(colour)
+            return True
+        except queue.Full:
+            self.drops += 1
+            return False
+
+    # -- the worker
+    def _reset(self):
+        self._ts, self._host, self._jpeg, self._det = [], [], [], []
+
+    def _run(self):
+        last_flush = time.monotonic()
+        try:
+            while True:
+                try:
+                    item = self._queue.get(timeout=self.flush_interval_s / 2)
+                except queue.Empty:
+                    item = None
+                if item is _STOP:
+                    break
+                if item is not None:
+                    self._encode(item)
+                now = time.monotonic()
+                if self._ts and now - last_flush >= self.flush_interval_s:
+                    self._flush()
+                    last_flush = now
+            self._flush()
+        except BaseException as exc:  # reported by close(); frames still arriving are dropped
+            self.error = exc
+            while True:  # unblock close(): empty the queue
+                try:
+                    if self._queue.get_nowait() is _STOP:
+                        break
+                except queue.Empty:
+                    break
+
+    def _encode(self, colour: ColourImage):
+        cv2 = self._cv2
+        image = colour.image
+        if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3
+                and image.dtype == np.uint8):
+            raise ColourError(f"{self.path}: colour frame at {colour.device_timestamp} is not an "
+                              "(H, W, 3) uint8 BGR image")
+        detections = None
+        if self.detector is not None:
+            try:
+                detections = to_json(self.detector(image), what="marker detections").encode()
+            except Exception:  # a detector failure loses the detections, never the frame
+                self.detector_errors += 1
+        if (image.shape[1], image.shape[0]) != self.size:
+            image = cv2.resize(image, self.size, interpolation=cv2.INTER_AREA)
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        if not ok:
+            raise ColourError(f"{self.path}: JPEG encoding failed at {colour.device_timestamp}")
+        ts = int(colour.device_timestamp)
+        self._ts.append(ts)
+        self._host.append(int(colour.host_time_ns))
+        self._jpeg.append(jpeg.tobytes())
+        self._det.append(detections)
+        if self.first_timestamp is None:
+            self.first_timestamp = ts
+        self.last_timestamp = ts
+
+    def _flush(self):
+        if not self._ts:
+            return
+        batch = pa.RecordBatch.from_arrays(
+            [_int64(self._ts), _int64(self._host), _var_array(self._jpeg, pa.binary()),
+             _var_array(self._det, pa.utf8())], schema=self._schema)
+        self._writer.write_batch(batch)
+        self.frames += len(self._ts)
+        self._reset()
+
+    # -- ending
+    def _finish(self, sync: bool):
+        self.closed = True
+        while self._thread.is_alive():  # a worker that failed has stopped reading the queue
+            try:
+                self._queue.put(_STOP, timeout=0.1)
+                break
+            except queue.Full:
+                continue
+        self._thread.join()
+        try:
+            self._writer.close()
+        except (pa.ArrowException, OSError) as exc:
+            self.error = self.error or exc
+        self._file.flush()
+        if sync:
+            os.fsync(self._file.fileno())
+        self._file.close()
+
+    def close(self, status: str = "complete") -> dict:
+        """Encode what is queued, close the stream, sync it, then write the sidecar."""
+        if self.closed:
+            raise RuntimeError("colour stream already closed")
+        self._finish(sync=True)
+        if self.error is not None:
+            raise ColourError(f"{self.path}: colour recording failed ({self.error}); the frames "
+                              "stored before it are kept (the stream reads back as recovered)")
+        sidecar = self.summary(status)
+        atomic_write_json(colour_sidecar_path(self.path), sidecar, sync=False)
+        return sidecar
+
+    def abandon(self) -> None:
+        """Store what is queued and close the stream without a sidecar: read back as recovered."""
+        if not self.closed:
+            self._finish(sync=False)
+
+    def summary(self, status: str) -> dict:
+        return {"take_id": self.take_id, "status": status, "frames": self.frames, "drops": self.drops,
+                "detector_errors": self.detector_errors,
+                "first_timestamp": self.first_timestamp, "last_timestamp": self.last_timestamp,
+                "stored_size": list(self.size), "sha256": self._hashing.sha.hexdigest()}
+
+
+# --- reading -------------------------------------------------------------------------------
+
+@dataclass
+class ColourStream:
+    """A colour stream read back: per-frame timestamps and detections as arrays and lists,
+    frames as JPEG bytes decoded on demand (`frame(i)`)."""
+
+    path: Path
+    metadata: dict
+    status: str  # complete, recovered
+    device_timestamps: np.ndarray  # (F,) int64 ticks
+    host_time_ns: np.ndarray  # (F,) int64
+    jpeg: pa.ChunkedArray
+    detections_json: pa.ChunkedArray
+    sidecar: dict | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.device_timestamps)
+
+    @property
+    def camera(self) -> dict:
+        return check_camera(self.metadata.get("colour_camera"), str(self.path))
+
+    @property
+    def drops(self) -> int | None:
+        return None if self.sidecar is None else self.sidecar.get("drops")
+
+    @property
+    def times_s(self) -> np.ndarray:
+        if not self.n_frames:
+            return np.zeros(0)
+        return (self.device_timestamps - self.device_timestamps[0]) / TICKS_PER_SECOND
+
+    def jpeg_bytes(self, i: int) -> bytes:
+        return self.jpeg[self._index(i)].as_py()
+
+    def frame(self, i: int) -> np.ndarray:
+        """Frame i decoded (H, W, 3) uint8 BGR; a JPEG that does not decode is a ColourError."""
+        import cv2
+
+        data = np.frombuffer(self.jpeg_bytes(i), np.uint8)
+        image = cv2.imdecode(data, cv2.IMREAD_COLOR) if len(data) else None
+        if image is None:
+            raise ColourError(f"{self.path}: colour frame {i}: not a decodable JPEG "
+                              f"({len(data)} bytes)")
+        return image
+
+    def detections(self, i: int) -> dict | None:
+        """What the detector found on frame i (None where no detector ran or it failed)."""
+        raw = self.detections_json[self._index(i)].as_py()
+        if raw is None:
+            return None
+        try:
+            out = parse_json_strict(raw)
+        except ValueError as exc:
+            raise ColourError(f"{self.path}: colour frame {i}: detections are not JSON ({exc})") from None
+        if not isinstance(out, dict):
+            raise ColourError(f"{self.path}: colour frame {i}: detections are not a JSON object")
+        return out
+
+    def _index(self, i: int) -> int:
+        i = int(i)
+        if not 0 <= i < self.n_frames:
+            raise ColourError(f"{self.path}: no colour frame {i} (the stream holds {self.n_frames})")
+        return i
+
+
+def _check_schema(path: Path, schema: pa.Schema) -> dict:
+    names = [f.name for f in schema]
+    expected = [f.name for f in SCHEMA_FIELDS]
+    if names != expected or not all(g.type.equals(w.type) for g, w in zip(schema, SCHEMA_FIELDS)):
+        raise TakeDamagedError(f"{path}: damaged colour stream, not a reach colour stream "
+                               f"(columns {', '.join(names)})")
+    raw = (schema.metadata or {}).get(META_KEY)
+    try:
+        meta = parse_json_strict(raw.decode("utf-8")) if raw else None
+    except (ValueError, UnicodeDecodeError):
+        meta = None
+    if not isinstance(meta, dict):
+        raise TakeDamagedError(f"{path}: damaged colour stream, its metadata is missing or not JSON")
+    return meta
+
+
+def read_colour_metadata(path) -> dict:
+    """A colour stream's metadata from its header alone (TakeDamagedError if it has none)."""
+    path = Path(path)
+    try:
+        with open_regular(path, "colour stream") as raw, pa.PythonFile(raw, mode="r") as f:
+            return _check_schema(path, pa.ipc.open_stream(f).schema)
+    except InputFormatError as exc:
+        raise TakeDamagedError(f"{path}: damaged colour stream, {exc.message}") from None
+    except (pa.ArrowInvalid, OSError, ValueError):
+        raise TakeDamagedError(f"{path}: damaged colour stream, no readable header") from None
+
+
+def read_colour(path, verify: bool = True) -> ColourStream:
+    """A colour stream read as far as it is whole. A stream cut short, or without its sidecar,
+    reads back as recovered with every complete batch (a note says which); with `verify`, a
+    complete stream whose bytes no longer hash to its sidecar's sha256 is damage."""
+    path = Path(path)
+    notes: list[str] = []
+    sidecar = None
+    sp = colour_sidecar_path(path)
+    if sp.exists() or sp.is_symlink():
+        try:
+            sidecar = read_json_object(sp)
+        except InputFormatError as exc:
+            notes.append(f"colour sidecar ignored: {exc.message}")
+    try:
+        with open_regular(path, "colour stream") as f:
+            data = f.read()
+    except InputFormatError as exc:
+        raise TakeDamagedError(f"{path}: damaged colour stream, {exc.message}") from None
+    except OSError as exc:
+        raise TakeDamagedError(f"{path}: damaged colour stream, cannot read ({exc.strerror or exc})") from None
+    complete = sidecar is not None and sidecar.get("status") == "complete"
+    if verify and complete:
+        digest = hashlib.sha256(data).hexdigest()
+        if sidecar.get("sha256") != digest:
+            raise TakeDamagedError(f"{path}: damaged colour stream, its bytes no longer match the "
+                                   f"sha256 in {sp.name}: changed on disk since it was recorded")
+    try:
+        reader = pa.ipc.open_stream(pa.BufferReader(data))
+    except (pa.ArrowInvalid, OSError, ValueError):
+        raise TakeDamagedError(f"{path}: damaged colour stream, no readable header") from None
+    meta = _check_schema(path, reader.schema)
+    batches, cut = [], False
+    while True:
+        try:
+            batches.append(reader.read_next_batch())
+        except StopIteration:
+            break
+        except (pa.ArrowInvalid, OSError, ValueError):
+            cut = True
+            break
+    table = pa.Table.from_batches(batches, schema=reader.schema)
+    stream = ColourStream(
+        path=path, metadata=meta, status="complete" if complete and not cut else "recovered",
+        device_timestamps=arrowbuf.values(table.column("device_timestamp"), np.int64).copy(),
+        host_time_ns=arrowbuf.values(table.column("host_time_ns"), np.int64).copy(),
+        jpeg=table.column("jpeg"), detections_json=table.column("detections"),
+        sidecar=sidecar, notes=notes)
+    if cut:
+        notes.append(f"colour stream cut short: read the first {stream.n_frames} frames")
+    elif sidecar is None:
+        notes.append("colour stream has no sidecar (recording did not end normally)")
+    if complete and sidecar.get("frames") != stream.n_frames:
+        stream.status = "recovered"
+        notes.append(f"colour sidecar says {sidecar.get('frames')} frames, stream holds {stream.n_frames}")
+    return stream
+
+
+def timestamp_offset_s(body_timestamps, body_host_ns, colour: ColourStream) -> float | None:
+    """How far the colour clock sits from the skeleton clock, in seconds: the median over
+    colour frames of (colour device time - skeleton device time) for the skeleton frame that
+    arrived nearest in host time. None when either stream is empty."""
+    body_ts = np.asarray(body_timestamps, np.int64)
+    body_host = np.asarray(body_host_ns, np.int64)
+    if not len(body_ts) or not colour.n_frames:
+        return None
+    order = np.argsort(body_host, kind="stable")
+    host, ts = body_host[order], body_ts[order]
+    if len(host) == 1:
+        nearest = np.full(colour.n_frames, ts[0])
+    else:
+        j = np.clip(np.searchsorted(host, colour.host_time_ns), 1, len(host) - 1)
+        left_closer = (colour.host_time_ns - host[j - 1]) <= (host[j] - colour.host_time_ns)
+        nearest = ts[np.where(left_closer, j - 1, j)]
+    return float(np.median(colour.device_timestamps - nearest)) / TICKS_PER_SECOND
