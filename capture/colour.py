@@ -292,6 +292,13 @@ class ColourWriter:
                 and image.dtype == np.uint8):
             raise ColourError(f"{self.path}: colour frame at {colour.device_timestamp} is not an "
                               "(H, W, 3) uint8 BGR image")
+        ts = int(colour.device_timestamp)
+        if colour.jpeg is not None and (image.shape[1], image.shape[0]) == self.size:
+            # Replayed: stored again byte for byte, with the detections made when it was recorded
+            # on the full frame (running the detector on the stored size would be less accurate).
+            det = None if colour.detections is None else to_json(colour.detections, what="marker detections").encode()
+            self._append(ts, colour.host_time_ns, bytes(colour.jpeg), det)
+            return
         detections = None
         if self.detector is not None:
             try:
@@ -303,10 +310,12 @@ class ColourWriter:
         ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
         if not ok:
             raise ColourError(f"{self.path}: JPEG encoding failed at {colour.device_timestamp}")
-        ts = int(colour.device_timestamp)
+        self._append(ts, colour.host_time_ns, jpeg.tobytes(), detections)
+
+    def _append(self, ts: int, host_time_ns: int, jpeg: bytes, detections: bytes | None):
         self._ts.append(ts)
-        self._host.append(int(colour.host_time_ns))
-        self._jpeg.append(jpeg.tobytes())
+        self._host.append(int(host_time_ns))
+        self._jpeg.append(jpeg)
         self._det.append(detections)
         if self.first_timestamp is None:
             self.first_timestamp = ts

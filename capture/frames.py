@@ -36,11 +36,14 @@ class ColourImage:
 
     The colour camera runs on its own clock: `device_timestamp` is its time in 100-ns ticks
     (the same unit as BodyFrame.timestamp, not necessarily the same instant), `host_time_ns`
-    when the host received it, for lining the two streams up."""
+    when the host received it, for lining the two streams up. A replayed frame also carries
+    the JPEG and detections it was stored with, so replaying stores it unchanged."""
 
     device_timestamp: int
     host_time_ns: int
     image: np.ndarray  # (H, W, 3) uint8, BGR
+    jpeg: bytes | None = None
+    detections: dict | None = None
 
 
 @dataclass

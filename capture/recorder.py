@@ -37,6 +37,7 @@ class TakeResult:
     duration_s: float
     status: str  # complete, aborted (stream left without sidecar: read back as recovered)
     sidecar: dict | None
+    colour: dict | None = None  # the colour stream's sidecar (frames, drops), when colour was on
 
 
 def _goal_list(goal):
@@ -74,19 +75,29 @@ def record_take(
     signal: StopSignal | None = None,
     on_frame: Callable[[int, BodyFrame], None] | None = None,
     flush_interval_s: float = 0.25,
+    colour: bool = False,
+    colour_size: tuple[int, int] | None = None,
+    colour_quality: int = 90,
+    detector: Callable | None = None,
 ) -> TakeResult:
     """Record one take. `speed`: playback rate for sources with their own timeline (sim,
-    replay); None plays as fast as possible. Live sources arrive in real time and ignore it."""
+    replay); None plays as fast as possible. Live sources arrive in real time and ignore it.
+
+    `colour`: also store the source's colour frames (takes/NNNN.colour.arrows) at
+    `colour_size` (default 1280x720, or a replayed take's own size), running `detector` on
+    each full frame. It needs the session's video consent and a source with a colour camera."""
     signal = signal or StopSignal()
     simulated = None
     if hasattr(source, "simulate"):
+        camera = _colour_camera(session, source) if colour else None
         simulated = source.simulate(plan)
-        frames = iter(simulated.frames)
+        frames = source.with_colour(simulated) if camera is not None else iter(simulated.frames)
         truth = simulated.truth
         planned = {"pick": _goal_list(truth.get("planned_pick", plan.pick)),
                    "place": _goal_list(truth.get("planned_place", plan.place))}
     else:
         frames = source.frames(plan)
+        camera = _colour_camera(session, source) if colour else None
         planned = ({"pick": _goal_list(plan.pick), "place": _goal_list(plan.place)}
                    if plan.pick is not None else None)
     metadata = {
@@ -99,14 +110,44 @@ def record_take(
         "reach_version": __version__,
         **source.take_metadata(),
     }
+    if camera is not None:
+        metadata["colour_camera"] = camera
     # The id is claimed by creating the take file; only then is the truth written under it.
     take_id, writer = session.open_new_take(metadata, flush_interval_s=flush_interval_s)
     path = writer.path
     # Held until the sidecar is written: readers (the studio) see the take as being recorded,
     # not as recovered, while its stream grows.
     with _recording(path):
+        colour_writer = None
+        if camera is not None:
+            from .colour import DEFAULT_SIZE, ColourWriter
+
+            size = colour_size or getattr(source, "colour_size", None) or DEFAULT_SIZE
+            try:
+                colour_writer = ColourWriter(session.colour_path(take_id), camera, size, colour_quality,
+                                             detector, take_id=take_id, flush_interval_s=flush_interval_s)
+            except BaseException:
+                writer.abandon()
+                raise
         return _record(session, source, plan, writer, take_id, path, simulated, speed, duration_s,
-                       signal, on_frame, frames)
+                       signal, on_frame, frames, colour_writer)
+
+
+def _colour_camera(session, source) -> dict | None:
+    """The source's colour camera model, checked, once colour is allowed: the session has
+    video consent and the source delivers colour. Either missing is a one-line refusal."""
+    from ..errors import ReachError
+    from .colour import check_camera
+
+    if session.video_consent() is None:
+        raise ReachError(f"{session.root}: colour video shows the subject and needs their consent: "
+                         "record it with --video-consent REF (or capture with --no-colour)")
+    camera = source.colour_camera() if hasattr(source, "colour_camera") else None
+    if camera is None and getattr(source, "colour_optional", False):
+        return None  # a replayed take recorded without colour is replayed without it
+    if camera is None:
+        raise ReachError(f"the {source.kind} source delivers no colour here (capture with --no-colour)")
+    return check_camera(camera, f"{source.kind} source")
 
 
 @contextlib.contextmanager
@@ -122,12 +163,17 @@ def _recording(path):
 
 
 def _record(session, source, plan, writer, take_id, path, simulated, speed, duration_s, signal, on_frame,
-            frames) -> "TakeResult":
+            frames, colour_writer=None) -> "TakeResult":
+    def abandon():
+        writer.abandon()
+        if colour_writer is not None:
+            colour_writer.abandon()
+
     if simulated is not None:
         try:
             save_truth(session.truth_path(take_id), simulated.truth)
         except BaseException:
-            writer.abandon()
+            abandon()
             raise
     paced = getattr(source, "paced", source.kind in ("sim", "replay")) and speed is not None
     t0_wall = None
@@ -149,21 +195,35 @@ def _record(session, source, plan, writer, take_id, path, simulated, speed, dura
             if signal.stop.is_set():
                 break
             writer.write(frame)
+            if colour_writer is not None and frame.colour is not None:
+                colour_writer.submit(frame.colour)
             if on_frame is not None:
                 on_frame(writer.frames, frame)
     except BaseException:
         # A crash or a second Ctrl-C: keep what was recorded, without a sidecar. The take is
         # then read back as recovered, never lost.
-        writer.abandon()
+        abandon()
         raise
     finally:
         if hasattr(source, "stop"):
             source.stop()
     if signal.abort.is_set():
-        writer.abandon()
+        abandon()
         return TakeResult(take_id, path, writer.frames, writer.duration_s, "aborted", None)
     extra = {"plan_index": plan.index}
     if hasattr(source, "take_summary"):
         extra.update(source.take_summary())
+    colour_sidecar = None
+    if colour_writer is not None:
+        from .colour import ColourError
+
+        try:
+            colour_sidecar = colour_writer.close("complete")
+            extra["colour"] = {"frames": colour_sidecar["frames"], "drops": colour_sidecar["drops"]}
+        except ColourError as exc:
+            # The skeleton is whole and is kept as complete; the colour stream, as far as it
+            # was written, reads back as recovered.
+            colour_sidecar = {"error": str(exc)}
+            extra["colour"] = {"error": str(exc)}
     sidecar = writer.close("complete", extra)
-    return TakeResult(take_id, path, writer.frames, writer.duration_s, "complete", sidecar)
+    return TakeResult(take_id, path, writer.frames, writer.duration_s, "complete", sidecar, colour_sidecar)

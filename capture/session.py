@@ -82,7 +82,8 @@ class Session:
             info = {
                 "subject": fields.get("subject") or "anonymous",
                 "consent": {"recorded": bool(fields.get("consent", False)),
-                            "form_reference": fields.get("consent_reference")},
+                            "form_reference": fields.get("consent_reference"),
+                            "consent_video": fields.get("consent_video")},
                 "operator": fields.get("operator"),
                 "sensor": {"kind": fields.get("sensor_kind"), "serial": fields.get("sensor_serial")},
                 "created": now_iso(),
@@ -136,6 +137,34 @@ class Session:
         with locked(self.root / SESSION_FILE):
             info = self.info
             info.update(changes)
+            atomic_write_json(self.root / SESSION_FILE, info)
+
+    # --- video consent --------------------------------------------------------------------
+    def video_consent(self) -> str | None:
+        """The reference of the subject's consent to colour video, or None: colour shows the
+        person, so nothing records it without one (sessions made before colour have none)."""
+        consent = self.info.get("consent")
+        ref = consent.get("consent_video") if isinstance(consent, dict) else None
+        if ref is not None and (not isinstance(ref, str) or not ref.strip()):
+            raise SessionError(f"{self.root / SESSION_FILE}: consent.consent_video: expected the "
+                               f"consent form's reference (text), got {ref!r}")
+        return ref
+
+    def record_video_consent(self, reference: str) -> None:
+        """Record the video consent reference; one already recorded is never replaced by a
+        different one (that would rewrite what the subject agreed to)."""
+        if not isinstance(reference, str) or not reference.strip():
+            raise SessionError("--video-consent needs the consent form's reference")
+        with locked(self.root / SESSION_FILE):
+            info = self.info
+            consent = info.get("consent") if isinstance(info.get("consent"), dict) else {}
+            held = consent.get("consent_video")
+            if held == reference:
+                return
+            if held is not None:
+                raise SessionError(f"{self.root / SESSION_FILE}: video consent {held!r} is already "
+                                   f"recorded; refusing to replace it with {reference!r}")
+            info["consent"] = {**consent, "consent_video": reference}
             atomic_write_json(self.root / SESSION_FILE, info)
 
     # --- takes --------------------------------------------------------------------------
@@ -223,6 +252,10 @@ class Session:
                                  len(take.body_ids()), str(take.metadata.get("source", "?")),
                                  take.metadata, notes=list(take.notes)))
         return out
+
+    def colour_path(self, take_id) -> Path:
+        """Where a take's colour stream lives (it may not exist: a take without colour)."""
+        return self.takes_dir / f"{normalise_take_id(take_id)}.colour.arrows"
 
     def truth_path(self, take_id) -> Path:
         return self.takes_dir / f"{normalise_take_id(take_id)}.truth.npz"

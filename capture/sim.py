@@ -250,8 +250,12 @@ class SimSource:
 
     def __init__(self, seed: int = 0, *, height_m: float | None = None,
                  noise: bool = True, second_body_probability: float = 0.15,
-                 params: SimParams = SimParams()):
+                 params: SimParams = SimParams(), colour: bool = False, renderer=None):
         self.seed = int(seed)
+        # Colour is drawn only when asked (milliseconds a frame): `renderer(truth_pose, camera=,
+        # truth=, frame=)` -> (H, W, 3) uint8 BGR; default sim_camera.render_colour.
+        self.colour = bool(colour)
+        self.renderer = renderer
         self.noise = bool(noise)
         self.second_body_probability = float(second_body_probability)
         self.params = params
@@ -274,6 +278,25 @@ class SimSource:
         for frame in take.frames:
             if self._stop:
                 return
+            yield frame
+
+    def colour_camera(self) -> dict | None:
+        from .colour import nominal_kinect2_camera
+        return nominal_kinect2_camera() if self.colour else None
+
+    def with_colour(self, take: SimulatedTake) -> Iterator[BodyFrame]:
+        """The take's frames, each given its colour view as it is delivered (never all at once:
+        a take of full-resolution frames would not fit in memory)."""
+        import time
+
+        from .frames import ColourImage
+        render = self.renderer
+        if render is None:
+            from .sim_camera import render_colour as render
+        camera = self.colour_camera()
+        for i, frame in enumerate(take.frames):
+            image = render(take.truth["positions"][i], camera=camera, truth=take.truth, frame=i)
+            frame.colour = ColourImage(frame.timestamp, time.time_ns(), image)
             yield frame
 
     def take_metadata(self) -> dict:

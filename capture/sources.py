@@ -8,22 +8,23 @@ KINDS = ("sim", "replay", "kinect2", "azure")
 LIVE_KINDS = ("kinect2", "azure")
 
 
-def make_source(kind: str, seed: int = 0, from_spec=None):
+def make_source(kind: str, seed: int = 0, from_spec=None, colour: bool = False):
     """A source of the given kind. Each class is imported only when asked for, so a sim
     capture never loads a sensor SDK. `seed` is the simulated actor's; `from_spec` the takes
-    a replay plays (a take file, a session, or SESSION/TAKE)."""
+    a replay plays (a take file, a session, or SESSION/TAKE); `colour` whether colour frames
+    are wanted (the simulator draws them only then; live sensors open their colour reader)."""
     if kind == "sim":
         from .sim import SimSource
-        return SimSource(seed=seed)
+        return SimSource(seed=seed, colour=colour)
     if kind == "replay":
         if not from_spec:
             raise ReachError("a replay source needs the takes to replay (--from TAKE_OR_SESSION)")
         from .replay import ReplaySource
-        return ReplaySource(from_spec)
+        return ReplaySource(from_spec, colour=colour)
     if kind == "kinect2":
         from .kinect2 import Kinect2Source
-        return Kinect2Source()
+        return Kinect2Source(colour=colour)
     if kind == "azure":
         from .azure import AzureSource
-        return AzureSource()
+        return AzureSource(colour=colour)
     raise ReachError(f"unknown source {kind!r}: use one of {', '.join(KINDS)}")
