@@ -476,6 +476,8 @@ def read_colour(path, verify: bool = True) -> ColourStream:
     reads back as recovered with every complete batch (a note says which); with `verify`, a
     complete stream whose bytes no longer hash to its sidecar's sha256 is damage."""
     path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        raise ColourError(f"{path}: no colour stream (the take was recorded without colour)")
     notes: list[str] = []
     sidecar = None
     sp = colour_sidecar_path(path)

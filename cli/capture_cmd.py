@@ -87,12 +87,24 @@ def _fmt_goal(g):
 @click.option("--duration", type=click.FloatRange(min=0.1), default=None,
               help="Stop each take after this many seconds (else Enter stops it; sim and replay end by themselves).")
 @click.option("--yes", is_flag=True, help="No prompts: record every take in turn (sim and replay).")
+@click.option("--colour/--no-colour", default=None,
+              help="Store colour video beside the skeleton (default: on for kinect2 and azure, and "
+                   "for replayed takes that have it; off for sim, whose drawing costs milliseconds a frame).")
+@click.option("--colour-size", default=None, metavar="WxH",
+              help="Size colour frames are stored at (default 1280x720; markers are detected on the full frame).")
+@click.option("--video-consent", default=None, metavar="REF",
+              help="Reference of the subject's signed consent to colour video (recorded in session.json).")
 def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, subject, operator,
-            consent, consent_ref, duration, yes):
+            consent, consent_ref, duration, yes, colour, colour_size, video_consent):
     """Record takes into SESSION, guided take by take through the planned goals.
 
     Each take is streamed to disk while it is recorded, so a crash loses at most the last
     quarter second. Ctrl-C ends the current take cleanly; a second Ctrl-C aborts.
+
+    Colour video shows the subject, so it needs their video consent (--video-consent, once
+    per session). Asked for with --colour, it is refused without one; on by default (a live
+    sensor, a replay of takes with colour), the takes are recorded without colour and a line
+    says so.
     """
     from ..capture.frames import TakePlan
     from ..capture.protocol import read_protocol
@@ -110,14 +122,19 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
         raise click.UsageError("--source replay needs --from TAKE_OR_SESSION")
     if kind == "replay" and protocol_file is not None:
         raise click.UsageError("--protocol does not apply to replay: the replayed takes carry their goals")
+    size = _parse_size(colour_size)
+    record_colour = _colour_wanted(session_dir, kind, colour, video_consent)
     plans = read_protocol(protocol_file) if protocol_file is not None else None
-    source = make_source(kind, seed, from_spec)
+    source = make_source(kind, seed, from_spec, colour=record_colour)
     if kind == "replay":
         _refuse_replay_into_itself(source.paths, session_dir)
         plans = source.plans()
     session = Session.create_or_open(
         session_dir, subject=subject, operator=operator, consent=bool(consent),
-        consent_reference=consent_ref, sensor_kind=kind, protocol=str(protocol_file) if protocol_file else None)
+        consent_reference=consent_ref, consent_video=video_consent, sensor_kind=kind,
+        protocol=str(protocol_file) if protocol_file else None)
+    if video_consent is not None:
+        session.record_video_consent(video_consent)
     if plans is None:
         start = int(session.next_take_id())
         plans = [TakePlan(start + i) for i in range(n_takes or 10)]
@@ -163,11 +180,13 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
             stop.reset()
             result = record_take(
                 session, source, plan, speed=speed_v, duration_s=duration, signal=stop,
-                on_frame=lambda f, fr: bar.set(k, note=f"take {k + 1}: {f} frames"))
+                on_frame=lambda f, fr: bar.set(k, note=f"take {k + 1}: {f} frames"),
+                colour=record_colour, colour_size=size)
             total_frames += result.frames
             bar.set(k + 1, note="")
             bar.message(f"  take {k + 1}/{n} ({result.take_id}): {result.frames} frames, "
-                        f"{result.duration_s:.2f} s, {result.status}; {total_frames} frames so far")
+                        f"{result.duration_s:.2f} s, {result.status}; {total_frames} frames so far"
+                        + _colour_note(result.colour))
             recorded.append(result)
             if interrupts["n"]:
                 break
@@ -189,6 +208,51 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
         signal_module.signal(signal_module.SIGINT, old)
     complete = sum(r.status == "complete" for r in recorded)
     _err(f"Recorded {len(recorded)} take(s) into {session_dir} ({complete} complete).")
+
+
+def _parse_size(value):
+    """--colour-size WxH as (width, height), or None for the default."""
+    if value is None:
+        return None
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter("expected WIDTHxHEIGHT, e.g. 1280x720", param_hint="--colour-size") from None
+    if not (16 <= w <= 7680 and 16 <= h <= 4320):
+        raise click.BadParameter("width and height must be 16-7680 and 16-4320 pixels", param_hint="--colour-size")
+    return w, h
+
+
+def _colour_wanted(session_dir: Path, kind: str, colour, video_consent) -> bool:
+    """Whether this capture records colour. Asked for (--colour) without video consent: a
+    refusal. On by default (live sensors, replay) without it: skeleton only, said on stderr."""
+    from ..capture.session import SESSION_FILE, Session
+    from ..capture.sources import LIVE_KINDS
+
+    if colour is False:
+        return False
+    consented = video_consent is not None or (
+        (session_dir / SESSION_FILE).exists() and Session.open(session_dir).video_consent() is not None)
+    if colour is None:
+        if kind not in (*LIVE_KINDS, "replay"):
+            return False
+        if not consented:
+            _err(f"No video consent for {session_dir}: recording the skeleton without colour "
+                 "(give --video-consent REF to record colour, --no-colour to silence this)")
+            return False
+        return True
+    if not consented:
+        raise click.UsageError("--colour needs the subject's video consent: give --video-consent REF "
+                               "(colour video shows the person)")
+    return True
+
+
+def _colour_note(colour: dict | None) -> str:
+    if not colour:
+        return ""
+    if "error" in colour:
+        return f"; colour failed: {colour['error']}"
+    return f"; colour {colour['frames']} frames, {colour['drops']} dropped"
 
 
 def _refuse_replay_into_itself(paths, session_dir: Path) -> None:
