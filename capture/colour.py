@@ -547,3 +547,102 @@ def timestamp_offset_s(body_timestamps, body_host_ns, colour: ColourStream) -> f
         left_closer = (colour.host_time_ns - host[j - 1]) <= (host[j] - colour.host_time_ns)
         nearest = ts[np.where(left_closer, j - 1, j)]
     return float(np.median(colour.device_timestamps - nearest)) / TICKS_PER_SECOND
+
+
+def colour_quality(take) -> dict | None:
+    """`reach info --quality`'s colour figures of a take (a takefile.Take): frames stored,
+    frames dropped under load (None when the stream has no sidecar to say), the stream's
+    status, and the skeleton-colour timestamp offset (s). None for a take without colour; a
+    damaged stream gives its one-line reason instead."""
+    path = colour_path(take.path)
+    if not path.exists() and not path.is_symlink():
+        return None
+    try:
+        stream = read_colour(path)
+    except ReachError as exc:
+        return {"status": "damaged", "error": str(exc)}
+    offset = timestamp_offset_s(take.timestamps, take.wall_time_ns, stream)
+    return {"status": stream.status, "frames": stream.n_frames, "drops": stream.drops,
+            "offset_s": None if offset is None else round(offset, 4)}
+
+
+# --- removing colour from a session -----------------------------------------------------------
+
+def strip_colour(session) -> dict:
+    """Remove a session's colour streams and their sidecars, before it is shared.
+
+    Only files proven to be colour streams of this session's takes are removed: a regular
+    file (not a link) named NNNN.colour.arrows whose header is a reach colour stream of take
+    NNNN, beside that take's own stream; its sidecar only if it is a regular file naming the
+    same take. Anything else is kept and reported. labels.csv, and the marker goals measured
+    into it, are never touched. A take being recorded is skipped. What was removed is
+    recorded in session.json (`colour_stripped`)."""
+    import re
+
+    import contextlib
+
+    from ..locking import LockTimeout, exclusive, lock_path, locked
+    from .session import SESSION_FILE, now_iso
+
+    removed, kept = [], []
+    takes_dir = session.takes_dir
+    names = sorted(p.name for p in takes_dir.iterdir()) if takes_dir.is_dir() else []
+    for name in names:
+        m = re.fullmatch(r"([0-9]{4,})\.colour\.arrows", name)
+        if not m:
+            continue
+        take_id, path = m.group(1), takes_dir / name
+        reason = _not_provably_colour(path, take_id, takes_dir / f"{take_id}.arrows")
+        if reason:
+            kept.append({"file": name, "reason": reason})
+            continue
+        take_path = takes_dir / f"{take_id}.arrows"
+        try:
+            with exclusive(take_path, "being recorded"):
+                sidecar = colour_sidecar_path(path)
+                if sidecar.exists() or sidecar.is_symlink():
+                    why = _not_our_sidecar(sidecar, take_id)
+                    if why:
+                        kept.append({"file": sidecar.name, "reason": why})
+                    else:
+                        os.unlink(sidecar)
+                os.unlink(path)
+        except LockTimeout:
+            kept.append({"file": name, "reason": "its take is being recorded"})
+            continue
+        with contextlib.suppress(OSError):  # the lock file this took, as the recorder does
+            os.unlink(lock_path(take_path))
+        removed.append(take_id)
+    if removed:
+        with locked(session.root / SESSION_FILE):  # re-entrant: update_info takes it again
+            done = session.info.get("colour_stripped", [])
+            session.update_info(colour_stripped=[*done, {"at": now_iso(), "takes": removed,
+                                                         "reach_version": __version__}])
+    return {"removed": removed, "kept": kept}
+
+
+def _not_provably_colour(path: Path, take_id: str, take_path: Path) -> str | None:
+    """Why a file named like a colour stream is not provably this session's, or None."""
+    if path.is_symlink() or not path.is_file():
+        return "not a regular file"
+    if not take_path.is_file() or take_path.is_symlink():
+        return f"no take {take_id} beside it"
+    try:
+        meta = read_colour_metadata(path)
+    except TakeDamagedError:
+        return "not a readable reach colour stream"
+    if str(meta.get("take_id")) != take_id:
+        return f"its header names take {meta.get('take_id')!r}, not {take_id}"
+    return None
+
+
+def _not_our_sidecar(path: Path, take_id: str) -> str | None:
+    if path.is_symlink() or not path.is_file():
+        return "not a regular file"
+    try:
+        doc = read_json_object(path)
+    except InputFormatError:
+        return "not a colour sidecar (not a JSON object)"
+    if str(doc.get("take_id")) != take_id or "drops" not in doc:
+        return f"not the colour sidecar of take {take_id}"
+    return None

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import signal as signal_module
 import sys
 import threading
@@ -375,6 +374,7 @@ def _verify_exit(verify, entries, failed):
 
 
 def _info_quality(session, entries, as_json):
+    from ..capture.colour import colour_quality
     from ..capture.quality import public, session_quality, take_quality
     from ..capture.takefile import read_take
 
@@ -382,13 +382,18 @@ def _info_quality(session, entries, as_json):
     for e in entries:
         if e.status == "damaged":
             continue
-        q = take_quality(read_take(e.path))
+        take = read_take(e.path)
+        q = take_quality(take)
         q["status"] = e.status
+        q["colour"] = colour_quality(take)
         per_take.append(q)
     summary = session_quality(per_take)
+    coloured = [q["colour"] for q in per_take if q["colour"] and "frames" in q["colour"]]
+    summary["colour"] = {"takes": len(coloured), "frames": sum(c["frames"] for c in coloured),
+                         "drops": sum(c["drops"] or 0 for c in coloured)}
     if as_json:
-        click.echo(json.dumps({"session": {"name": session.name, **summary},
-                               "takes": [public(q) for q in per_take]}))
+        click.echo(to_json({"session": {"name": session.name, **summary},
+                            "takes": [public(q) for q in per_take]}, what="quality"))
         return
     groups = list(summary["jitter_mm"])
     click.echo("take   frames  " + "  ".join(f"{g:>10}" for g in groups)
@@ -405,3 +410,23 @@ def _info_quality(session, entries, as_json):
     if cv:
         worst = sorted(cv.items(), key=lambda kv: -kv[1])[:3]
         click.echo("bone-length variation (CV), largest: " + ", ".join(f"{b} {v*100:.1f}%" for b, v in worst))
+    _echo_colour_quality(per_take, summary["colour"])
+
+
+def _echo_colour_quality(per_take, total):
+    """Colour lines of `info --quality`: per take with colour, then the session's total."""
+    if not any(q["colour"] for q in per_take):
+        click.echo("colour: no take has colour video")
+        return
+    for q in per_take:
+        c = q["colour"]
+        if not c:
+            continue
+        if "error" in c:
+            click.echo(f"colour {q['id']}: damaged ({c['error']})")
+            continue
+        drops = "unknown (no sidecar)" if c["drops"] is None else str(c["drops"])
+        offset = "-" if c["offset_s"] is None else f"{c['offset_s'] * 1000:+.1f} ms"
+        click.echo(f"colour {q['id']}: {c['frames']} frames, {drops} dropped, {c['status']}, "
+                   f"colour - skeleton timestamp offset {offset}")
+    click.echo(f"colour: {total['frames']} frames in {total['takes']} take(s), {total['drops']} dropped")

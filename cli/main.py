@@ -16,6 +16,7 @@ COMMANDS = {
     "capture": ("reach.cli.capture_cmd", "capture", "Record takes from a sensor, a replay or a simulated actor."),
     "import": ("reach.cli.capture_cmd", "import_cmd", "Bring NTU RGB+D or KinectReader recordings into a session."),
     "info": ("reach.cli.capture_cmd", "info", "List a session's takes, or their tracking quality."),
+    "strip-colour": ("reach.cli.colour_cmd", "strip_colour_cmd", "Remove a session's colour video before sharing it."),
     "label": ("reach.cli.label_cmd", "label", "Propose, review, correct and show take labels."),
     "build-dataset": ("reach.cli.dataset_cmd", "build_dataset", "Clean, resample and convert labelled takes into a dataset."),
     "train": ("reach.cli.model_cmd", "train", "Train the goal-conditioned WGAN on a dataset."),

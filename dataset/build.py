@@ -451,9 +451,19 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
 
 def _session_summary(s: Session) -> dict:
     info = s.info
+    consent = info.get("consent") or {}
     return {"name": s.name, "subject": info.get("subject"), "operator": info.get("operator"),
             "sensor": info.get("sensor"), "created": info.get("created"),
-            "consent_recorded": (info.get("consent") or {}).get("recorded")}
+            "consent_recorded": consent.get("recorded"), "video": _session_video(s, info)}
+
+
+def _session_video(s: Session, info: dict) -> dict:
+    """Whether a session held colour video, for the card. The dataset never holds any: only
+    the skeleton streams (take_paths) are read, so colour streams are never copied."""
+    held = len(list(s.takes_dir.glob("*.colour.arrows"))) if s.takes_dir.is_dir() else 0
+    stripped = sum(len(e.get("takes", [])) for e in info.get("colour_stripped", []) if isinstance(e, dict))
+    return {"colour_takes": held, "colour_takes_stripped": stripped,
+            "video_consent_recorded": bool((info.get("consent") or {}).get("consent_video"))}
 
 
 def _takes_table(takes, split, pick, place, positions, relative):

@@ -43,6 +43,10 @@ def dataset_card(manifest: dict, takes) -> str:
                  (s.get("sensor") or {}).get("kind") or "", s.get("created") or "",
                  s.get("consent_recorded")] for s in sessions]),
         "",
+        "## Colour video",
+        "",
+        _video_paragraph(sessions),
+        "",
         "## Labels",
         "",
         "Pick and place frames, goals and the action segment come from `labels.csv` in each "
@@ -102,6 +106,24 @@ def dataset_card(manifest: dict, takes) -> str:
     else:
         out.append("Nothing: every input take was used.")
     return "\n".join(out) + "\n"
+
+
+def _video_paragraph(sessions) -> str:
+    """Whether the sessions held colour video. The dataset itself never does: video shows
+    the person, and build-dataset reads only the skeleton streams."""
+    held = [(s["name"], s.get("video") or {}) for s in sessions]
+    with_video = [(n, v) for n, v in held if v.get("colour_takes") or v.get("colour_takes_stripped")]
+    text = "This dataset holds no colour video (build-dataset never copies it). "
+    if not with_video:
+        return text + "None of its sessions held colour video."
+    parts = []
+    for name, v in with_video:
+        part = f"{name}: {v.get('colour_takes', 0)} take(s) with colour"
+        if v.get("colour_takes_stripped"):
+            part += f", {v['colour_takes_stripped']} take(s) stripped of colour (reach strip-colour)"
+        part += ", video consent recorded" if v.get("video_consent_recorded") else ", no video consent recorded"
+        parts.append(part)
+    return text + "Sessions that held colour video when it was built: " + "; ".join(parts) + "."
 
 
 def _reason_kind(reason: str) -> str:

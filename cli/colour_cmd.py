@@ -1,0 +1,43 @@
+"""`reach strip-colour`: remove a session's colour video before the session is shared."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ..fileio import to_json
+
+
+@click.command("strip-colour")
+@click.argument("session_dir", metavar="SESSION", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--yes", is_flag=True, help="Remove without asking.")
+@click.option("--json", "as_json", is_flag=True, help="What was removed and kept, as JSON on stdout.")
+def strip_colour_cmd(session_dir, yes, as_json):
+    """Remove SESSION's colour streams (takes/NNNN.colour.arrows and their sidecars).
+
+    Only files proven to be colour streams of this session's takes are removed; anything else
+    is kept and named. Skeleton takes, labels.csv and the marker goals already measured into it
+    stay; session.json records what was removed and when.
+    """
+    from ..capture.session import Session
+
+    session = Session.open(session_dir)
+    found = sorted(session.takes_dir.glob("*.colour.arrows")) if session.takes_dir.is_dir() else []
+    if not found:
+        click.echo(f"{session_dir}: no colour streams to remove", err=True)
+        if as_json:
+            click.echo(to_json({"removed": [], "kept": []}, what="strip-colour"))
+        return
+    if not yes:
+        click.confirm(f"Remove {len(found)} colour stream(s) from {session_dir}? The video cannot be "
+                      "recovered", abort=True, err=True)
+    from ..capture.colour import strip_colour
+
+    result = strip_colour(session)
+    for k in result["kept"]:
+        click.echo(f"  kept {k['file']}: {k['reason']}", err=True)
+    click.echo(f"Removed the colour of {len(result['removed'])} take(s) from {session_dir} "
+               f"({len(result['kept'])} file(s) kept); labels and marker goals untouched.", err=True)
+    if as_json:
+        click.echo(to_json(result, what="strip-colour"))
