@@ -27,6 +27,10 @@ DEFAULT_SECTIONS = ("capture", "import", "build", "model")
 TARGETS = {
     "recorder_ms_per_frame": ("<=", 0.03, "ms"),
     "replay_frames_per_s": (">=", 30_000, "frames/s"),
+    "recorder_colour_ms_per_frame": ("<=", 0.03, "ms"),
+    "colour_delivered_per_s": (None, None, "frames/s"),
+    "colour_written_per_s": (None, None, "frames/s"),
+    "colour_written_fraction": (">=", 0.99, "of delivered"),
     "ntu_import_mb_per_s": (">=", 65, "MB/s"),
     "build_600_s": ("<=", 10, "s"),
     "build_600_peak_mb": ("<", 1000, "MB"),

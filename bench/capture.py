@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.frames import Body, BodyFrame, TakePlan
+from ..capture.frames import Body, BodyFrame, ColourImage, TakePlan
 from ..capture.protocol import make_protocol
 from ..capture.recorder import record_take
 from ..capture.replay import ReplaySource
@@ -18,13 +18,14 @@ from ..capture.sim import SimSource
 
 
 class _MemorySource:
-    """Pre-built frames, so that only the recorder's own work is timed."""
+    """Pre-built frames, so that only the recorder's own work is timed. `paced`: delivered at
+    their own timestamps (a sensor's 30 Hz) rather than as fast as possible."""
 
     kind = "bench"
-    paced = False
 
-    def __init__(self, frames):
+    def __init__(self, frames, paced: bool = False):
         self._frames = frames
+        self.paced = paced
 
     def frames(self, plan):
         return iter(self._frames)
@@ -34,6 +35,10 @@ class _MemorySource:
 
     def take_metadata(self):
         return {}
+
+    def colour_camera(self):
+        from ..capture.colour import nominal_kinect2_camera
+        return nominal_kinect2_camera()
 
 
 def _frames(n: int, seed: int = 0) -> list[BodyFrame]:
@@ -67,6 +72,47 @@ def bench_capture(frames: int = 30_000, workdir=None) -> dict:
     }
 
 
+def _with_colour(frames: list[BodyFrame], seed: int = 0) -> list[BodyFrame]:
+    """The same frames, each carrying a 1920x1080 colour frame (one image shared by all: a
+    sensor hands over a new buffer each time, which costs the recorder nothing more). The
+    image is a synthetic scene, shaded walls and floor with sensor-like noise (sd 4 levels),
+    so JPEG works on it about as hard as on a camera's view, not on pure noise."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:1080, 0:1920].astype(np.float32)
+    scene = np.stack([90 + 60 * x / 1920, 110 + 50 * y / 1080, 140 - 40 * (y > 700)], axis=-1)
+    scene[300:800, 800:1000] = (40, 60, 160)  # a figure-sized block
+    image = np.clip(scene + rng.normal(0, 4, scene.shape), 0, 255).astype(np.uint8)
+    return [BodyFrame(f.timestamp, f.bodies, f.floor, ColourImage(f.timestamp, 0, image)) for f in frames]
+
+
+def bench_colour(frames: int = 30_000, paced_s: float = 5.0, workdir=None) -> dict:
+    """recorder_colour_ms_per_frame: the skeleton write path's cost per frame with a colour
+    writer attached and every frame carrying 1920x1080 colour (frames delivered as fast as
+    the loop takes them; the colour worker drops what it cannot keep up with, as it must);
+    colour_written_per_s against colour_delivered_per_s: 1920x1080 frames delivered at 30 Hz
+    for `paced_s` seconds, stored at 1280x720."""
+    with tempfile.TemporaryDirectory(dir=workdir) as tmp:
+        session = Session.create_or_open(Path(tmp) / "bench", consent_video="benchmark, no person")
+        data = _with_colour(_frames(frames))
+        marks = {}
+        t0 = time.perf_counter()
+        record_take(session, _MemorySource(data), TakePlan(1), speed=None, colour=True,
+                    on_frame=lambda n, f: marks.__setitem__("last", time.perf_counter()))
+        loop_s = marks["last"] - t0  # up to the last frame written: closing waits for the worker
+        n_paced = int(round(paced_s * 30))
+        paced = _with_colour(_frames(n_paced, seed=1), seed=1)
+        result = record_take(session, _MemorySource(paced, paced=True), TakePlan(2), speed=1.0, colour=True)
+        span_s = (paced[-1].timestamp - paced[0].timestamp) / 1e7
+    written = result.colour["frames"]
+    return {
+        "recorder_colour_ms_per_frame": loop_s / frames * 1000.0,
+        "colour_delivered_per_s": round(n_paced / span_s, 2),
+        "colour_written_per_s": round(written / span_s, 2),
+        "colour_written_fraction": round(written / n_paced, 4),
+        "colour_dropped": result.colour["drops"],
+    }
+
+
 def bench_sim(n_takes: int = 20, seed: int = 0) -> dict:
     """How long simulating one take takes: the median and worst of `n_takes` protocol takes,
     wall clock and CPU, after one warm-up take."""
@@ -88,5 +134,6 @@ def bench_sim(n_takes: int = 20, seed: int = 0) -> dict:
 
 
 def bench_capture_section(workdir) -> dict:
-    """`reach bench`'s capture section: the recorder and replay figures, then the simulator's."""
-    return {**bench_capture(workdir=workdir), **bench_sim()}
+    """`reach bench`'s capture section: the recorder and replay figures, the same recorder
+    with colour on, then the simulator's."""
+    return {**bench_capture(workdir=workdir), **bench_colour(workdir=workdir), **bench_sim()}

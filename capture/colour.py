@@ -8,10 +8,12 @@ apart (0.25 s, so a kill -9 loses at most about half a second), the stream forma
 complete batch readable when the file is cut short, and `NNNN.colour.json` (frames, drops,
 sha256) is written only when the take ends, so a stream without it reads back as recovered.
 
-Colour must never delay the skeleton: `ColourWriter.submit` only puts the frame on a bounded
-queue; detection, downscaling, JPEG encoding and writing happen in the writer's own thread
-(OpenCV releases the GIL while it works). A frame that finds the queue full is dropped and
-counted, never waited for.
+Colour must never delay the skeleton: `ColourWriter.submit` only appends the frame to a
+bounded deque and wakes the worker; detection, downscaling, JPEG encoding and writing happen
+in the writer's own thread (OpenCV releases the GIL while it works). A frame that finds the
+deque full is dropped and counted, never waited for. (queue.Queue was measured at 12-25 us a
+refused put on this project's machines, most of the 0.03 ms a skeleton frame may cost; the
+deque's length check and append take well under one.)
 
 The camera model (`colour_camera`) travels with the take, in the skeleton stream's metadata
 and in the colour stream's: image size, pinhole intrinsics, OpenCV's five distortion
@@ -21,10 +23,10 @@ down, +Z forward) to the skeleton's camera space (metres).
 
 from __future__ import annotations
 
+import collections
 import hashlib
 import math
 import os
-import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -194,9 +196,6 @@ class _HashingFile:
         self.closed = True
 
 
-_STOP = object()
-
-
 class ColourWriter:
     """Stores one take's colour frames. `submit(image)` from the recording loop (never
     blocks), `close()` or `abandon()` when the take ends.
@@ -238,52 +237,54 @@ class ColourWriter:
         self._hashing = _HashingFile(self._file)
         self._schema = pa.schema(SCHEMA_FIELDS, metadata={META_KEY: to_json(meta, what="colour metadata").encode()})
         self._writer = pa.ipc.new_stream(pa.PythonFile(self._hashing, mode="w"), self._schema)
-        self._queue: queue.Queue = queue.Queue(maxsize=max(1, int(queue_frames)))
+        self._pending: collections.deque = collections.deque()
+        self._max_pending = max(1, int(queue_frames))
+        self._wake = threading.Event()
+        self._stopping = False
         self._reset()
         self._thread = threading.Thread(target=self._run, name=f"colour {self.path.name}", daemon=True)
         self._thread.start()
 
     def submit(self, colour: ColourImage) -> bool:
-        """Hand a frame to the worker; False (and counted as a drop) when it is behind."""
-        if self.closed or self.error is not None:
+        """Hand a frame to the worker; False (and counted as a drop) when it is behind.
+        Called from one thread (the recording loop): only it counts drops."""
+        if self.closed or self.error is not None or len(self._pending) >= self._max_pending:
             self.drops += 1
             return False
-        try:
-            self._queue.put_nowait(colour)
-            return True
-        except queue.Full:
-            self.drops += 1
-            return False
+        self._pending.append(colour)
+        if not self._wake.is_set():
+            self._wake.set()
+        return True
 
     # -- the worker
     def _reset(self):
         self._ts, self._host, self._jpeg, self._det = [], [], [], []
 
     def _run(self):
+        _lower_priority()
         last_flush = time.monotonic()
         try:
             while True:
-                try:
-                    item = self._queue.get(timeout=self.flush_interval_s / 2)
-                except queue.Empty:
-                    item = None
-                if item is _STOP:
-                    break
-                if item is not None:
-                    self._encode(item)
+                # Woken by a frame, or at half the flush interval so a lull still flushes.
+                self._wake.wait(self.flush_interval_s / 2)
+                self._wake.clear()
+                stopping = self._stopping
+                while self._pending:
+                    self._encode(self._pending.popleft())
+                    now = time.monotonic()
+                    if now - last_flush >= self.flush_interval_s:
+                        self._flush()
+                        last_flush = now
                 now = time.monotonic()
                 if self._ts and now - last_flush >= self.flush_interval_s:
                     self._flush()
                     last_flush = now
-            self._flush()
-        except BaseException as exc:  # reported by close(); frames still arriving are dropped
-            self.error = exc
-            while True:  # unblock close(): empty the queue
-                try:
-                    if self._queue.get_nowait() is _STOP:
-                        break
-                except queue.Empty:
+                if stopping:
                     break
+            self._flush()
+        except BaseException as exc:  # reported by close(); later frames are refused as drops
+            self.error = exc
+            self._pending.clear()
 
     def _encode(self, colour: ColourImage):
         cv2 = self._cv2
@@ -306,7 +307,10 @@ class ColourWriter:
             except Exception:  # a detector failure loses the detections, never the frame
                 self.detector_errors += 1
         if (image.shape[1], image.shape[0]) != self.size:
-            image = cv2.resize(image, self.size, interpolation=cv2.INTER_AREA)
+            # Bilinear, not INTER_AREA: measured 4x faster at 1920x1080 -> 1280x720 (13 vs 57 ms
+            # on a loaded 2-core machine); at a 1.5x reduction its aliasing is slight, and
+            # markers are detected on the full frame anyway.
+            image = cv2.resize(image, self.size, interpolation=cv2.INTER_LINEAR)
         ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
         if not ok:
             raise ColourError(f"{self.path}: JPEG encoding failed at {colour.device_timestamp}")
@@ -334,12 +338,8 @@ class ColourWriter:
     # -- ending
     def _finish(self, sync: bool):
         self.closed = True
-        while self._thread.is_alive():  # a worker that failed has stopped reading the queue
-            try:
-                self._queue.put(_STOP, timeout=0.1)
-                break
-            except queue.Full:
-                continue
+        self._stopping = True  # read by the worker after it wakes: what is pending is still stored
+        self._wake.set()
         self._thread.join()
         try:
             self._writer.close()
@@ -372,6 +372,17 @@ class ColourWriter:
                 "detector_errors": self.detector_errors,
                 "first_timestamp": self.first_timestamp, "last_timestamp": self.last_timestamp,
                 "stored_size": list(self.size), "sha256": self._hashing.sha.hexdigest()}
+
+
+def _lower_priority() -> None:
+    """Run this thread (and the OpenCV workers it starts) below the recording loop: where
+    the cores are busy, the scheduler then gives the skeleton path its time first and colour
+    frames are dropped and counted instead. Linux sets niceness per thread; elsewhere, or
+    without permission, the thread keeps its priority."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+    except (AttributeError, OSError):
+        pass
 
 
 # --- reading -------------------------------------------------------------------------------

@@ -127,7 +127,9 @@ def test_peak_memory_is_the_measured_process_own():
 
 def test_reach_bench_capture_json():
     figures = reach_json("bench", "--only", "capture", "--json")
-    assert set(figures) == {"recorder_ms_per_frame", "replay_frames_per_s", "details"}
+    assert set(figures) == {"recorder_ms_per_frame", "replay_frames_per_s", "recorder_colour_ms_per_frame",
+                            "colour_delivered_per_s", "colour_written_per_s", "colour_written_fraction",
+                            "details"}
     assert figures["details"]["capture"]["frames"] == 30_000
     assert figures["details"]["capture"]["sim_takes"] == 20
 

@@ -247,3 +247,16 @@ def test_kill_9_loses_at_most_half_a_second_of_colour(tmp_path):
     np.testing.assert_allclose(stream.frame(n - 1).reshape(-1, 3).mean(0), frame_colour(n - 1), atol=1.5)
     info = reach_json("info", s, "--json")
     assert {t["id"]: t["status"] for t in info["takes"]}["0002"] == "recovered"
+
+
+def test_bench_colour_accounts_for_every_delivered_frame(tmp_path):
+    from reach.bench.capture import bench_colour
+
+    out = bench_colour(frames=300, paced_s=1.0, workdir=tmp_path)
+    assert out["recorder_colour_ms_per_frame"] > 0
+    assert 29 < out["colour_delivered_per_s"] < 32  # 30 frames over 29 frame gaps of 1/30 s
+    delivered = round(out["colour_delivered_per_s"] * 29 / 30)
+    written = round(out["colour_written_per_s"] * 29 / 30)
+    assert written + out["colour_dropped"] == delivered == 30
+    assert out["colour_written_fraction"] == pytest.approx(written / 30, abs=1e-4)
+    assert list(tmp_path.iterdir()) == []
