@@ -260,3 +260,25 @@ def test_bench_colour_accounts_for_every_delivered_frame(tmp_path):
     assert written + out["colour_dropped"] == delivered == 30
     assert out["colour_written_fraction"] == pytest.approx(written / 30, abs=1e-4)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_readme_example_reads_a_colour_stream(tmp_path):
+    """The README's plain pyarrow + cv2.imdecode example, run as written on a real stream."""
+    from cli_helpers import REPO
+
+    readme = (REPO / "README.md").read_text()
+    block = readme.split("Read a stream with plain pyarrow and OpenCV:\n\n```python\n", 1)[1].split("```", 1)[0]
+    assert len(block.strip().splitlines()) == 5
+    (tmp_path / "takes").mkdir()
+    writer = ColourWriter(tmp_path / "takes" / "0001.colour.arrows", nominal_kinect2_camera(), size=(320, 180))
+    writer.submit(ColourImage(123, 456, _image(200)))
+    writer.close()
+    scope: dict = {}
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        exec(block, scope)
+    finally:
+        os.chdir(cwd)
+    assert scope["ts"] == [123] and scope["frame"].shape == (180, 320, 3)
+    assert abs(int(scope["frame"].mean()) - 200) <= 1
