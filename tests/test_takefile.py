@@ -196,7 +196,7 @@ def test_session_ids_are_never_reused(tmp_path):
     # A take whose stream vanished still holds its id through its sidecar.
     (s.takes_dir / "0002.arrows").unlink()
     assert s.next_take_id() == "0003"
-    assert s.info["consent"] == {"recorded": True, "form_reference": "F-7"}
+    assert s.info["consent"] == {"recorded": True, "form_reference": "F-7", "consent_video": None}
     with pytest.raises(SessionError):
         Session.open(tmp_path / "nothing")
     (tmp_path / "other").mkdir()
