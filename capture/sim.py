@@ -25,7 +25,7 @@ from typing import Iterator
 
 import numpy as np
 
-from ..errors import GoalError
+from ..errors import GoalError, ReachError
 from .frames import Body, BodyFrame, TakePlan
 from .protocol import FLOOR_Y, SENSOR_HEIGHT_M, STAND_SPOT, WORKSPACE
 from .sim_body import (
@@ -286,18 +286,25 @@ class SimSource:
 
     def with_colour(self, take: SimulatedTake) -> Iterator[BodyFrame]:
         """The take's frames, each given its colour view as it is delivered (never all at once:
-        a take of full-resolution frames would not fit in memory)."""
+        a take of full-resolution frames would not fit in memory). The renderer is found
+        here, before the recorder opens the take, so a missing one writes nothing."""
         import time
 
         from .frames import ColourImage
         render = self.renderer
         if render is None:
-            from .sim_camera import render_colour as render
+            try:
+                from .sim_camera import render_colour as render
+            except ImportError:
+                raise ReachError("sim --colour needs the simulated camera (reach.capture.sim_camera)") from None
         camera = self.colour_camera()
-        for i, frame in enumerate(take.frames):
-            image = render(take.truth["positions"][i], camera=camera, truth=take.truth, frame=i)
-            frame.colour = ColourImage(frame.timestamp, time.time_ns(), image)
-            yield frame
+
+        def frames():
+            for i, frame in enumerate(take.frames):
+                image = render(take.truth["positions"][i], camera=camera, truth=take.truth, frame=i)
+                frame.colour = ColourImage(frame.timestamp, time.time_ns(), image)
+                yield frame
+        return frames()
 
     def take_metadata(self) -> dict:
         a = self.actor

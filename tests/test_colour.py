@@ -282,3 +282,16 @@ def test_the_readme_example_reads_a_colour_stream(tmp_path):
         os.chdir(cwd)
     assert scope["ts"] == [123] and scope["frame"].shape == (180, 320, 3)
     assert abs(int(scope["frame"].mean()) - 200) <= 1
+
+
+def test_capture_colour_options_are_checked_before_anything_is_written(tmp_path):
+    proc = reach("capture", tmp_path / "S", "--source", "sim", "--colour-size", "big", "--yes", check=False)
+    assert proc.returncode == 2 and "WIDTHxHEIGHT" in proc.stderr
+    proc = reach("capture", tmp_path / "S", "--source", "sim", "--colour-size", "8x8", "--yes", check=False)
+    assert proc.returncode == 2 and "--colour-size" in proc.stderr
+    assert not (tmp_path / "S").exists()
+    # sim without --colour stays skeleton-only, whatever the consent.
+    reach("capture", tmp_path / "S", "--source", "sim", "--takes", 1, "--yes", "--speed", "max",
+          "--video-consent", "V-1")
+    assert not list((tmp_path / "S" / "takes").glob("*.colour.*"))
+    assert Session.open(tmp_path / "S").video_consent() == "V-1"
