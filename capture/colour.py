@@ -41,6 +41,7 @@ from ..errors import InputFormatError, ReachError, TakeDamagedError
 from ..fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
 from . import arrowbuf
 from .frames import TICKS_PER_SECOND, ColourImage
+from .takefile import _HashingFile  # the skeleton stream's: hashes what is written, no re-read
 
 FORMAT_VERSION = 1
 META_KEY = b"reach.colour"
@@ -171,29 +172,6 @@ def _var_array(values: list, arrow_type) -> pa.Array:
 
 def _int64(values: list) -> pa.Array:
     return pa.Array.from_buffers(pa.int64(), len(values), [None, pa.py_buffer(np.array(values, np.int64))])
-
-
-class _HashingFile:
-    """Write-only file object that hashes what passes through (closing needs no re-read)."""
-
-    def __init__(self, raw):
-        self.raw, self.sha, self.closed = raw, hashlib.sha256(), False
-
-    def write(self, data):
-        self.sha.update(data)
-        return self.raw.write(data)
-
-    def flush(self):
-        self.raw.flush()
-
-    def writable(self):
-        return True
-
-    def tell(self):
-        return self.raw.tell()
-
-    def close(self):
-        self.closed = True
 
 
 class ColourWriter:

@@ -7,10 +7,9 @@ import os
 import time
 
 import numpy as np
-import pytest
 
 from cli_helpers import reach, reach_json
-from reach.capture.colour import ColourWriter, nominal_kinect2_camera, read_colour
+from reach.capture.colour import ColourWriter, nominal_kinect2_camera
 from reach.capture.frames import Body, BodyFrame, ColourImage, TakePlan
 from reach.capture.recorder import record_take
 from reach.capture.session import Session
