@@ -88,24 +88,34 @@ def _with_colour(frames: list[BodyFrame], seed: int = 0) -> list[BodyFrame]:
 def bench_colour(frames: int = 30_000, paced_s: float = 5.0, workdir=None) -> dict:
     """recorder_colour_ms_per_frame: the skeleton write path's cost per frame with a colour
     writer attached and every frame carrying 1920x1080 colour (frames delivered as fast as
-    the loop takes them; the colour worker drops what it cannot keep up with, as it must);
+    the loop takes them; the colour worker drops what it cannot keep up with, as it must),
+    beside the same loop timed without colour (recorder_loop_ms_per_frame_without_colour);
     colour_written_per_s against colour_delivered_per_s: 1920x1080 frames delivered at 30 Hz
     for `paced_s` seconds, stored at 1280x720."""
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         session = Session.create_or_open(Path(tmp) / "bench", consent_video="benchmark, no person")
-        data = _with_colour(_frames(frames))
+        plain = _frames(frames)
+        data = _with_colour(plain)
         marks = {}
-        t0 = time.perf_counter()
-        record_take(session, _MemorySource(data), TakePlan(1), speed=None, colour=True,
-                    on_frame=lambda n, f: marks.__setitem__("last", time.perf_counter()))
-        loop_s = marks["last"] - t0  # up to the last frame written: closing waits for the worker
+
+        def loop_s(frames_, colour):
+            # Up to the last frame written: closing waits for the colour worker's last frames,
+            # which is not the skeleton path's cost. Timed alike with colour off, for comparison.
+            t0 = time.perf_counter()
+            record_take(session, _MemorySource(frames_), TakePlan(1), speed=None, colour=colour,
+                        on_frame=lambda n, f: marks.__setitem__("last", time.perf_counter()))
+            return marks["last"] - t0
+
+        without_s = loop_s(plain, False)
+        with_s = loop_s(data, True)
         n_paced = int(round(paced_s * 30))
         paced = _with_colour(_frames(n_paced, seed=1), seed=1)
         result = record_take(session, _MemorySource(paced, paced=True), TakePlan(2), speed=1.0, colour=True)
         span_s = (paced[-1].timestamp - paced[0].timestamp) / 1e7
     written = result.colour["frames"]
     return {
-        "recorder_colour_ms_per_frame": loop_s / frames * 1000.0,
+        "recorder_colour_ms_per_frame": with_s / frames * 1000.0,
+        "recorder_loop_ms_per_frame_without_colour": without_s / frames * 1000.0,
         "colour_delivered_per_s": round(n_paced / span_s, 2),
         "colour_written_per_s": round(written / span_s, 2),
         "colour_written_fraction": round(written / n_paced, 4),
