@@ -49,7 +49,9 @@ SUFFIX = ".colour.arrows"
 SIDECAR_SUFFIX = ".colour.json"
 DEFAULT_SIZE = (1280, 720)
 DEFAULT_QUALITY = 90
-QUEUE_FRAMES = 8  # about a quarter second of 30 Hz video waiting to be encoded
+# Frames waiting to be encoded: 4 at 30 Hz is 0.13 s, which with the 0.25 s flush interval
+# keeps what a kill -9 loses under half a second.
+QUEUE_FRAMES = 4
 
 SCHEMA_FIELDS = [
     pa.field("device_timestamp", pa.int64(), nullable=False),  # colour camera clock, 100-ns ticks
@@ -239,7 +241,6 @@ class ColourWriter:
         self._ts, self._host, self._jpeg, self._det = [], [], [], []
 
     def _run(self):
-        _lower_priority()
         last_flush = time.monotonic()
         try:
             while True:
@@ -350,17 +351,6 @@ class ColourWriter:
                 "detector_errors": self.detector_errors,
                 "first_timestamp": self.first_timestamp, "last_timestamp": self.last_timestamp,
                 "stored_size": list(self.size), "sha256": self._hashing.sha.hexdigest()}
-
-
-def _lower_priority() -> None:
-    """Run this thread (and the OpenCV workers it starts) below the recording loop: where
-    the cores are busy, the scheduler then gives the skeleton path its time first and colour
-    frames are dropped and counted instead. Linux sets niceness per thread; elsewhere, or
-    without permission, the thread keeps its priority."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
-    except (AttributeError, OSError):
-        pass
 
 
 # --- reading -------------------------------------------------------------------------------

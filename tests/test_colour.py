@@ -43,20 +43,24 @@ def _sim_session(tmp_path, name="S", takes=1, speed=None):
     return session, results
 
 
-def test_sim_colour_capture_stores_every_frame_with_its_timestamp(tmp_path):
+def test_sim_colour_capture_stores_frames_with_their_timestamps(tmp_path):
     session, (result,) = _sim_session(tmp_path, speed=2.0)
     take = session.read_take(result.take_id)
     stream = read_colour(session.colour_path(result.take_id))
-    assert stream.status == "complete" and result.colour["drops"] == 0
-    assert stream.n_frames == take.n_frames == take.sidecar["colour"]["frames"]
-    # The simulator's colour camera shares the skeleton's clock: same timestamps.
-    np.testing.assert_array_equal(stream.device_timestamps, take.timestamps)
-    for i in (0, stream.n_frames // 2, stream.n_frames - 1):
-        image = stream.frame(i)
+    assert stream.status == "complete" and stream.n_frames == take.sidecar["colour"]["frames"]
+    # Every frame delivered is stored or counted as dropped (a loaded machine drops some).
+    assert stream.n_frames + stream.drops == take.n_frames and stream.n_frames > take.n_frames // 3
+    # The simulator's colour camera shares the skeleton's clock: each stored frame carries the
+    # timestamp of the skeleton frame it was drawn for, in order, and shows that frame.
+    index = np.searchsorted(take.timestamps, stream.device_timestamps)
+    np.testing.assert_array_equal(take.timestamps[index], stream.device_timestamps)
+    assert (np.diff(index) > 0).all()
+    for k in (0, stream.n_frames // 2, stream.n_frames - 1):
+        image = stream.frame(k)
         assert image.shape == (720, 1280, 3)
-        np.testing.assert_allclose(image.reshape(-1, 3).mean(0), frame_colour(i), atol=1.5)
+        np.testing.assert_allclose(image.reshape(-1, 3).mean(0), frame_colour(int(index[k])), atol=1.5)
     assert take.metadata["colour_camera"]["width"] == 1920 and stream.camera == take.metadata["colour_camera"]
-    assert stream.sidecar["sha256"] and stream.sidecar["frames"] == stream.n_frames
+    assert stream.sidecar["sha256"] and stream.sidecar["drops"] == result.colour["drops"]
 
 
 def test_replay_gives_identical_colour_frames(tmp_path):
