@@ -25,7 +25,7 @@ from typing import Iterator
 
 import numpy as np
 
-from ..errors import GoalError
+from ..errors import GoalError, ReachError
 from .frames import Body, BodyFrame, TakePlan
 from .protocol import FLOOR_Y, SENSOR_HEIGHT_M, STAND_SPOT, WORKSPACE
 from .sim_body import (
@@ -250,11 +250,15 @@ class SimSource:
 
     def __init__(self, seed: int = 0, *, height_m: float | None = None,
                  noise: bool = True, second_body_probability: float = 0.15,
-                 params: SimParams = SimParams(), obj=None):
+                 params: SimParams = SimParams(), obj=None, colour: bool = False, renderer=None):
         from ..markers.object import ObjectDescription
 
         self.seed = int(seed)
         self.object = obj or ObjectDescription()  # the box the actor carries (its truth below)
+        # Colour is drawn only when asked (milliseconds a frame): `renderer(truth_pose, camera=,
+        # truth=, frame=)` -> (H, W, 3) uint8 BGR; default sim_camera.render_colour.
+        self.colour = bool(colour)
+        self.renderer = renderer
         self.noise = bool(noise)
         self.second_body_probability = float(second_body_probability)
         self.params = params
@@ -278,6 +282,32 @@ class SimSource:
             if self._stop:
                 return
             yield frame
+
+    def colour_camera(self) -> dict | None:
+        from .colour import nominal_kinect2_camera
+        return nominal_kinect2_camera() if self.colour else None
+
+    def with_colour(self, take: SimulatedTake) -> Iterator[BodyFrame]:
+        """The take's frames, each given its colour view as it is delivered (never all at once:
+        a take of full-resolution frames would not fit in memory). The renderer is found
+        here, before the recorder opens the take, so a missing one writes nothing."""
+        import time
+
+        from .frames import ColourImage
+        render = self.renderer
+        if render is None:
+            try:
+                from .sim_camera import render_colour as render
+            except ImportError:
+                raise ReachError("sim --colour needs the simulated camera (reach.capture.sim_camera)") from None
+        camera = self.colour_camera()
+
+        def frames():
+            for i, frame in enumerate(take.frames):
+                image = render(take.truth["positions"][i], camera=camera, truth=take.truth, frame=i)
+                frame.colour = ColourImage(frame.timestamp, time.time_ns(), image)
+                yield frame
+        return frames()
 
     def take_metadata(self) -> dict:
         a = self.actor
