@@ -445,6 +445,17 @@ def frames_from_goals(take: Take, pick, place, hands: str | None = None,
     return i, j, hands
 
 
+def normalise_take_id_or_none(text: str) -> str | None:
+    """The normal form of a take id (0001), or None where `text` is not a take id."""
+    from ..capture.session import normalise_take_id
+    from ..errors import ReachError
+
+    try:
+        return normalise_take_id(text)
+    except ReachError:
+        return None
+
+
 def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool = False,
                   progress=None, by: str = "auto", goals: str = "hands", marker_source=None) -> dict:
     """Propose labels for a session's unlabeled takes (and, with redo, re-propose automatic
@@ -466,9 +477,15 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
     for path in session.take_paths():
         summary["takes"] += 1
         tid = path.stem
-        old = current.get(tid, Label(tid))
         if progress:
             progress(1)
+        if tid != normalise_take_id_or_none(tid):
+            # A file named like a take but not by a take id's normal form (00008.arrows): it is
+            # listed as damaged by `reach info`, and a label cannot name it.
+            summary["damaged"] += 1
+            summary["warnings"].append(f"{path}: not a take id's file name; left unlabelled")
+            continue
+        old = current.get(tid, Label(tid))
         if old.status in ("confirmed", "rejected") or (
                 old.status == "auto" and not redo and tid not in rejected_at_capture):
             summary["kept"] += 1
