@@ -53,10 +53,11 @@ def finite_array(values, what: str, *, bound: float | None = None, where: str | 
         bad |= np.abs(np.where(np.isfinite(a), a, 0.0)) > bound
     if bad.any():
         index = tuple(int(i) for i in np.argwhere(bad)[0])
-        shown = a[index] if a.ndim else a
+        # A plain float, so the message reads "found nan", not numpy's "np.float64(nan)".
+        shown = float(a[index])
         at = f" at {list(index)}" if a.ndim else ""
         limit = f" within +-{bound:g}" if bound is not None else ""
-        raise ValueRangeError(f"{_place(where)}{what} must be finite{limit}; found {shown!r}{at}")
+        raise ValueRangeError(f"{_place(where)}{what} must be finite{limit}; found {shown:g}{at}")
     return a
 
 

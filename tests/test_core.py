@@ -175,10 +175,12 @@ def test_finite_number_accepts_and_names_bounds():
 
 def test_position_bound_names_the_entry():
     assert position([0.3, -0.6, -0.4], "pick").shape == (3,)
-    with pytest.raises(ValueRangeError, match=r"pick \(metres\) must be finite within \+-10; found .*at \[1\]"):
+    with pytest.raises(ValueRangeError, match=r"pick \(metres\) must be finite within \+-10; found 40 at \[1\]$"):
         position([0.3, 40.0, -0.4], "pick")
-    with pytest.raises(ValueRangeError, match="nan"):
+    with pytest.raises(ValueRangeError, match=r"goals must be finite; found nan at \[1, 1\]$"):
         finite_array([[0, 0, 0], [0, float("nan"), 0]], "goals")
+    with pytest.raises(ValueRangeError, match=r"x must be finite; found inf$"):
+        finite_array(float("inf"), "x")
 
 
 # --- geometry ----------------------------------------------------------------------------
