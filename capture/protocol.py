@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import GoalError, InputFormatError
 from ..fileio import atomic_path
 from .frames import TakePlan
+from .skeleton import HANDS
 
 SENSOR_HEIGHT_M = 0.8
 FLOOR_Y = -SENSOR_HEIGHT_M
@@ -107,7 +108,7 @@ def read_protocol(path) -> list[TakePlan]:
         check_goal(pick, path, f"line {lineno}")
         check_goal(place, path, f"line {lineno}")
         hands = row[7].strip() if len(row) == 8 and row[7].strip() else None
-        if hands not in (None, "left", "right", "both"):
+        if hands is not None and hands not in HANDS:
             raise InputFormatError(path, f"line {lineno}", f"hands must be left, right or both, not {hands!r}")
         plans.append(TakePlan(index, pick, place, hands))
     if not plans:

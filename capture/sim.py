@@ -26,7 +26,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import GoalError
-from .frames import Body, BodyFrame, TakePlan
+from .frames import TICKS_PER_SECOND, Body, BodyFrame, TakePlan
 from .protocol import FLOOR_Y, SENSOR_HEIGHT_M, STAND_SPOT, WORKSPACE
 from .sim_body import (
     UP, BodyDims, Pose, draw_body, forward, forward_kinematics, hang_target, leftward, shoulder, trunk, unit,
@@ -372,7 +372,7 @@ class SimSource:
         n_sim = int(np.ceil(timeline.end * FPS)) + 1
         offset = int(rng.integers(10_000_000, 3_000_000_000))
         ticks = frame_times(rng, n_sim, offset, self.noise)
-        t = (ticks - ticks[0]) / 1e7
+        t = (ticks - ticks[0]) / TICKS_PER_SECOND
         pose = self._pose(rng, t, timeline, style, home, rest, k1, k2, back_steps, hands, half_width)
         level = forward_kinematics(dims, pose)
         positions = self._to_camera(level)

@@ -88,6 +88,18 @@ def test_grid_protocol_covers_cells(tmp_path):
     assert bad.returncode == 2 and not (tmp_path / "h.csv").exists()
 
 
+def test_protocol_hands_column_takes_the_three_hand_choices_and_refuses_others(tmp_path):
+    from reach.capture.protocol import read_protocol
+    from reach.errors import InputFormatError
+    p = tmp_path / "p.csv"
+    head = "take,pick_x,pick_y,pick_z,place_x,place_y,place_z,hands\n"
+    p.write_text(head + "1,0,0,2,0,0,2,left\n2,0,0,2,0,0,2,both\n3,0,0,2,0,0,2,\n4,0,0,2,0,0,2,right\n")
+    assert [plan.hands for plan in read_protocol(p)] == ["left", "both", None, "right"]
+    p.write_text(head + "1,0,0,2,0,0,2,left\n2,0,0,2,0,0,2,Left hand\n")
+    with pytest.raises(InputFormatError, match="line 3.*hands must be left, right or both, not 'Left hand'"):
+        read_protocol(p)
+
+
 def test_bad_protocol_is_one_line_error(tmp_path):
     p = tmp_path / "p.csv"
     p.write_text("take,pick_x,pick_y,pick_z,place_x,place_y,place_z,hands\n1,0,0,2,0,0,2\n2,0,0,2,0,nan,2\n")
