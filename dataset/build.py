@@ -78,7 +78,7 @@ class BuildOptions:
         error: build_dataset lowers it (see MAX_FRAMES and frames_bound) and warns."""
         if isinstance(self.frames, bool) or not isinstance(self.frames, int) \
                 or self.frames < 8 or self.frames % 8:
-            raise ReachError(f"--frames must be a multiple of 8 (the generator halves time "
+            raise ReachError(f"--frames must be a positive multiple of 8 (the generator halves time "
                              f"three times), got {self.frames}")
         fraction = finite_number(self.val_fraction, "--val-fraction", low=0)
         if fraction >= 1:

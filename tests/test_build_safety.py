@@ -222,6 +222,16 @@ def test_frames_beyond_what_the_takes_hold_are_lowered_with_a_warning(session, t
     assert json.loads((out / "manifest.json").read_text())["frames"] == 64
 
 
+@pytest.mark.parametrize("frames", [0, -8, 12, True])
+def test_frames_must_be_a_positive_multiple_of_8(frames):
+    from reach.dataset.build import BuildOptions
+    from reach.errors import ReachError
+
+    with pytest.raises(ReachError, match=f"--frames must be a positive multiple of 8 .*got {frames}$"):
+        BuildOptions(frames=frames).check()
+    BuildOptions(frames=8).check()
+
+
 @pytest.mark.parametrize("value", ["nan", "inf", "-0.1", "1"])
 def test_val_fraction_must_be_finite_and_below_one(session, tmp_path, value):
     refused(reach("build-dataset", session, "--out", tmp_path / "D", "--val-fraction", value,
