@@ -13,6 +13,7 @@ exclude each other too, and a thread may take the same lock again while it holds
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import threading
 from pathlib import Path
@@ -34,6 +35,15 @@ def lock_path(guarded) -> Path:
     """The lock file for `guarded`: a hidden file beside it."""
     guarded = Path(guarded)
     return guarded.parent / f".{guarded.name}.lock"
+
+
+def _refused_link(path: Path, exc: OSError) -> ReachError | None:
+    """A lock file that is a symbolic link is never followed (filelock opens it O_NOFOLLOW and
+    the OS answers ELOOP); say so in one line instead of passing the bare OSError on."""
+    if exc.errno == errno.ELOOP:
+        return ReachError(f"{path}: the lock file is a symbolic link; refusing to follow it "
+                          "(remove the link and retry)")
+    return None
 
 
 def _thread_lock(key: str) -> threading.RLock:
@@ -71,6 +81,8 @@ def locked(guarded, timeout: float = DEFAULT_TIMEOUT_S, what: str | None = None)
             except filelock.Timeout:
                 raise LockTimeout(f"{guarded}: {what or 'locked'} by another process for over "
                                   f"{timeout:.0f} s (lock file {path})") from None
+            except OSError as exc:
+                raise _refused_link(path, exc) or exc from None
             depth[key] = 1
             try:
                 yield
@@ -105,6 +117,8 @@ def exclusive(guarded, what: str):
             flock.acquire()
         except filelock.Timeout:
             raise LockTimeout(f"{guarded}: {what}") from None
+        except OSError as exc:
+            raise _refused_link(path, exc) or exc from None
         try:
             yield
         finally:

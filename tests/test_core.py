@@ -67,6 +67,32 @@ def test_lock_is_reentrant_in_one_thread(tmp_path):
             pass
 
 
+def test_a_linked_lock_file_is_refused_in_one_line_and_its_target_kept(tmp_path):
+    target = tmp_path / "elsewhere.txt"
+    target.write_text("keep")
+    (tmp_path / ".x.lock").symlink_to(target)
+    (tmp_path / ".run.lock").symlink_to(target)
+    with pytest.raises(ReachError, match=r"\.x\.lock: the lock file is a symbolic link"):
+        with locked(tmp_path / "x"):
+            pass
+    with pytest.raises(ReachError, match=r"\.run\.lock: the lock file is a symbolic link"):
+        with exclusive(tmp_path / "run", "in use"):
+            pass
+    assert target.read_text() == "keep"
+    # The refused attempt left nothing held: with the link gone, another thread takes the lock.
+    (tmp_path / ".x.lock").unlink()
+    taken = []
+    other = threading.Thread(target=lambda: taken.append(_take(locked(tmp_path / "x", timeout=5))))
+    other.start()
+    other.join(timeout=30)
+    assert taken == [True]
+
+
+def _take(lock) -> bool:
+    with lock:
+        return True
+
+
 def test_exclusive_refuses_a_second_holder_at_once(tmp_path):
     with exclusive(tmp_path / "run", "in use by another reach train"):
         started = time.monotonic()

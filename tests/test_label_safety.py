@@ -81,6 +81,23 @@ def test_a_label_file_linked_outside_the_session_is_never_written(lab, tmp_path,
     assert (lab / name).is_symlink()
 
 
+def test_a_lock_file_linked_outside_the_session_is_never_followed(lab, tmp_path):
+    """The lock file is opened too: a link there must neither truncate nor touch its target,
+    and the refusal is one line naming the lock file, not a bare OSError."""
+    label_session(Session.open(lab), LabelStore(lab))
+    outside = tmp_path / "precious.txt"
+    outside.write_text("someone's data\n")
+    lock = lab / ".labels.csv.lock"
+    lock.unlink(missing_ok=True)
+    lock.symlink_to(outside)
+    before = (lab / "labels.csv").read_bytes()
+    proc = reach("label", "set", lab, "2", "--reject", "dropped it", check=False)
+    assert proc.returncode == 1 and one_line(proc.stderr), proc.stderr
+    assert ".labels.csv.lock" in proc.stderr and "symbolic link" in proc.stderr
+    assert "OSError" not in proc.stderr
+    assert outside.read_text() == "someone's data\n" and (lab / "labels.csv").read_bytes() == before
+
+
 # --- the log is the truth ------------------------------------------------------------------
 def test_a_change_logged_but_missing_from_the_csv_is_replayed(lab):
     label_session(Session.open(lab), LabelStore(lab))
