@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import signal as signal_module
 import sys
 import threading
@@ -53,12 +54,16 @@ def make_cmd(out, n, grid, seed):
 
 
 def _parse_speed(value: str):
+    """The playback rate, None for 'max'. NaN is refused here: it would reach the pacing's
+    sleep as a bare ValueError after the session was already created."""
     if value == "max":
         return None
     try:
         speed = float(value)
     except ValueError:
         raise click.BadParameter("expected a number or 'max'", param_hint="--speed") from None
+    if not math.isfinite(speed):
+        raise click.BadParameter(f"must be a finite number (or 'max'), not {value!r}", param_hint="--speed")
     if speed <= 0:
         raise click.BadParameter("must be positive", param_hint="--speed")
     return speed
@@ -108,6 +113,8 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
         raise click.UsageError("--yes with a live sensor needs --duration to end each take")
     if kind == "replay" and not from_spec:
         raise click.UsageError("--source replay needs --from TAKE_OR_SESSION")
+    if kind != "replay" and from_spec:
+        raise click.UsageError(f"--from applies to --source replay only, not --source {kind}")
     if kind == "replay" and protocol_file is not None:
         raise click.UsageError("--protocol does not apply to replay: the replayed takes carry their goals")
     plans = read_protocol(protocol_file) if protocol_file is not None else None

@@ -248,6 +248,17 @@ def test_refused_option_mix_creates_no_session(base_session, tmp_path):
     assert proc.returncode == 2 and not (tmp_path / "NEW").exists()
 
 
+@pytest.mark.parametrize("options, said", [
+    (("--source", "sim", "--speed", "nan"), "--speed: must be a finite number"),
+    (("--source", "sim", "--speed", "inf"), "--speed: must be a finite number"),
+    (("--source", "sim", "--from", "elsewhere"), "--from applies to --source replay only"),
+])
+def test_a_refused_speed_or_from_creates_no_session(tmp_path, options, said):
+    proc = reach("capture", tmp_path / "NEW", *options, "--takes", 1, "--yes", check=False)
+    assert proc.returncode == 2 and said in proc.stderr, proc.stderr
+    assert "ValueError" not in proc.stderr and not (tmp_path / "NEW").exists()
+
+
 def test_capture_never_replays_into_its_own_session(base_session, tmp_path):
     s = _copy(base_session, tmp_path)
     for spec in (s, s / "takes" / "0001.arrows", s / "0002"):
