@@ -83,18 +83,25 @@ def take_metadata(session: Session, path: Path, fmt: str, sha256: str) -> dict:
 def import_files(session: Session, files: list, fmt: str, progress=None, log=None) -> list[dict]:
     """Import each file as one take. Returns [{"take", "file", "frames", "bodies"}, ...].
 
-    Every file is parsed first; a bad one raises InputFormatError (naming the file and the
-    line or frame) before anything is written. `progress`, if given, is called with 1 after
-    each file is parsed and again after each take is written: 2 * len(files) steps in all,
-    which suits `click.progressbar(length=2 * len(files))` and its `update`. `log`, if
-    given, is told (one line) about staging folders of killed imports that were removed.
+    Every file is parsed first (parse_files); a bad one raises InputFormatError (naming the
+    file and the line or frame) before anything is written. `progress`, if given, is called
+    with 1 after each file is parsed and again after each take is written: 2 * len(files)
+    steps in all, which suits `click.progressbar(length=2 * len(files))` and its `update`.
+    `log`, if given, is told (one line) about staging folders of killed imports that were
+    removed.
     """
+    return import_parsed(session, parse_files(files, fmt, session.root, progress), fmt, progress, log)
+
+
+def parse_files(files: list, fmt: str, session_root, progress=None) -> list[tuple]:
+    """Parse every file, refusing any that lies inside the session at `session_root`, which
+    need not exist yet: a command checks its inputs before it creates the session."""
     _parser(fmt)  # an unknown format fails before any file is read
     files = [Path(f) for f in files]
-    root = session.root.resolve()
+    root = Path(session_root).resolve()
     for path in files:
         if root in path.resolve().parents:
-            raise ReachError(f"{path}: lies inside the session {session.root}; import reads "
+            raise ReachError(f"{path}: lies inside the session {session_root}; import reads "
                              f"recordings made elsewhere, never the session's own files")
     parsed = []
     for path in files:
@@ -102,6 +109,11 @@ def import_files(session: Session, files: list, fmt: str, progress=None, log=Non
         parsed.append((path, recording, sha256))
         if progress:
             progress(1)
+    return parsed
+
+
+def import_parsed(session: Session, parsed: list[tuple], fmt: str, progress=None, log=None) -> list[dict]:
+    """Write files parse_files read as takes of `session` (all or nothing, see _write_takes)."""
     for removed in remove_leftover_staging(session):
         if log:
             log(f"removed {removed}, left by an import that was stopped before it finished "

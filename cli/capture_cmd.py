@@ -226,11 +226,14 @@ def import_cmd(session_dir, files, fmt, subject, as_json):
 
     Every file is checked first: if any is malformed, nothing is imported.
     """
-    from ..capture.importer import import_files
+    from ..capture.importer import import_parsed, parse_files
     from ..capture.session import Session
 
+    # Every file is read and checked before the session is created: a refused import leaves
+    # no new, empty session behind.
+    parsed = parse_files([Path(f) for f in files], fmt, session_dir)
     session = Session.create_or_open(session_dir, subject=subject, sensor_kind=f"import:{fmt}")
-    results = import_files(session, [Path(f) for f in files], fmt, log=_err)
+    results = import_parsed(session, parsed, fmt, log=_err)
     if as_json:
         click.echo(to_json(results, what="import results"))
     else:

@@ -320,6 +320,19 @@ def test_killed_import_leaves_nothing_and_the_next_one_cleans_up(tmp_path):
     assert [t["id"] for t in reach_json("info", s, "--json")["takes"]] == ["0001", "0002"]
 
 
+def test_a_refused_import_creates_no_session(tmp_path):
+    """The files are checked before the session is made: a malformed file or a device
+    given to a new session leaves no empty session folder behind."""
+    bad = tmp_path / "cut.skeleton"
+    bad.write_bytes(NTU.read_bytes()[:200])
+    for given in (bad, "/dev/zero"):
+        proc = reach("import", tmp_path / "NEW", NTU, given, "--format", "ntu", check=False, timeout=60)
+        assert proc.returncode == 1 and str(given) in proc.stderr, proc.stderr
+        assert not (tmp_path / "NEW").exists()
+    reach("import", tmp_path / "NEW", NTU, "--format", "ntu")
+    assert [t["id"] for t in reach_json("info", tmp_path / "NEW", "--json")["takes"]] == ["0001"]
+
+
 def test_import_refuses_the_sessions_own_files(tmp_path):
     s = tmp_path / "S"
     reach("import", s, NTU, "--format", "ntu")
