@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import GoalError, InputFormatError
-from ..fileio import atomic_path
+from ..errors import GoalError, InputFormatError, ReachError
+from ..fileio import atomic_path, open_regular
 from .frames import TakePlan
 from .skeleton import HANDS
 
@@ -68,7 +68,25 @@ def make_protocol(n: int, seed: int = 0, grid: tuple[int, int, int] | None = Non
             for i, g in enumerate(goals)]
 
 
+def _check_replaceable(path: Path) -> None:
+    """Refuse to replace an existing file that is not a protocol (or empty): `protocol make`
+    may remake a protocol under its old name, but a mistyped OUT (a session's session.json, a
+    goals file) must not be overwritten with goal pairs."""
+    if not path.exists() and not path.is_symlink():
+        return
+    try:
+        with open_regular(path, "protocol") as f:
+            first = f.readline(4096).decode("utf-8", "replace")
+    except InputFormatError as exc:
+        raise ReachError(f"{exc}; not replacing it") from None
+    if first and [c.strip() for c in first.strip().split(",")[:7]] != COLUMNS[:7]:
+        raise ReachError(f"{path}: exists and is not a protocol (its first line is not the header "
+                         f"{','.join(COLUMNS)}); not replacing it, choose another file")
+
+
 def write_protocol(path, plans: list[TakePlan]) -> None:
+    path = Path(path)
+    _check_replaceable(path)
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as f:
             w = csv.writer(f)

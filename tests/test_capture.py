@@ -100,6 +100,23 @@ def test_protocol_hands_column_takes_the_three_hand_choices_and_refuses_others(t
         read_protocol(p)
 
 
+def test_protocol_make_replaces_a_protocol_but_no_other_file(tmp_path):
+    session = tmp_path / "S"
+    reach("capture", session, "--source", "sim", "--takes", 1, "--yes", "--speed", "max")
+    before = (session / "session.json").read_bytes()
+    proc = reach("protocol", "make", session / "session.json", "--takes", 2, check=False)
+    assert proc.returncode == 1 and "not a protocol" in proc.stderr
+    assert proc.stderr.strip().count("\n") == 0
+    assert (session / "session.json").read_bytes() == before
+    assert reach_json("info", session, "--json")["takes"][0]["id"] == "0001"
+    # A protocol (or an empty file) is remade in place.
+    p = tmp_path / "p.csv"
+    p.write_text("")
+    reach("protocol", "make", p, "--takes", 2, "--seed", 1)
+    reach("protocol", "make", p, "--takes", 3, "--seed", 2)
+    assert len(p.read_text().splitlines()) == 4
+
+
 def test_bad_protocol_is_one_line_error(tmp_path):
     p = tmp_path / "p.csv"
     p.write_text("take,pick_x,pick_y,pick_z,place_x,place_y,place_z,hands\n1,0,0,2,0,0,2\n2,0,0,2,0,nan,2\n")
