@@ -78,8 +78,13 @@ def label():
               help="Measure the labels against simulated truth (takes/NNNN.truth.npz).")
 @click.option("--redo", is_flag=True, help="Re-propose automatic labels too (never confirmed or rejected ones).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
-def auto(session, check_truth, redo, as_json):
-    """Propose labels for the unlabeled takes from the hand kinematics."""
+@click.pass_context
+def auto(ctx, session, check_truth, redo, as_json):
+    """Propose labels for the unlabeled takes from the hand kinematics.
+
+    Exit 0 when every take could be read, 3 when some were damaged: they are left
+    unlabelled, with the reason in `reach label list`.
+    """
     from ..dataset.autolabel import label_session, session_truth_errors
     from ..dataset.labels import LabelStore
 
@@ -98,9 +103,15 @@ def auto(session, check_truth, redo, as_json):
             raise ReachError(f"{s.root}: no takes with both a label and simulated truth "
                              "(takes/NNNN.truth.npz) to check against")
         result["check_truth"] = truth
+    # A damaged take is left out, not fatal: the others are labelled, and the exit status
+    # says some were left out, as build-dataset's does.
+    code = 3 if summary["damaged"] else 0
+    if summary["damaged"]:
+        click.echo(f"left out: {summary['damaged']} damaged take(s), unlabelled; the reasons are "
+                   f"in `reach label list {s.root}`", err=True)
     if as_json:
         click.echo(to_json(result, indent=2, what="label auto summary"))
-        return
+        ctx.exit(code)
     click.echo(f"{s.name}: {summary['proposed']} proposed ({summary['review']} marked for "
                f"review), {summary['no_proposal']} without a proposal (marked for review), "
                f"{summary['kept']} kept as they were, {summary['damaged']} damaged, "
@@ -119,6 +130,7 @@ def auto(session, check_truth, redo, as_json):
         if "median_segment_error_frames" in t:
             a, b = t["median_segment_error_frames"]
             click.echo(f"  segment: median onset error {a:.1f} frames, settle error {b:.1f} frames")
+    ctx.exit(code)
 
 
 @label.command("set")

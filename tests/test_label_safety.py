@@ -65,6 +65,19 @@ def test_a_copied_take_is_labelled_under_its_own_file_name(lab, tmp_path):
     assert labels["0002"].version == 1  # one proposal, not overwritten by its copy's
 
 
+def test_label_auto_leaves_a_damaged_take_out_and_exits_3(lab):
+    (lab / "takes" / "0008.arrows").mkdir()  # a folder named like a take
+    proc = reach("label", "auto", lab, check=False)
+    assert proc.returncode == 3, proc.stderr
+    assert "left out: 1 damaged take(s)" in proc.stderr and "Traceback" not in proc.stderr
+    rows = {r["take"]: r for r in reach_json("label", "list", lab, "--json")}
+    assert rows["0008"]["status"] == "unlabeled" and "folder" in rows["0008"]["reason"]
+    assert rows["0001"]["status"] == "auto"
+    assert reach("label", "auto", lab, "--json", check=False).returncode == 3
+    (lab / "takes" / "0008.arrows").rmdir()
+    assert reach("label", "auto", lab, check=False).returncode == 0
+
+
 # --- no write through a link ---------------------------------------------------------------
 @pytest.mark.parametrize("name", ["labels.log.jsonl", "labels.csv"])
 def test_a_label_file_linked_outside_the_session_is_never_written(lab, tmp_path, name):

@@ -168,7 +168,9 @@ def test_each_malformed_take_is_damaged_with_its_reason(base_session, tmp_path):
     assert verify.returncode == 3 and "take 0004 failed" in verify.stderr
 
     label = reach("label", "auto", s, check=False)
-    assert label.returncode in (0, 3) and "Traceback" not in label.stderr, label.stderr
+    # Damaged takes are left out, not fatal: exit 3 (as build-dataset), one line saying so.
+    assert label.returncode == 3 and "Traceback" not in label.stderr, label.stderr
+    assert "damaged take(s), unlabelled" in label.stderr
     rows = {r["take"]: r for r in reach_json("label", "list", s, "--json")}
     assert rows["0001"]["status"] == "auto"
     assert "not a reach take stream" in rows["0004"]["reason"]
