@@ -33,7 +33,7 @@ from typing import Callable
 import numpy as np
 
 from .. import __version__
-from ..geometry import unit_and_length
+from ..geometry import rotation_between, unit_and_length
 from ..checks import ValueRangeError, finite_number, position
 from ..errors import InputFormatError, ReachError, SessionError, TakeDamagedError
 from ..fileio import atomic_write_json, atomic_write_text, read_json_object, sha256_file
@@ -128,17 +128,9 @@ class BuildResult:
 
 # --- per take ------------------------------------------------------------------------------
 def levelling_rotation(normal: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking the floor's unit normal to +Y (no turn about the vertical)."""
-    n = np.asarray(normal, np.float64)
-    n = n / np.linalg.norm(n)
-    y = np.array([0.0, 1.0, 0.0])
-    v = np.cross(n, y)
-    s, c = np.linalg.norm(v), float(n @ y)
-    if s < 1e-12:
-        return np.eye(3)
-    k = v / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+    """The smallest rotation taking the floor's normal to +Y (no turn about the vertical):
+    geometry.rotation_between, the one definition of it."""
+    return rotation_between(normal, np.array([0.0, 1.0, 0.0]))
 
 
 def floor_plane(floor: np.ndarray) -> np.ndarray | None:

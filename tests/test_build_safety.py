@@ -222,6 +222,20 @@ def test_frames_beyond_what_the_takes_hold_are_lowered_with_a_warning(session, t
     assert json.loads((out / "manifest.json").read_text())["frames"] == 64
 
 
+def test_levelling_turns_a_tilted_floor_normal_to_up_without_turning_about_it():
+    """Independent expectation: a sensor pitched down by 10 degrees sees the floor's normal
+    tilted by 10 degrees about X; levelling is the 10-degree turn about X back, nothing more."""
+    import numpy as np
+
+    from reach.dataset.build import levelling_rotation
+
+    a = np.radians(10.0)
+    normal = 3.0 * np.array([0.0, np.cos(a), np.sin(a)])  # not unit length: the plane's (nx, ny, nz)
+    expected = np.array([[1, 0, 0], [0, np.cos(a), np.sin(a)], [0, -np.sin(a), np.cos(a)]])
+    np.testing.assert_allclose(levelling_rotation(normal), expected, atol=1e-12)
+    np.testing.assert_allclose(levelling_rotation([0.0, 2.0, 0.0]), np.eye(3), atol=1e-12)
+
+
 @pytest.mark.parametrize("frames", [0, -8, 12, True])
 def test_frames_must_be_a_positive_multiple_of_8(frames):
     from reach.dataset.build import BuildOptions
