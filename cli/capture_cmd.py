@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import signal as signal_module
 import sys
 import threading
@@ -52,12 +53,16 @@ def make_cmd(out, n, grid, seed):
 
 
 def _parse_speed(value: str):
+    """The playback rate, None for 'max'. NaN is refused here: it would reach the pacing's
+    sleep as a bare ValueError after the session was already created."""
     if value == "max":
         return None
     try:
         speed = float(value)
     except ValueError:
         raise click.BadParameter("expected a number or 'max'", param_hint="--speed") from None
+    if not math.isfinite(speed):
+        raise click.BadParameter(f"must be a finite number (or 'max'), not {value!r}", param_hint="--speed")
     if speed <= 0:
         raise click.BadParameter("must be positive", param_hint="--speed")
     return speed
@@ -119,6 +124,8 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
         raise click.UsageError("--yes with a live sensor needs --duration to end each take")
     if kind == "replay" and not from_spec:
         raise click.UsageError("--source replay needs --from TAKE_OR_SESSION")
+    if kind != "replay" and from_spec:
+        raise click.UsageError(f"--from applies to --source replay only, not --source {kind}")
     if kind == "replay" and protocol_file is not None:
         raise click.UsageError("--protocol does not apply to replay: the replayed takes carry their goals")
     size = _parse_size(colour_size)
@@ -282,11 +289,14 @@ def import_cmd(session_dir, files, fmt, subject, as_json):
 
     Every file is checked first: if any is malformed, nothing is imported.
     """
-    from ..capture.importer import import_files
+    from ..capture.importer import import_parsed, parse_files
     from ..capture.session import Session
 
+    # Every file is read and checked before the session is created: a refused import leaves
+    # no new, empty session behind.
+    parsed = parse_files([Path(f) for f in files], fmt, session_dir)
     session = Session.create_or_open(session_dir, subject=subject, sensor_kind=f"import:{fmt}")
-    results = import_files(session, [Path(f) for f in files], fmt, log=_err)
+    results = import_parsed(session, parsed, fmt, log=_err)
     if as_json:
         click.echo(to_json(results, what="import results"))
     else:

@@ -33,7 +33,7 @@ from typing import Callable
 import numpy as np
 
 from .. import __version__
-from ..geometry import unit_and_length
+from ..geometry import rotation_between, unit_and_length
 from ..checks import ValueRangeError, finite_number, position
 from ..errors import InputFormatError, ReachError, SessionError, TakeDamagedError
 from ..fileio import atomic_write_json, atomic_write_text, read_json_object, sha256_file
@@ -78,7 +78,7 @@ class BuildOptions:
         error: build_dataset lowers it (see MAX_FRAMES and frames_bound) and warns."""
         if isinstance(self.frames, bool) or not isinstance(self.frames, int) \
                 or self.frames < 8 or self.frames % 8:
-            raise ReachError(f"--frames must be a multiple of 8 (the generator halves time "
+            raise ReachError(f"--frames must be a positive multiple of 8 (the generator halves time "
                              f"three times), got {self.frames}")
         fraction = finite_number(self.val_fraction, "--val-fraction", low=0)
         if fraction >= 1:
@@ -128,17 +128,9 @@ class BuildResult:
 
 # --- per take ------------------------------------------------------------------------------
 def levelling_rotation(normal: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking the floor's unit normal to +Y (no turn about the vertical)."""
-    n = np.asarray(normal, np.float64)
-    n = n / np.linalg.norm(n)
-    y = np.array([0.0, 1.0, 0.0])
-    v = np.cross(n, y)
-    s, c = np.linalg.norm(v), float(n @ y)
-    if s < 1e-12:
-        return np.eye(3)
-    k = v / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+    """The smallest rotation taking the floor's normal to +Y (no turn about the vertical):
+    geometry.rotation_between, the one definition of it."""
+    return rotation_between(normal, np.array([0.0, 1.0, 0.0]))
 
 
 def floor_plane(floor: np.ndarray) -> np.ndarray | None:

@@ -67,6 +67,32 @@ def test_lock_is_reentrant_in_one_thread(tmp_path):
             pass
 
 
+def test_a_linked_lock_file_is_refused_in_one_line_and_its_target_kept(tmp_path):
+    target = tmp_path / "elsewhere.txt"
+    target.write_text("keep")
+    (tmp_path / ".x.lock").symlink_to(target)
+    (tmp_path / ".run.lock").symlink_to(target)
+    with pytest.raises(ReachError, match=r"\.x\.lock: the lock file is a symbolic link"):
+        with locked(tmp_path / "x"):
+            pass
+    with pytest.raises(ReachError, match=r"\.run\.lock: the lock file is a symbolic link"):
+        with exclusive(tmp_path / "run", "in use"):
+            pass
+    assert target.read_text() == "keep"
+    # The refused attempt left nothing held: with the link gone, another thread takes the lock.
+    (tmp_path / ".x.lock").unlink()
+    taken = []
+    other = threading.Thread(target=lambda: taken.append(_take(locked(tmp_path / "x", timeout=5))))
+    other.start()
+    other.join(timeout=30)
+    assert taken == [True]
+
+
+def _take(lock) -> bool:
+    with lock:
+        return True
+
+
 def test_exclusive_refuses_a_second_holder_at_once(tmp_path):
     with exclusive(tmp_path / "run", "in use by another reach train"):
         started = time.monotonic()
@@ -175,10 +201,12 @@ def test_finite_number_accepts_and_names_bounds():
 
 def test_position_bound_names_the_entry():
     assert position([0.3, -0.6, -0.4], "pick").shape == (3,)
-    with pytest.raises(ValueRangeError, match=r"pick \(metres\) must be finite within \+-10; found .*at \[1\]"):
+    with pytest.raises(ValueRangeError, match=r"pick \(metres\) must be finite within \+-10; found 40 at \[1\]$"):
         position([0.3, 40.0, -0.4], "pick")
-    with pytest.raises(ValueRangeError, match="nan"):
+    with pytest.raises(ValueRangeError, match=r"goals must be finite; found nan at \[1, 1\]$"):
         finite_array([[0, 0, 0], [0, float("nan"), 0]], "goals")
+    with pytest.raises(ValueRangeError, match=r"x must be finite; found inf$"):
+        finite_array(float("inf"), "x")
 
 
 # --- geometry ----------------------------------------------------------------------------

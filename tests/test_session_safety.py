@@ -168,7 +168,9 @@ def test_each_malformed_take_is_damaged_with_its_reason(base_session, tmp_path):
     assert verify.returncode == 3 and "take 0004 failed" in verify.stderr
 
     label = reach("label", "auto", s, check=False)
-    assert label.returncode in (0, 3) and "Traceback" not in label.stderr, label.stderr
+    # Damaged takes are left out, not fatal: exit 3 (as build-dataset), one line saying so.
+    assert label.returncode == 3 and "Traceback" not in label.stderr, label.stderr
+    assert "damaged take(s), unlabelled" in label.stderr
     rows = {r["take"]: r for r in reach_json("label", "list", s, "--json")}
     assert rows["0001"]["status"] == "auto"
     assert "not a reach take stream" in rows["0004"]["reason"]
@@ -248,6 +250,17 @@ def test_refused_option_mix_creates_no_session(base_session, tmp_path):
     assert proc.returncode == 2 and not (tmp_path / "NEW").exists()
 
 
+@pytest.mark.parametrize("options, said", [
+    (("--source", "sim", "--speed", "nan"), "--speed: must be a finite number"),
+    (("--source", "sim", "--speed", "inf"), "--speed: must be a finite number"),
+    (("--source", "sim", "--from", "elsewhere"), "--from applies to --source replay only"),
+])
+def test_a_refused_speed_or_from_creates_no_session(tmp_path, options, said):
+    proc = reach("capture", tmp_path / "NEW", *options, "--takes", 1, "--yes", check=False)
+    assert proc.returncode == 2 and said in proc.stderr, proc.stderr
+    assert "ValueError" not in proc.stderr and not (tmp_path / "NEW").exists()
+
+
 def test_capture_never_replays_into_its_own_session(base_session, tmp_path):
     s = _copy(base_session, tmp_path)
     for spec in (s, s / "takes" / "0001.arrows", s / "0002"):
@@ -307,6 +320,19 @@ def test_killed_import_leaves_nothing_and_the_next_one_cleans_up(tmp_path):
     assert "removed" in proc.stderr and ".import-" in proc.stderr
     assert not [p for p in s.glob(".import-*") if p.is_dir()]
     assert [t["id"] for t in reach_json("info", s, "--json")["takes"]] == ["0001", "0002"]
+
+
+def test_a_refused_import_creates_no_session(tmp_path):
+    """The files are checked before the session is made: a malformed file or a device
+    given to a new session leaves no empty session folder behind."""
+    bad = tmp_path / "cut.skeleton"
+    bad.write_bytes(NTU.read_bytes()[:200])
+    for given in (bad, "/dev/zero"):
+        proc = reach("import", tmp_path / "NEW", NTU, given, "--format", "ntu", check=False, timeout=60)
+        assert proc.returncode == 1 and str(given) in proc.stderr, proc.stderr
+        assert not (tmp_path / "NEW").exists()
+    reach("import", tmp_path / "NEW", NTU, "--format", "ntu")
+    assert [t["id"] for t in reach_json("info", tmp_path / "NEW", "--json")["takes"]] == ["0001"]
 
 
 def test_import_refuses_the_sessions_own_files(tmp_path):
