@@ -338,7 +338,7 @@ def info(session_dir, as_json, quality, verify):
 
     session = Session.open(session_dir)
     entries = session.entries(verify=True)
-    failed = [e for e in entries if e.status == "damaged"]
+    failed = _verify_failures(entries)
     if quality:
         _info_quality(session, entries, as_json)
         return _verify_exit(verify, entries, failed)
@@ -371,13 +371,34 @@ def info(session_dir, as_json, quality, verify):
     return _verify_exit(verify, entries, failed)
 
 
+def _verify_failures(entries) -> list:
+    """The takes --verify fails: damaged ones (a hash mismatch among them), and recovered ones
+    that do have a sidecar which could not be read, since a broken sidecar would otherwise hide
+    bit rot (nothing to check the bytes against). A take with no sidecar at all (a capture cut
+    short) is recovered, not failed, and is counted as unchecked."""
+    from ..capture.takefile import sidecar_path
+
+    failed = []
+    for e in entries:
+        if e.status == "damaged":
+            failed.append(e)
+        elif e.status == "recovered" and sidecar_path(e.path).exists():
+            if not e.error:
+                why = "; ".join(e.notes) or "unreadable"
+                e.error = f"its sidecar {sidecar_path(e.path).name} holds no hash to check ({why})"
+            failed.append(e)
+    return failed
+
+
 def _verify_exit(verify, entries, failed):
     """With --verify: one stderr line per failed take and a summary; exit 3 if any failed."""
     if not verify:
         return None
     for e in failed:
         _err(f"verify: take {e.take_id} failed: {e.error}")
-    _err(f"verify: {len(entries) - len(failed)} of {len(entries)} take(s) intact")
+    unchecked = sum(1 for e in entries if e.status == "recovered" and e not in failed)
+    _err(f"verify: {len(entries) - len(failed) - unchecked} of {len(entries)} take(s) intact"
+         + (f", {unchecked} recovered without a sidecar (nothing to check against)" if unchecked else ""))
     if failed:
         raise click.exceptions.Exit(3)
     return None

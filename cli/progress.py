@@ -59,7 +59,10 @@ class Progress:
         unit = f" {self.unit}" if self.unit else ""
         count = f"{self.done:g}/{self.total:g}{unit}"
         rate = self.rate()
-        rate_s = f"{rate:.3g}{unit}/s" if rate >= 1 or rate == 0 else f"{1 / rate:.3g} s each"
+        if rate == 0 or rate >= 1:
+            rate_s = f"{rate:,.0f}{unit}/s" if rate >= 100 else f"{rate:.3g}{unit}/s"
+        else:
+            rate_s = f"{1 / rate:.3g} s each"
         tail = f"{count}, {rate_s}, {format_duration(self.clock() - self.started)} elapsed, " \
                f"{format_duration(self.eta_s())} left"
         note = f" ({self._note})" if self._note else ""

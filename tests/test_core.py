@@ -270,3 +270,11 @@ def test_progress_on_a_terminal_redraws_one_line():
     text = out.getvalue()
     assert text.count("\n") == 1 and "\r" in text
     assert "[########################] 100% 4/4 it, 1 it/s" in text
+
+
+def test_progress_rates_read_as_plain_numbers():
+    clock, out = _Clock(), io.StringIO()
+    bar = Progress(total=2000, label="labelling", unit="takes", stream=out, tty=False, clock=clock)
+    clock.t = 1.0
+    bar.set(1160)
+    assert "1,160 takes/s" in out.getvalue()

@@ -344,3 +344,17 @@ def test_import_refuses_the_sessions_own_files(tmp_path):
         proc = reach("import", s, inside, "--format", "ntu", check=False)
         assert proc.returncode == 1 and "inside the session" in proc.stderr
     assert [t["id"] for t in reach_json("info", s, "--json")["takes"]] == ["0001"]
+
+
+def test_verify_fails_a_take_whose_sidecar_cannot_vouch_for_it(base_session, tmp_path):
+    """Bit rot behind a broken sidecar: the flipped take must not count as intact."""
+    s = _copy(base_session, tmp_path)
+    take = s / "takes" / "0002.arrows"
+    data = bytearray(take.read_bytes())
+    for i in range(len(data) // 2, len(data) // 2 + 16):
+        data[i] ^= 0xFF
+    take.write_bytes(bytes(data))
+    (s / "takes" / "0002.json").write_text("[]\n")
+    proc = reach("info", s, "--verify", check=False)
+    assert proc.returncode == 3, proc.stderr
+    assert "take 0002 failed" in proc.stderr and "holds no hash" in proc.stderr
