@@ -58,7 +58,7 @@ def evaluate(run, dataset, samples, seed, as_json, out, search):
     """
     from ..model.checkpoint import CONFIG_FILE, RUN_FILES
     from ..model.evaluate import EvalConfig, evaluate_run, run_dataset
-    from ..model.overlap import refuse_overlap
+    from ..overlap import refuse_overlap
 
     out = out or run / "evaluation"
     # The report folder must be neither the dataset (nor inside it) nor one of the run's files.

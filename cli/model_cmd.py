@@ -96,7 +96,7 @@ def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, 
     """
     from ..model.checkpoint import RUN_FILES
     from ..model.config import load_toml, resolve
-    from ..model.overlap import refuse_overlap
+    from ..overlap import refuse_overlap
     from ..model.train import train as run_training
 
     if config_file is not None:
@@ -203,7 +203,7 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
     from ..model.export import FORMATS, MAX_PICTURED, bvh_paths, export
     from ..model.generate import load_model
     from ..model.goals_file import read_goals_csv
-    from ..model.overlap import refuse_overlap
+    from ..overlap import refuse_overlap
 
     if out.suffix.lower() not in FORMATS:
         raise click.BadParameter(f"unknown format {out.suffix or '(none)'!r}; use one of {', '.join(FORMATS)}",

@@ -523,17 +523,10 @@ def check_session_numbers(session_root) -> None:
 def check_out_is_not_input(out: Path, session_roots) -> None:
     """Refuse an --out that is, lies inside or contains an input session (links resolved):
     replacing it would delete the input."""
-    real_out = Path(out).resolve()
-    for root in session_roots:
-        real = Path(root).resolve()
-        if real_out == real:
-            raise ReachError(f"{out}: --out is the input session {root}; choose another folder")
-        if real in real_out.parents:
-            raise ReachError(f"{out}: --out lies inside the input session {root}; "
-                             "choose a folder outside it")
-        if real_out in real.parents:
-            raise ReachError(f"{out}: --out contains the input session {root}; "
-                             "choose a folder that does not")
+    from ..overlap import refuse_overlap
+
+    refuse_overlap([("--out", Path(out))], [("the input session", Path(r)) for r in session_roots],
+                   replaced=True)
 
 
 def _check_out(out: Path) -> None:

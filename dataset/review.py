@@ -89,12 +89,11 @@ def session_inputs(session, take_id: str | None = None) -> list[Path]:
 
 
 def check_not_input(out, inputs, what: str = "output") -> Path:
-    """`out`, unless it is (links followed) one of `inputs`: an output never replaces what
-    the command reads."""
-    out = Path(out)
-    real = out.resolve()
-    for path in inputs:
-        path = Path(path)
-        if real == path.resolve():
-            raise ReachError(f"{out}: is one of the inputs ({path}); choose another {what}")
-    return out
+    """`out`, unless it is (links followed, hard links too) one of `inputs`: an output never
+    replaces what the command reads (overlap.refuse_overlap)."""
+    from ..overlap import refuse_overlap
+
+    refuse_overlap([(what, Path(out))], [("one of the inputs", Path(p)) for p in inputs])
+    return Path(out)
+
+

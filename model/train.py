@@ -43,7 +43,7 @@ from .data import MotionData, load
 from .goals import soft_goal_loss, training_goal_metrics
 from .losses import critic_loss, foot_slide_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
 from .networks import build
-from .overlap import refuse_overlap
+from ..overlap import refuse_overlap
 
 EVAL_SEED_OFFSET = 7919  # evaluation latents never share a stream with training draws
 

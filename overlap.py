@@ -1,10 +1,11 @@
 """An output is never one of the command's inputs.
 
 `reach sample --goals G.csv --out G.csv` once replaced the goals with samples. Every command
-that writes (train, sample, evaluate) lists what it reads and what it will write, and this
-refuses the pair before anything is read or written: the same file after links are resolved
-(a symbolic or a hard link to an input counts as the input), or an output inside an input
-folder (a run or a report written into a dataset spoils it).
+that writes lists what it reads and what it will write, and this refuses the pair before
+anything is read or written: the same file after links are resolved (a symbolic or a hard link
+to an input counts as the input), an output inside an input folder (a run or a report written
+into a dataset spoils it), and, for an output folder that will be replaced whole
+(build-dataset --out), one that contains an input.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import os
 from pathlib import Path
 from typing import Iterable
 
-from ..errors import ReachError
+from .errors import ReachError
 
 
 def same_file(a, b) -> bool:
@@ -34,13 +35,18 @@ def inside(path, folder) -> bool:
         return False
 
 
-def refuse_overlap(outputs: Iterable[tuple[str, Path]], inputs: Iterable[tuple[str, Path]]) -> None:
+def refuse_overlap(outputs: Iterable[tuple[str, Path]], inputs: Iterable[tuple[str, Path]],
+                   replaced: bool = False) -> None:
     """ReachError naming both paths when an output (description, path) is one of the inputs
-    (description, path), or lies inside an input that is a folder."""
+    (description, path), or lies inside an input that is a folder; with `replaced` (the
+    output is a folder that will be replaced whole), also when it contains an input."""
     inputs = [(what, Path(p)) for what, p in inputs if p is not None]
     for out_what, out in outputs:
         out = Path(out)
         for in_what, inp in inputs:
+            if replaced and inside(inp, out) and not same_file(out, inp):
+                raise ReachError(f"{out}: {out_what} contains {in_what} ({inp}); replacing it would "
+                                 "delete the input: choose a folder that does not")
             if inp.is_dir() and inside(out, inp):
                 if same_file(out, inp):
                     raise ReachError(f"{out}: {out_what} is {in_what} ({inp}); choose another output")
