@@ -40,3 +40,26 @@ def valid(arr) -> np.ndarray:
         return np.ones(len(arr), bool)
     bits = np.unpackbits(np.frombuffer(bitmap, np.uint8), bitorder="little")
     return bits[arr.offset: arr.offset + len(arr)].astype(bool)
+
+
+def read_whole_batches(data: bytes, path, what: str):
+    """(schema, batches, cut) of an Arrow IPC stream held in `data`, read batch by batch so
+    that a stream cut off mid-batch (a crash while recording) still gives every whole batch
+    before the cut (`cut` is then True). A stream with no readable header is
+    TakeDamagedError naming `path` and `what` ("take", "colour stream")."""
+    from ..errors import TakeDamagedError
+
+    try:
+        reader = pa.ipc.open_stream(pa.BufferReader(data))
+    except (pa.ArrowInvalid, OSError, ValueError):
+        raise TakeDamagedError(f"{path}: damaged {what}, no readable header") from None
+    batches, cut = [], False
+    while True:
+        try:
+            batches.append(reader.read_next_batch())
+        except StopIteration:
+            break
+        except (pa.ArrowInvalid, OSError, ValueError):
+            cut = True
+            break
+    return reader.schema, batches, cut

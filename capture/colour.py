@@ -478,21 +478,9 @@ def read_colour(path, verify: bool = True) -> ColourStream:
         if sidecar.get("sha256") != digest:
             raise TakeDamagedError(f"{path}: damaged colour stream, its bytes no longer match the "
                                    f"sha256 in {sp.name}: changed on disk since it was recorded")
-    try:
-        reader = pa.ipc.open_stream(pa.BufferReader(data))
-    except (pa.ArrowInvalid, OSError, ValueError):
-        raise TakeDamagedError(f"{path}: damaged colour stream, no readable header") from None
-    meta = _check_schema(path, reader.schema)
-    batches, cut = [], False
-    while True:
-        try:
-            batches.append(reader.read_next_batch())
-        except StopIteration:
-            break
-        except (pa.ArrowInvalid, OSError, ValueError):
-            cut = True
-            break
-    table = pa.Table.from_batches(batches, schema=reader.schema)
+    schema, batches, cut = arrowbuf.read_whole_batches(data, path, "colour stream")
+    meta = _check_schema(path, schema)
+    table = pa.Table.from_batches(batches, schema=schema)
     stream = ColourStream(
         path=path, metadata=meta, status="complete" if complete and not cut else "recovered",
         device_timestamps=arrowbuf.values(table.column("device_timestamp"), np.int64).copy(),

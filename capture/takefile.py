@@ -447,22 +447,8 @@ def read_take(path, verify: bool = True) -> Take:
             f"{path}: damaged take, its bytes no longer match the sha256 in "
             f"{sidecar_path(path).name} ({digest[:12]}... vs {sidecar['sha256'][:12]}...): "
             f"changed on disk since it was recorded")
-    batches = []
-    try:
-        reader = pa.ipc.open_stream(pa.BufferReader(data))
-    except (pa.ArrowInvalid, OSError, ValueError):
-        raise TakeDamagedError(f"{path}: damaged take, no readable header") from None
-    schema = reader.schema
+    schema, batches, cut = arrowbuf.read_whole_batches(data, path, "take")
     metadata = _schema_metadata(path, schema)
-    cut = False
-    while True:
-        try:
-            batches.append(reader.read_next_batch())
-        except StopIteration:
-            break
-        except (pa.ArrowInvalid, OSError, ValueError):
-            cut = True
-            break
     try:
         table = pa.Table.from_batches(batches, schema=schema)
         take = _take_from_table(path, metadata, table, sidecar)
