@@ -25,6 +25,7 @@ COMMANDS = {
     "demo": ("reach.cli.demo_cmd", "demo", "Run the whole pipeline end to end on a simulated lab session."),
     "studio": ("reach.cli.studio_cmd", "studio", "Label and review takes in a browser."),
     "bench": ("reach.cli.bench_cmd", "bench", "Print speed and memory figures."),
+    "denoise": ("reach.cli.denoise_cmd", "denoise", "Denoise and in-paint takes by the trained model or a filter."),
 }
 
 

@@ -1,0 +1,146 @@
+"""One take as the denoiser sees it: the actor's raw joints with a weight per sample, the
+labelled action segment (dataset/segment.py's rule) and the dataset's body frame
+(dataset/build.py's transform), so a model's motion can be laid over the observation.
+
+Weights follow the tracking state: tracked 1, inferred INFERRED_WEIGHT, not tracked or absent
+0 (and joints where no body can be, capture/plausibility.py, 0 as cleaning treats them).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..capture.actor import select_actor
+from ..capture.plausibility import implausible_joints
+from ..capture.skeleton import INFERRED, NOT_TRACKED, bone_lengths
+from ..capture.takefile import Take
+from ..dataset.build import floor_plane, levelling_rotation
+from ..dataset.clean import CleanConfig, UnusableTake, clean_track
+from ..dataset.labels import Label
+from ..dataset.segment import Segment, action_segment, segment_and_resample
+
+# Inferred joints carry a usable, noisier position (kinect.md): a third of a tracked one's say.
+INFERRED_WEIGHT = 0.3
+
+
+@dataclass
+class Observation:
+    take: Take
+    label: Label
+    tracking_id: int
+    raw: np.ndarray        # (F, 25, 3) float64, camera space, NaN where absent
+    states: np.ndarray     # (F, 25) int8
+    present: np.ndarray    # (F,) bool
+    valid: np.ndarray      # (F, 25) bool: a usable sample (tracked or inferred, plausible)
+    inferred: np.ndarray   # (F, 25) bool
+    weights: np.ndarray    # (F, 25) float
+    cleaned: np.ndarray    # (F, 25, 3) the dataset's cleaning of the track (swaps, jumps, gaps)
+    times: np.ndarray      # (F,) seconds from the first frame
+    segment: Segment
+    rotation: np.ndarray   # (3, 3) levelling: body = camera @ rotation.T - origin
+    origin: np.ndarray     # (3,) the levelled root at the segment's first frame
+    pick: np.ndarray       # (3,) body frame
+    place: np.ndarray      # (3,)
+    hands: str
+    lengths: np.ndarray    # (25,) the take's own bone lengths (median over valid frames)
+    goal_warnings: list = field(default_factory=list)  # goals outside the model's training range
+
+    def to_body(self, camera: np.ndarray) -> np.ndarray:
+        return camera @ self.rotation.T - self.origin
+
+    def to_camera(self, body: np.ndarray) -> np.ndarray:
+        return (body + self.origin) @ self.rotation
+
+
+def observe(take: Take, label: Label, frames: int, mask: tuple[int, int] | None = None) -> Observation:
+    """The take's observation for a model of `frames` frames. `mask` (first, last source
+    frame, inclusive) blanks those frames on purpose (in-painting tests): they are weighted 0
+    and left out of the cleaning's input as if the body had been absent.
+
+    Raises UnusableTake when the take or label cannot be used."""
+    n = take.n_frames
+    if n < 2:
+        raise UnusableTake("fewer than 2 frames recorded")
+    if not label.usable:
+        raise UnusableTake(f"no usable label ({label.status}); label it first (reach label auto)")
+    pf, qf = label.pick_frame, label.place_frame
+    if not 0 <= pf < qf < n:
+        raise UnusableTake(f"label frames {pf}, {qf} do not fit the take's {n} frames")
+    times = take.times_s
+    if np.any(np.diff(times) <= 0):
+        raise UnusableTake("timestamps do not increase")
+    tid = select_actor(take)
+    if tid is None:
+        raise UnusableTake("no body tracked in any frame")
+    raw, states, _, present = take.track(tid)
+    raw = raw.astype(np.float64)
+    if mask is not None:
+        lo, hi = max(0, mask[0]), min(n - 1, mask[1])
+        present = present.copy()
+        present[lo:hi + 1] = False
+        raw[lo:hi + 1] = np.nan
+        states = states.copy()
+        states[lo:hi + 1] = NOT_TRACKED
+    plausible = ~implausible_joints(raw, states)
+    valid = present[:, None] & (states != NOT_TRACKED) & plausible & np.isfinite(raw).all(-1)
+    inferred = valid & (states == INFERRED)
+    weights = np.where(valid, np.where(inferred, INFERRED_WEIGHT, 1.0), 0.0)
+    cleaned = _cleaned(take, tid, raw, states, present, valid, times)
+    seg = action_segment(times, pf, qf, label.segment, frames)
+    plane = floor_plane(take.floor)
+    rot = levelling_rotation(plane[:3]) if plane is not None else np.eye(3)
+    resampled, _ = segment_and_resample(times, cleaned, pf, qf, label.segment, frames)
+    origin = (resampled[0, 0] @ rot.T).copy()
+    from ..capture.skeleton import hand_point
+    from ..dataset.autolabel import AutoConfig, choose_hands
+    hands = label.hands
+    if not hands:
+        track = clean_track(take)
+        hands, _ = choose_hands(track, times, AutoConfig())
+    body_clean = cleaned @ rot.T - origin
+    pick = rot @ np.asarray(label.pick, np.float64) - origin if label.pick else hand_point(body_clean[pf], hands)
+    place = rot @ np.asarray(label.place, np.float64) - origin if label.place else hand_point(body_clean[qf], hands)
+    lengths = _take_lengths(raw, valid, cleaned)
+    return Observation(take, label, tid, raw, states, present, valid, inferred, weights, cleaned, times,
+                       seg, rot, origin, np.asarray(pick), np.asarray(place), hands, lengths)
+
+
+def _cleaned(take, tid, raw, states, present, valid, times) -> np.ndarray:
+    """The dataset's cleaning (swap and jump repair, gaps filled) of the (possibly masked)
+    track; falls back to gap filling alone when cleaning refuses the take."""
+    from .filters import fill_missing
+    try:
+        masked = _with_track(take, tid, raw, states, present)
+        return clean_track(masked, tracking_id=tid, config=CleanConfig(max_missing_fraction=0.95, max_jump_fraction=0.95,
+                                                      max_swapped_fraction=0.95)).positions
+    except UnusableTake:
+        return fill_missing(raw, valid, times)
+
+
+def _with_track(take: Take, tid: int, raw, states, present) -> Take:
+    """A copy of the take holding only the actor's (masked) rows."""
+    from dataclasses import replace
+    rows = np.flatnonzero(present)
+    return replace(take, row_frame=rows.astype(np.int32), tracking_id=np.full(len(rows), tid, np.int64),
+                   joints=np.nan_to_num(raw[rows]).astype(np.float32), states=states[rows],
+                   hands=np.zeros((len(rows), 4), np.int8))
+
+
+def _take_lengths(raw, valid, cleaned) -> np.ndarray:
+    """Median bone lengths over frames where both ends of a bone are valid (the cleaned
+    track's where none are)."""
+    from ..capture.skeleton import PARENTS
+    parents = np.array([max(p, 0) for p in PARENTS])
+    lengths = bone_lengths(raw)
+    both = valid & valid[:, parents]
+    out = np.median(bone_lengths(cleaned), axis=0)
+    for j in range(1, len(parents)):
+        if both[:, j].sum() >= 3:
+            out[j] = np.median(lengths[both[:, j], j])
+    out[0] = 0.0
+    return out
+
+
+__all__ = ["Observation", "observe", "INFERRED_WEIGHT"]
