@@ -33,6 +33,7 @@ import numpy as np
 from ..errors import ReachError
 
 GRID_FPS = 30.0  # the Kinect v2's nominal rate: the uniform grid butterworth and savgol run on
+PAD_S = 2.0  # butterworth's padding each side, seconds
 
 
 @dataclass(frozen=True)
@@ -93,12 +94,13 @@ def butterworth(positions, valid, times_s, params: ButterworthParams = Butterwor
 
     filled = fill_missing(positions, valid, times_s)
     b, a = butter(params.order, params.cutoff_hz / (GRID_FPS / 2))
-    pad = 3 * max(len(a), len(b))
 
     def run(x):
-        if len(x) <= pad:
+        if len(x) <= 3 * max(len(a), len(b)):
             return x
-        return filtfilt(b, a, x, axis=0)
+        # Odd reflection (a ramp continues as a ramp) of up to PAD_S each side, long enough
+        # for the start-up transient to die out; scipy's default (9 samples) leaves ~10 um.
+        return filtfilt(b, a, x, axis=0, padlen=min(len(x) - 1, int(PAD_S * GRID_FPS)))
 
     return _finite_where_filled(_on_grid(filled, times_s, run), filled)
 

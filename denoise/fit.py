@@ -29,8 +29,8 @@ from .observe import Observation
 
 @dataclass(frozen=True)
 class FitParams:
-    steps: int = 120
-    candidates: int = 32
+    steps: int = 60
+    candidates: int = 16
     lr: float = 0.05
     scale_m: float = 0.05          # Geman-McClure scale at the end
     scale_start_m: float = 0.20    # ... and at the start
@@ -39,7 +39,7 @@ class FitParams:
     origin_sigma_m: float = 0.05
     timing_sigma: float = 0.05     # of the shift (fraction of the segment) and the log stretch
     correction_prior: float = 0.002
-    batch: int = 64
+    batch: int = 100
     seed: int = 0
 
 

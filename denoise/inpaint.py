@@ -6,10 +6,14 @@ filter removes the sensor's small white jitter better than that, but follows eve
 and jump and can only guess across a gap. So the model decides which samples to trust and what
 to put where none can be trusted, and the observation keeps the say where it is trusted:
 
-1. Inside the segment, a sample is an inlier when it is valid and within OUTLIER_M of the
-   fitted motion. The residual (observation minus fit) is interpolated in time across the
-   other samples, and they take fit + residual: the model's shape, shifted by the offset the
-   observation shows on either side of the gap, so its own goal error does not show there.
+1. Inside the segment, the residual (observation minus fit) is what the model could not
+   explain. Its slow part is the model's own misfit (a goal missed by some centimetres); a
+   flip, swap or jump is a sudden departure from it. So a sample is an outlier when its
+   residual is more than OUTLIER_M from the running median of the residual (WINDOW frames):
+   a fit that is poor but smooth still finds them, and a good fit finds them better than the
+   raw track's own median would (the motion is taken out first). Outliers and missing
+   samples take fit + the residual interpolated in time from the inliers around them: the
+   model's shape, shifted by the offset the observation shows on either side of the gap.
 2. Outside the segment the model says nothing: the dataset's cleaning (swap and jump repair,
    gaps interpolated) stands in.
 3. One zero-lag Butterworth pass over the whole assembled track removes the jitter and blends
@@ -23,7 +27,8 @@ import numpy as np
 from .filters import ButterworthParams, butterworth, fill_missing
 from .observe import Observation
 
-OUTLIER_M = 0.08  # a sample this far from the fit is treated as a gross error (a flip, a swap)
+OUTLIER_M = 0.08  # a residual this far from its running median is a gross error (a flip, a swap)
+WINDOW = 13       # frames of that running median (0.43 s): a glitch of up to 6 frames is outvoted
 
 
 def assemble(obs: Observation, fitted: np.ndarray, smoothing: ButterworthParams = ButterworthParams(),
@@ -34,10 +39,12 @@ def assemble(obs: Observation, fitted: np.ndarray, smoothing: ButterworthParams 
     track = obs.cleaned.copy()
     filled = ~obs.valid.copy()
     seg_raw = obs.raw[rows]
+    valid = obs.valid[rows]
+    residual = np.where(valid[..., None], seg_raw - fitted, np.nan)
     with np.errstate(invalid="ignore"):
-        dist = np.linalg.norm(seg_raw - fitted, axis=-1)
-    inlier = obs.valid[rows] & (dist < outlier_m)
-    residual = np.where(inlier[..., None], seg_raw - fitted, np.nan)
+        dist = np.linalg.norm(residual - running_median(residual, WINDOW), axis=-1)
+    inlier = valid & (dist < outlier_m)
+    residual = np.where(inlier[..., None], residual, np.nan)
     residual = fill_missing(residual, inlier, obs.times[rows])
     residual = np.nan_to_num(residual)  # a joint with no inlier in the segment: the fit alone
     track[rows] = np.where(inlier[..., None], seg_raw, fitted + residual)
@@ -46,4 +53,17 @@ def assemble(obs: Observation, fitted: np.ndarray, smoothing: ButterworthParams 
     return butterworth(track, everywhere, obs.times, smoothing), filled
 
 
-__all__ = ["assemble", "OUTLIER_M"]
+def running_median(x: np.ndarray, window: int) -> np.ndarray:
+    """The centred running median over time (axis 0) of x, ignoring NaN (NaN where a
+    window holds none); the window shrinks at the ends."""
+    import warnings
+
+    half = window // 2
+    padded = np.concatenate([np.full((half, *x.shape[1:]), np.nan), x, np.full((half, *x.shape[1:]), np.nan)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, window, axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows
+        return np.nanmedian(windows, axis=-1)
+
+
+__all__ = ["assemble", "running_median", "OUTLIER_M", "WINDOW"]
