@@ -50,9 +50,12 @@ def _param(values):
               "(testing in-painting).")
 @click.option("--check-truth", is_flag=True, help="Simulated takes only: measure raw, every filter and "
               "the model against the noise-free truth (never used in fitting).")
+@click.option("--threads", default=1, show_default=True, type=click.IntRange(1),
+              help="Torch threads for the model fit. One by default: on 2 shared, busy cores a "
+                   "second thread made the fit 8x slower (measured: 1.1 s vs 8.9 s per take).")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary alone on stdout.")
 @click.pass_context
-def denoise(ctx, run, session, takes, out, method, params, mask, check_truth, as_json):
+def denoise(ctx, run, session, takes, out, method, params, mask, check_truth, threads, as_json):
     """Denoise and in-paint the labelled takes of SESSION (or only TAKES) with the model of RUN
     (a run folder or its model.pt) or a filter, into the new session --out.
 
@@ -66,6 +69,9 @@ def denoise(ctx, run, session, takes, out, method, params, mask, check_truth, as
 
     if out is None and not check_truth:
         raise ReachError("--out is required (a new session for the denoised takes), unless --check-truth")
+    if method == "model" or check_truth:
+        import torch
+        torch.set_num_threads(threads)
     bar = None
 
     def progress(done, total):
