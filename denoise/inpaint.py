@@ -8,12 +8,17 @@ to put where none can be trusted, and the observation keeps the say where it is 
 
 1. Inside the segment, the residual (observation minus fit) is what the model could not
    explain. Its slow part is the model's own misfit (a goal missed by some centimetres); a
-   flip, swap or jump is a sudden departure from it. So a sample is an outlier when its
-   residual is more than OUTLIER_M from the running median of the residual (WINDOW frames):
-   a fit that is poor but smooth still finds them, and a good fit finds them better than the
-   raw track's own median would (the motion is taken out first). Outliers and missing
-   samples take fit + the residual interpolated in time from the inliers around them: the
-   model's shape, shifted by the offset the observation shows on either side of the gap.
+   flip, swap or jump is a sudden departure from it. A sample is an outlier when its residual
+   is more than OUTLIER_M from the residual's running median (WINDOW frames) and the raw
+   joint is as far from its own running median: the observation jumped and the model's
+   motion does not explain the jump. (The raw test alone would flag fast, real motion; the
+   residual test alone would flag every place a poor fit moves differently.)
+   Outliers and missing samples are filled per joint: where the fit explained that joint's
+   motion on the take's inliers (the residual's RMS departure from its running median below
+   TRUST_M), by fit + the residual interpolated in time from the inliers around them (the
+   model's shape, offset to meet the observation on either side of the gap); where it did
+   not, by interpolating the inliers, as a filter would. A poor model so falls back to the
+   filter instead of making things worse.
 2. Outside the segment the model says nothing: the dataset's cleaning (swap and jump repair,
    gaps interpolated) stands in.
 3. One zero-lag Butterworth pass over the whole assembled track removes the jitter and blends
@@ -29,6 +34,7 @@ from .observe import Observation
 
 OUTLIER_M = 0.08  # a residual this far from its running median is a gross error (a flip, a swap)
 WINDOW = 13       # frames of that running median (0.43 s): a glitch of up to 6 frames is outvoted
+TRUST_M = 0.02    # the fit's shape fills a joint's gaps when its residual wiggles less than this (RMS)
 
 
 def assemble(obs: Observation, fitted: np.ndarray, smoothing: ButterworthParams = ButterworthParams(),
@@ -40,14 +46,22 @@ def assemble(obs: Observation, fitted: np.ndarray, smoothing: ButterworthParams 
     filled = ~obs.valid.copy()
     seg_raw = obs.raw[rows]
     valid = obs.valid[rows]
+    times = obs.times[rows]
     residual = np.where(valid[..., None], seg_raw - fitted, np.nan)
+    shown = np.where(valid[..., None], seg_raw, np.nan)
     with np.errstate(invalid="ignore"):
-        dist = np.linalg.norm(residual - running_median(residual, WINDOW), axis=-1)
-    inlier = valid & (dist < outlier_m)
+        departure = np.linalg.norm(residual - running_median(residual, WINDOW), axis=-1)
+        jump = np.linalg.norm(shown - running_median(shown, WINDOW), axis=-1)
+    inlier = valid & ~((departure > outlier_m) & (jump > outlier_m))
+    wiggle = np.sqrt(np.nanmean(np.where(inlier, departure, np.nan) ** 2, axis=0))  # (25,)
+    trusted = np.nan_to_num(wiggle, nan=np.inf) < TRUST_M
     residual = np.where(inlier[..., None], residual, np.nan)
-    residual = fill_missing(residual, inlier, obs.times[rows])
-    residual = np.nan_to_num(residual)  # a joint with no inlier in the segment: the fit alone
-    track[rows] = np.where(inlier[..., None], seg_raw, fitted + residual)
+    residual = np.nan_to_num(fill_missing(residual, inlier, times))  # no inlier at all: the fit alone
+    by_model = fitted + residual
+    by_time = fill_missing(np.where(inlier[..., None], seg_raw, np.nan), inlier, times)
+    by_time = np.where(np.isnan(by_time), by_model, by_time)
+    fill = np.where(trusted[None, :, None], by_model, by_time)
+    track[rows] = np.where(inlier[..., None], seg_raw, fill)
     filled[rows] = ~inlier
     everywhere = np.ones(track.shape[:2], bool)
     return butterworth(track, everywhere, obs.times, smoothing), filled
@@ -66,4 +80,4 @@ def running_median(x: np.ndarray, window: int) -> np.ndarray:
         return np.nanmedian(windows, axis=-1)
 
 
-__all__ = ["assemble", "running_median", "OUTLIER_M", "WINDOW"]
+__all__ = ["assemble", "running_median", "OUTLIER_M", "WINDOW", "TRUST_M"]
