@@ -13,9 +13,8 @@ was (the command's exit status, as build-dataset's).
 
 from __future__ import annotations
 
-import hashlib
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -169,7 +168,11 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
         output = open_output(out, source)
     filter_params = filters.make_params(method, params) if method != "model" else None
     if method == "model" and params:
-        fit_params = FitParams(**{**params_dict(fit_params), **params})
+        known = params_dict(fit_params)
+        unknown = sorted(set(params) - set(known))
+        if unknown:
+            raise ReachError(f"model has no parameter {', '.join(unknown)} (its parameters: {', '.join(known)})")
+        fit_params = FitParams(**{**known, **params})
     model = load_checked_model(run) if (method == "model" or check_truth) else None
     frames = model.frames if model is not None else DEFAULT_FRAMES
     paths = _select(source, takes)
@@ -191,9 +194,10 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
         progress(0, total)
     if output is not None:
         tracks, filled, fits = run_method(method, obs, model, filter_params, fit_params, progress=tick)
-        used = params_dict(fit_params) if method == "model" else filters.asdict(filter_params)
+        used = params_dict(fit_params) if method == "model" else asdict(filter_params)
         if method == "model":
-            used = {"fit": used, "outlier_m": OUTLIER_M, "outlier_window": WINDOW, "trust_m": TRUST_M, "smoothing": filters.asdict(filters.ButterworthParams())}
+            used = {"fit": used, "outlier_m": OUTLIER_M, "outlier_window": WINDOW, "trust_m": TRUST_M,
+                    "smoothing": asdict(filters.ButterworthParams())}
         for o, track, fl, fr in zip(obs, tracks, filled, fits):
             tid = o.take.path.stem
             try:

@@ -191,3 +191,7 @@ def test_a_missing_run_and_bad_options_are_one_line_errors(session, tmp_path):
     proc = reach("denoise", tmp_path / "nowhere", session, "--out", tmp_path / "o", "--method", "savgol",
                  "--param", "window=4", check=False)
     assert proc.returncode == 1 and "window" in proc.stderr
+    proc = reach("denoise", tmp_path / "nowhere", session, "--out", tmp_path / "o", "--param", "alpha=1",
+                 check=False)
+    assert proc.returncode == 1 and "model has no parameter alpha" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
