@@ -113,31 +113,52 @@ def track_box(detections, camera: CameraModel, obj: ObjectDescription, where: st
     return out
 
 
-def _resting_run(centres: np.ndarray, order: np.ndarray) -> list[int]:
-    """The frames (in `order`) the box stays at its first resting place: from the first
-    measurements until three in a row lie over REST_TOLERANCE_M from where it rested."""
-    valid = [int(f) for f in order if np.isfinite(centres[f, 0])]
-    if len(valid) < 3:
-        return []
-    ref = np.median(centres[valid[:5]], axis=0)
+def _resting_run(centres: np.ndarray, order) -> tuple[list[int], int]:
+    """The frames (in `order`, all measured) the box stays at the first resting place it is
+    seen at: from the first measurements until three in a row lie over REST_TOLERANCE_M from
+    where it rested. Also the position in `order` where the run ended (len(order) if never)."""
+    order = [int(f) for f in order]
+    if len(order) < 3:
+        return [], len(order)
+    ref = np.median(centres[order[:5]], axis=0)
     run, out_in_row = [], 0
-    for f in valid:
+    for k, f in enumerate(order):
         if np.linalg.norm(centres[f] - ref) > REST_TOLERANCE_M:
             out_in_row += 1
             if out_in_row >= 3:
-                break
+                return run, k - 2
             continue
         out_in_row = 0
         run.append(f)
         if len(run) <= 15:  # the reference settles on the run's own first frames
             ref = np.median(centres[run], axis=0)
-    return run
+    return run, len(order)
+
+
+def _resting_places(centres: np.ndarray, times_s: np.ndarray) -> list[list[int]]:
+    """Every stretch, in time order, where the measured box stayed put at least REST_MIN_S
+    over at least five measurements (frame lists, sorted)."""
+    valid = [int(f) for f in np.flatnonzero(np.isfinite(centres[:, 0]))]
+    out, i = [], 0
+    while i < len(valid):
+        run, stop = _resting_run(centres, valid[i:])
+        if len(run) >= 5 and times_s[run[-1]] - times_s[run[0]] >= REST_MIN_S:
+            out.append(sorted(run))
+        i += max(stop, 1)
+    return out
 
 
 def marker_goals(detections, times_s, camera: CameraModel, obj: ObjectDescription,
                  where: str = "take") -> MarkerGoals:
     """The box's resting places before the lift and after the release, each the median of
-    the box centre over the stretch it rested there."""
+    the box centre over the stretch it rested there.
+
+    The pick is the first resting place seen, the place the last one seen after it and at
+    least MOVED_M from it. A box seen resting at one place only is not taken for a box that
+    never moved unless it was seen there from the take's start to its end: a pick or place
+    out of the camera's view (a high shelf) or hidden by the actor leaves the other resting
+    place the only one seen, and which of the two it is shows only where the box was also
+    seen moving (after a pick, before a place)."""
     times_s = np.asarray(times_s, float)
     centres = track_box(detections, camera, obj, where)
     n = len(centres)
@@ -146,15 +167,56 @@ def marker_goals(detections, times_s, camera: CameraModel, obj: ObjectDescriptio
     if seen.sum() < 6:
         g.reasons.append(f"markers: the box was seen in {int(seen.sum())} of {n} frames")
         return g
-    for name, order in (("pick", np.arange(n)), ("place", np.arange(n)[::-1])):
-        run = sorted(_resting_run(centres, order))
-        if len(run) < 5 or times_s[run[-1]] - times_s[run[0]] < REST_MIN_S:
-            when = "before it was lifted" if name == "pick" else "after it was released"
-            g.reasons.append(f"markers: the object did not come to rest {when}")
-            continue
-        setattr(g, name, np.median(centres[run], axis=0))
-        setattr(g, f"{name}_frames", (run[0], run[-1]))
-    if g.found and np.linalg.norm(g.place - g.pick) < MOVED_M:
-        g.reasons.append("markers: the object never moved")
-        g.pick = g.place = None
+    places = _resting_places(centres, times_s)
+    if not places:
+        g.reasons.append("markers: the object was not seen at rest before it was lifted or "
+                         "after it was released")
+        return g
+    valid = np.flatnonzero(seen)
+
+    def moving(place, frames) -> np.ndarray:
+        """Of `frames`, those measured over REST_TOLERANCE_M from the resting `place`."""
+        at = np.median(centres[place], axis=0)
+        return frames[np.linalg.norm(centres[frames] - at, axis=1) > REST_TOLERANCE_M]
+
+    first = places[0]
+    first_at = np.median(centres[first], axis=0)
+    later = [p for p in places if p[0] > first[-1]
+             and np.linalg.norm(np.median(centres[p], axis=0) - first_at) >= MOVED_M]
+    if later:
+        last = later[-1]
+        # A resting place the box was seen moving towards (before) is not where it was picked
+        # up; one it was seen moving away from (after) is not where it was put down.
+        if len(moving(first, valid[valid < first[0]])) < 3:
+            g.pick, g.pick_frames = first_at, (first[0], first[-1])
+        else:
+            g.reasons.append("markers: the object was not seen at rest before it was lifted "
+                             f"(seen moving before frame {first[0]}; hidden or out of view)")
+        if len(moving(last, valid[valid > last[-1]])) < 3:
+            # Measured back from its last frames, so the settling does not count.
+            run, _ = _resting_run(centres, valid[valid >= last[0]][::-1])
+            run = sorted(run) if len(run) >= 5 else last
+            g.place, g.place_frames = np.median(centres[run], axis=0), (run[0], run[-1])
+        else:
+            g.reasons.append("markers: the object was not seen at rest after it was released "
+                             f"(seen moving after frame {last[-1]}; hidden or out of view)")
+        return g
+    # Seen resting at one place only: the pick if the box was seen moving away from it
+    # afterwards, the place if seen moving towards it before, else neither (or a box that
+    # never moved, if it was seen there all along).
+    away = moving(first, valid)
+    span = f"frames {first[0]}-{first[-1]}"
+    if len(away) >= 3 and away.min() > first[-1]:
+        g.pick, g.pick_frames = first_at, (first[0], first[-1])
+        g.reasons.append("markers: the object was not seen at rest after it was released "
+                         f"(seen moving after frame {first[-1]}, then hidden or out of view)")
+    elif len(away) >= 3 and away.max() < first[0]:
+        g.place, g.place_frames = first_at, (first[0], first[-1])
+        g.reasons.append("markers: the object was not seen at rest before it was lifted "
+                         f"(first seen moving at frame {int(away.min())}; hidden or out of view)")
+    elif len(away) < 3 and valid[0] <= 0.1 * n and valid[-1] >= 0.9 * (n - 1):
+        g.reasons.append(f"markers: the object never moved (seen at one place, {span})")
+    else:
+        g.reasons.append(f"markers: the object was seen at rest at one place only ({span}); "
+                         "the other resting place was hidden or out of the camera's view")
     return g
