@@ -17,6 +17,7 @@ COMMANDS = {
     "import": ("reach.cli.capture_cmd", "import_cmd", "Bring NTU RGB+D or KinectReader recordings into a session."),
     "info": ("reach.cli.capture_cmd", "info", "List a session's takes, or their tracking quality."),
     "label": ("reach.cli.label_cmd", "label", "Propose, review, correct and show take labels."),
+    "markers": ("reach.cli.markers_cmd", "markers", "Print the object's ArUco markers at true size."),
     "build-dataset": ("reach.cli.dataset_cmd", "build_dataset", "Clean, resample and convert labelled takes into a dataset."),
     "train": ("reach.cli.model_cmd", "train", "Train the goal-conditioned WGAN on a dataset."),
     "sample": ("reach.cli.model_cmd", "sample", "Generate motions for goal pairs and export them."),

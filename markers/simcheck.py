@@ -39,6 +39,17 @@ def simulated_detections(truth: dict, obj: ObjectDescription, seed: int, stride:
     return dets, times
 
 
+def in_view(camera, obj: ObjectDescription, centre, margin_px: float = 0.0) -> bool:
+    """Whether the whole box, centred at `centre` (its corners, any turn), lies inside the
+    colour frame: a box partly above or beside the frame shows no whole marker."""
+    half = 0.5 * np.array(obj.size)
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
+    uv, depth = camera.project(np.asarray(centre, float) + corners)
+    return bool((depth > 0).all() and (uv >= -margin_px).all()
+                and (uv[:, 0] <= camera.width - 1 + margin_px).all()
+                and (uv[:, 1] <= camera.height - 1 + margin_px).all())
+
+
 def _stats(errors) -> dict:
     e = np.asarray(errors, float) * 100
     if not len(e):
@@ -53,12 +64,18 @@ def measure_takes(n_takes: int, seed: int = 0, stride: int = 1, obj: ObjectDescr
     obj = obj or ObjectDescription()
     sim = SimSource(seed=seed, obj=obj)
     detector = Detector()
-    marker_err, hand_err, found, depths, rows = [], [], 0, [], []
+    marker_err, found, depths, rows = [], 0, [], []
+    found_in_view, in_view_takes = 0, 0
     for k in range(1, n_takes + 1):
         truth = sim.simulate(TakePlan(k)).truth
         dets, times = simulated_detections(truth, obj, seed * 1000 + k, stride, detector)
         g = marker_goals(dets, times, KINECT_V2_COLOUR, obj, where=f"simulated take {k}")
         row = {"take": k, "found": g.found, "reasons": g.reasons}
+        view = [in_view(KINECT_V2_COLOUR, obj, truth[f"object_{name}"]) for name in ("pick", "place")]
+        row["in_view"] = view
+        if all(view):
+            in_view_takes += 1
+            found_in_view += int(g.found)
         for name in ("pick", "place"):
             true = truth[f"object_{name}"]
             depths.append(float(KINECT_V2_COLOUR.to_colour(true)[2]))
@@ -70,7 +87,10 @@ def measure_takes(n_takes: int, seed: int = 0, stride: int = 1, obj: ObjectDescr
         rows.append(row)
         if progress:
             progress(1)
-    return {"takes": n_takes, "stride": stride, "goals_found_fraction": round(found / n_takes, 4),
+    return {"takes": n_takes, "seed": seed, "stride": stride,
+            "goals_found_fraction": round(found / n_takes, 4),
+            "takes_with_both_resting_places_in_view": in_view_takes,
+            "goals_found_fraction_in_view": round(found_in_view / max(in_view_takes, 1), 4),
             "object_distance_m": [round(min(depths), 2), round(max(depths), 2)],
             "marker_goal_error": _stats(marker_err), "worst": sorted(
                 rows, key=lambda r: -max(r.get("pick_error_cm", 1e9), r.get("place_error_cm", 1e9)))[:5],
