@@ -77,27 +77,49 @@ def label():
 @click.option("--check-truth", is_flag=True,
               help="Measure the labels against simulated truth (takes/NNNN.truth.npz).")
 @click.option("--redo", is_flag=True, help="Re-propose automatic labels too (never confirmed or rejected ones).")
+@click.option("--goals", type=click.Choice(("markers", "hands", "both")),
+              help="Where goals come from: the hands, the object's markers in the colour "
+                   "stream, or both (hand goals kept, markers as the check; default both "
+                   "when the session has colour, else hands).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
-def auto(session, check_truth, redo, as_json):
-    """Propose labels for the unlabeled takes from the hand kinematics."""
-    from ..dataset.autolabel import label_session, session_truth_errors
+def auto(session, check_truth, redo, goals, as_json):
+    """Propose labels for the unlabeled takes from the hand kinematics (and the markers).
+
+    The labels keep the hand goals the dataset uses; markers seen on the object add its
+    measured resting places (marker_goals), and a take where the two disagree by more than
+    the box's half-diagonal plus 3 cm, or whose object was not seen at rest, is marked for
+    review. A take without usable colour keeps its hand goals, with a warning.
+    """
+    from ..dataset.autolabel import label_session, session_marker_truth_errors, session_truth_errors
     from ..dataset.labels import LabelStore
 
     s = _session(session)
     store = LabelStore(s.root)
     n = len(s.take_paths())
+    source, notes = None, []
+    if goals is None:
+        from ..markers.source import session_has_colour
+        goals = "both" if session_has_colour(s) else "hands"
+    if goals != "hands":
+        from ..markers.object import session_object
+        from ..markers.source import session_marker_source
+        source = session_marker_source(s, session_object(s), notes)
     with Progress(n, "Labelling", "takes") as bar:
-        summary = label_session(s, store, redo=redo, progress=bar.update)
+        summary = label_session(s, store, redo=redo, progress=bar.update, goals=goals,
+                                marker_source=source)
     _show_warnings(store)
-    for text in summary["warnings"]:
+    for text in summary["warnings"] + notes:
         click.echo(f"warning: {text}", err=True)
-    result = {"session": s.name, **summary}
+    result = {"session": s.name, "goals": goals, **summary}
     if check_truth:
         truth = session_truth_errors(s, store)
         if not truth.get("takes"):
             raise ReachError(f"{s.root}: no takes with both a label and simulated truth "
                              "(takes/NNNN.truth.npz) to check against")
         result["check_truth"] = truth
+        markers = session_marker_truth_errors(s, store)
+        if markers.get("takes"):
+            result["check_truth_markers"] = markers
     if as_json:
         click.echo(to_json(result, indent=2, what="label auto summary"))
         return
@@ -119,6 +141,14 @@ def auto(session, check_truth, redo, as_json):
         if "median_segment_error_frames" in t:
             a, b = t["median_segment_error_frames"]
             click.echo(f"  segment: median onset error {a:.1f} frames, settle error {b:.1f} frames")
+        m = result.get("check_truth_markers")
+        if m:
+            verdict = "PASS" if m.get("passes") else "FAIL"
+            figures = (f"median {m['median_cm']:.2f} cm (limit 1), 95th percentile "
+                       f"{m['p95_cm']:.2f} cm (limit 2.5), " if "median_cm" in m else "")
+            click.echo(f"markers against the object's true resting places (object_pick, "
+                       f"object_place) on {m['takes']} takes: {figures}found in "
+                       f"{m['found_fraction']:.1%} (limit 98 %): {verdict}")
 
 
 @label.command("set")

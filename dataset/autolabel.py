@@ -528,14 +528,24 @@ def session_object_of(session):
     return session_object(session)
 
 
-def session_truth_errors(session, store) -> dict:
-    """truth_errors over a session's takes that carry simulated truth (takes/NNNN.truth.npz)."""
+def _session_truths(session) -> dict[str, dict]:
+    """The simulated truth of each of a session's takes that has one (takes/NNNN.truth.npz)."""
     truths = {}
     for path in session.take_paths():
         tp = session.truth_path(path.stem)
         if tp.exists():
             truths[path.stem] = load_truth(tp)
-    return truth_errors(store.load(), truths)
+    return truths
+
+
+def session_truth_errors(session, store) -> dict:
+    """truth_errors over a session's takes that carry simulated truth (takes/NNNN.truth.npz)."""
+    return truth_errors(store.load(), _session_truths(session))
+
+
+def session_marker_truth_errors(session, store) -> dict:
+    """marker_truth_errors over a session's takes whose truth has the object's resting places."""
+    return marker_truth_errors(store.load(), _session_truths(session))
 
 
 # --- checking against simulated truth ------------------------------------------------------
@@ -653,7 +663,9 @@ def marker_truth_errors(labels: dict[str, Label], truths: dict[str, dict]) -> di
                  float(np.linalg.norm(np.subtract(label.marker_place, truth["object_place"])))]
     if not total:
         return {"takes": 0}
-    out = {"takes": total, "found_fraction": round(found / total, 4)}
+    out = {"takes": total, "found_fraction": round(found / total, 4),
+           "measured_against": "the box centre where the simulation rested it (object_pick, "
+                               "object_place), not the hand's grasp point"}
     if errs:
         e = np.array(errs) * 100
         out.update(median_cm=round(float(np.median(e)), 2), p95_cm=round(float(np.percentile(e, 95)), 2))
