@@ -345,7 +345,9 @@ def review(session, all_, previews, by):
 @click.option("--out", required=True, type=click.Path(dir_okay=False),
               help="FILE.png (frames over time) or .gif/.webp/.mp4/.webm (animation).")
 def show(session, take, out):
-    """Draw a take as the paper's figures do: front and side views, goals and labelled frames."""
+    """Draw a take as the paper's figures do: front and side views, goals and labelled frames;
+    a picture of a take with colour gains the colour frames at the pick and place below, with
+    the skeleton, the detected box and the goals drawn over them."""
     from ..capture.session import normalise_take_id
     from ..dataset.labels import LabelStore
     from ..dataset.preview import check_format, draw_take
@@ -358,5 +360,16 @@ def show(session, take, out):
     store = LabelStore(s.root)
     lab = store.get(tid)
     _show_warnings(store)
-    path = draw_take(s.read_take(tid), lab, out, f"{s.name} take {tid}: {lab.status}")
-    click.echo(f"wrote {path}")
+    take_ = s.read_take(tid)
+    colour, obj = None, None
+    if Path(out).suffix.lower() in (".png", ".jpg", ".jpeg"):
+        from ..markers.object import session_object
+        from ..markers.source import NoColour, open_colour
+        try:
+            colour, obj = open_colour(tid, take_.path), session_object(s)
+        except NoColour:
+            pass  # a take recorded without colour is drawn as the skeleton alone
+        except ReachError as exc:
+            click.echo(f"warning: {exc}; the skeleton alone is drawn", err=True)
+    path = draw_take(take_, lab, out, f"{s.name} take {tid}: {lab.status}", colour, obj)
+    click.echo(f"wrote {path}" + (" (with the colour frames at the pick and place)" if colour else ""))

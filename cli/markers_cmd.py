@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+import numpy as np
 
 from ..errors import ReachError
 
@@ -48,3 +49,44 @@ def sheet(out, session_dir, dpi):
     atomic_write_bytes(out, data)
     click.echo(f"wrote {out}: {len(obj.markers)} marker(s), {obj.marker_size * 100:g} cm, "
                f"{dpi} DPI; print at 100 % and check the ruler measures 10 cm")
+
+
+@click.command("export-video")
+@click.argument("session", type=click.Path(file_okay=False))
+@click.argument("take")
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="F.mp4 (or .avi): the take's colour video with the overlay.")
+def export_video(session, take, out):
+    """Write a take's colour video with the skeleton, the detected box and the goals drawn
+    over it (pick magenta, place cyan; discs the hand goals, squares the markers')."""
+    from ..capture.session import Session, normalise_take_id
+    from ..dataset.labels import LabelStore
+    from ..dataset.preview import take_positions
+    from ..dataset.review import check_not_input, session_inputs
+    from ..markers.object import session_object
+    from ..markers.overlay import VIDEO_CODECS, take_overlay_frames, write_video
+    from ..markers.source import open_colour
+    from .progress import Progress
+
+    if out.suffix.lower() not in VIDEO_CODECS:
+        raise ReachError(f"{out}: a video is {' or '.join(VIDEO_CODECS)}, not {out.suffix or 'no extension'!r}")
+    s = Session.open(session)
+    tid = normalise_take_id(take)
+    path = s.take_path(tid)
+    check_not_input(out, session_inputs(s, tid), "--out file")
+    stream = open_colour(tid, path)
+    check_not_input(out, [stream.path], "--out file")
+    take_ = s.read_take(tid)
+    positions, _ = take_positions(take_)
+    label = LabelStore(s.root).get(tid)
+    steps = np.diff(stream.times_s) if stream.n_frames > 1 else np.zeros(0)
+    fps = 1.0 / float(np.median(steps)) if len(steps) and np.median(steps) > 0 else 30.0
+    frames = take_overlay_frames(stream, positions, take_.timestamps, label, session_object(s),
+                                 f"take {tid} colour")
+    with Progress(stream.n_frames, "Exporting", "frames") as bar:
+        def counted():
+            for frame in frames:
+                yield frame
+                bar.update(1)
+        n = write_video(out, counted(), fps)
+    click.echo(f"wrote {out}: {n} colour frames at {fps:.1f} fps")

@@ -58,16 +58,22 @@ def stream_marker_goals(stream, obj: ObjectDescription, where: str,
     return marker_goals(detections, stream.times_s, camera, obj, where)
 
 
+def open_colour(take_id: str, take_path):
+    """The colour stream beside a take, read (capture.colour.ColourStream); NoColour (one
+    line) where this build reads none or the take was recorded without colour."""
+    colour = _colour_module()
+    if colour is None:
+        raise NoColour(f"take {take_id}: this build of reach reads no colour streams")
+    path = colour.colour_path(take_path)
+    if not path.exists():
+        raise NoColour(f"take {take_id}: no colour stream ({path.name}); recorded without colour")
+    return colour.read_colour(path)
+
+
 def session_marker_source(session, obj: ObjectDescription, notes: list[str] | None = None):
     """label_session's marker_source for a session: take id, Take -> MarkerGoals, raising
     NoColour (or another one-line ReachError) where the take has no usable colour."""
     def source(take_id, take) -> MarkerGoals:
-        colour = _colour_module()
-        if colour is None:
-            raise NoColour(f"take {take_id}: this build of reach reads no colour streams")
-        path = colour.colour_path(take.path)
-        if not path.exists():
-            raise NoColour(f"take {take_id}: no colour stream ({path.name}); recorded without colour")
-        stream = colour.read_colour(path)
-        return stream_marker_goals(stream, obj, f"take {take_id} colour", notes)
+        return stream_marker_goals(open_colour(take_id, take.path), obj,
+                                   f"take {take_id} colour", notes)
     return source
