@@ -8,10 +8,13 @@ about +0.45 px on markers under about 35 px wide, so corners of markers narrower
 SMALL_MARKER_PX are moved back towards the marker's centre by SMALL_MARKER_BIAS_PX. That
 constant is a measurement, not the issue's figure: on this project's simulated camera (OpenCV
 5.1, JPEG 90) the outward shift on 22-35 px markers measured +0.02..+0.05 px (n = 70 markers,
-4-6 m), so it is set to 0.04 px; tests/test_markers_detect.py measures it again and fails if
-the corrected corners are off by more than 0.1 px on average. A real camera's figure should be
-measured the same way (a marker sheet at 4-6 m) and set here. 15 cm markers at 1.5-3.5 m are
-45-105 px wide, where no correction applies.
+4-6 m), so it is set to 0.04 px (no test in the suite repeats that measurement, which renders
+dozens of markers). A real camera's figure should be measured the same way (a marker sheet at
+4-6 m) and set here. 15 cm markers at 1.5-3.5 m are 45-105 px wide, where no correction applies.
+A further cornerSubPix pass (window half-size 2-4 px) on wider markers was tried and left out:
+on still boxes at 1.5/2.5/3.5 m (8 placements each) it cut the 3.5 m 95th percentile from 4.66
+to 1.57 cm with seed 0, but with seed 1 it did no better (median/p95 1.36/2.18 cm against
+0.97/2.34 at 3.5 m): the gain was the placements', not the method's.
 The result is a plain dict (JSON-able) so the colour writer can store it beside each frame.
 """
 
