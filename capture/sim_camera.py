@@ -316,3 +316,37 @@ def _pt(p) -> tuple[int, int]:
 
 def _bgr(colour) -> tuple[int, int, int]:
     return tuple(int(v) for v in np.clip(colour, 0, 255))
+
+
+class TakeRenderer:
+    """The renderer `sim --colour` calls once per frame, `renderer(joints, camera=, truth=,
+    frame=)` -> (H, W, 3) uint8 BGR: the take's box track and lighting are set up from its
+    truth on its first frame (object_pick/object_place, grip offset, yaws, hands), the camera
+    is the take's recorded colour camera model (a dict, as in its metadata), and the noise of
+    frame i comes from a generator of (seed, take, i), so a seed renders the same frames."""
+
+    def __init__(self, obj: ObjectDescription | None = None, seed: int = 0):
+        self.obj = obj or ObjectDescription()
+        self.seed = int(seed)
+        self._truth = None
+
+    def _start(self, camera: dict, truth: dict) -> None:
+        pos = np.asarray(truth["positions"], float)
+        ts = np.asarray(truth["timestamps"])
+        times = (ts - ts[0]) / 1e7
+        self._track = object_track(pos, times, str(truth["hands"]), int(truth["pick_frame"]),
+                                   int(truth["place_frame"]), np.asarray(truth["object_offset"], float),
+                                   tuple(float(v) for v in truth["object_yaw"]))
+        self._key = [self.seed, int(ts[0]) % (2 ** 31)]
+        self._light = lighting_over(np.random.default_rng(self._key), len(pos))
+        self._camera = CameraModel.from_metadata(camera, "simulated colour camera")
+        self._truth = truth
+
+    def __call__(self, joints, camera: dict, truth: dict, frame: int) -> np.ndarray:
+        if self._truth is not truth:
+            self._start(camera, truth)
+        t = self._track
+        rng = np.random.default_rng([*self._key, int(frame)])
+        return render_colour(self._camera, np.asarray(joints, float),
+                             (t.centres[frame], t.rotations[frame], t.velocities[frame]),
+                             self.obj, rng, int(frame), self._light[frame])

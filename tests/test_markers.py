@@ -102,3 +102,18 @@ def test_marker_columns_round_trip_and_list_json(tmp_path):
     (tmp_path / "old" / "labels.csv").write_text("take,status,pick_frame,place_frame\n0002,auto,3,9\n")
     old = LabelStore(tmp_path / "old").load()["0002"]
     assert old.marker_pick is None and old.to_json()["goal_source"] == "hands"
+
+
+def test_take_renderer_draws_the_box_at_its_true_pick_and_repeats():
+    from reach.capture.frames import TakePlan
+    from reach.capture.sim import SimSource
+    from reach.capture.sim_camera import TakeRenderer
+
+    truth = SimSource(seed=0).simulate(TakePlan(1)).truth
+    camera = KINECT_V2_COLOUR.as_metadata()  # as a take's metadata carries it
+    frame = TakeRenderer(seed=0)(truth["positions"][3], camera=camera, truth=truth, frame=3)
+    again = TakeRenderer(seed=0)(truth["positions"][3], camera=camera, truth=truth, frame=3)
+    assert np.array_equal(frame, again)
+    d = Detector()(frame)
+    pose = box_pose(d["ids"], d["corners"], KINECT_V2_COLOUR, ObjectDescription())
+    assert np.linalg.norm(pose.centre - truth["object_pick"]) < 0.02
