@@ -19,7 +19,7 @@ from ..dataset.render import PICK_RGB, PLACE_RGB
 from ..errors import ReachError
 from ..fileio import atomic_path
 from .camera import CameraModel
-from .detect import check_detection
+from .detect import Detector, check_detection
 from .object import ObjectDescription
 from .pose import BoxPose, box_pose
 
@@ -94,12 +94,13 @@ def take_overlay_frames(stream, joints: np.ndarray, skeleton_ticks: np.ndarray, 
                         obj: ObjectDescription, where: str, indices=None):
     """Per colour frame of `stream` (capture.colour.ColourStream; those at `indices`, else
     all) the frame with its overlay: the skeleton frame nearest in device time (`joints`
-    (F, 25, 3) at `skeleton_ticks`), the box from the frame's stored detections, the label's
-    goals."""
+    (F, 25, 3) at `skeleton_ticks`), the box from the frame's stored detections (or, where
+    none were stored, from detecting again in the stored frame), the label's goals."""
     camera = CameraModel.from_metadata(stream.metadata.get("colour_camera"), where)
     ticks = np.asarray(skeleton_ticks, np.int64)
     hand = (label.pick, label.place)
     marker = (label.marker_pick, label.marker_place)
+    detector = None
     for i in (range(stream.n_frames) if indices is None else indices):
         image = stream.frame(i)
         h, w = image.shape[:2]
@@ -107,7 +108,11 @@ def take_overlay_frames(stream, joints: np.ndarray, skeleton_ticks: np.ndarray, 
         j = int(np.clip(np.searchsorted(ticks, stream.device_timestamps[i]), 0, len(ticks) - 1))
         if j > 0 and abs(ticks[j - 1] - stream.device_timestamps[i]) < abs(ticks[j] - stream.device_timestamps[i]):
             j -= 1
-        box = frame_box(stream.detections(i), camera, obj, f"{where}: frame {i}")
+        detection = stream.detections(i)
+        if detection is None:  # none stored: found again in the stored frame, less accurately
+            detector = detector or Detector()
+            detection = detector(image)
+        box = frame_box(detection, camera, obj, f"{where}: frame {i}")
         yield draw_overlay(image, cam, joints[j], box, obj, hand, marker)
 
 

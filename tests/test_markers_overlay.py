@@ -133,3 +133,21 @@ def test_export_video_without_colour_is_one_line(take, tmp_path):
     assert bad.returncode != 0 and "mp4 or .avi" in bad.stderr
     shown = reach("label", "show", s.root, "1", "--out", tmp_path / "show.png")
     assert "colour frames" not in shown.stdout and (tmp_path / "show.png").exists()
+
+
+def test_frames_without_stored_detections_are_detected_again(take):
+    from reach.markers.overlay import take_overlay_frames
+
+    _, tk, truth = take
+
+    class Undetected(RenderedStream):
+        def detections(self, i):
+            return None  # recorded without a detector
+
+    stream = Undetected(truth)
+    label = Label("0001", "auto", 10, 40, tuple(truth["pick"]), tuple(truth["place"]))
+    (out,) = take_overlay_frames(stream, truth["positions"], stream.device_timestamps, label,
+                                 OBJ, "take 0001", indices=[3])
+    green = (out[..., 1] >= 200) & (out[..., 0] < 100) & (out[..., 2] < 100)
+    u, v = pinhole(truth["object_pick"])
+    assert green[max(0, v - 150):v + 150, u - 150:u + 150].sum() > 200
