@@ -77,32 +77,53 @@ def label():
 @click.option("--check-truth", is_flag=True,
               help="Measure the labels against simulated truth (takes/NNNN.truth.npz).")
 @click.option("--redo", is_flag=True, help="Re-propose automatic labels too (never confirmed or rejected ones).")
+@click.option("--goals", type=click.Choice(("markers", "hands", "both")),
+              help="Where goals come from: the hands, the object's markers in the colour "
+                   "stream, or both (hand goals kept, markers as the check; default both "
+                   "when the session has colour, else hands).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.pass_context
-def auto(ctx, session, check_truth, redo, as_json):
-    """Propose labels for the unlabeled takes from the hand kinematics.
+def auto(ctx, session, check_truth, redo, goals, as_json):
+    """Propose labels for the unlabeled takes from the hand kinematics (and the markers).
+
+    The labels keep the hand goals the dataset uses; markers seen on the object add its
+    measured resting places (marker_goals), and a take where the two disagree by more than
+    the box's half-diagonal plus 3 cm, or whose object was not seen at rest, is marked for
+    review. A take without usable colour keeps its hand goals, with a warning.
 
     Exit 0 when every take could be read, 3 when some were damaged: they are left
     unlabelled, with the reason in `reach label list`.
     """
-    from ..dataset.autolabel import label_session, session_truth_errors
+    from ..dataset.autolabel import label_session, session_marker_truth_errors, session_truth_errors
     from ..dataset.labels import LabelStore
 
     s = _session(session)
     store = LabelStore(s.root)
     n = len(s.take_paths())
+    source, notes = None, []
+    if goals is None:
+        from ..markers.source import session_has_colour
+        goals = "both" if session_has_colour(s) else "hands"
+    if goals != "hands":
+        from ..markers.object import session_object
+        from ..markers.source import session_marker_source
+        source = session_marker_source(s, session_object(s), notes)
     with Progress(n, "Labelling", "takes") as bar:
-        summary = label_session(s, store, redo=redo, progress=bar.update)
+        summary = label_session(s, store, redo=redo, progress=bar.update, goals=goals,
+                                marker_source=source)
     _show_warnings(store)
-    for text in summary["warnings"]:
+    for text in summary["warnings"] + notes:
         click.echo(f"warning: {text}", err=True)
-    result = {"session": s.name, **summary}
+    result = {"session": s.name, "goals": goals, **summary}
     if check_truth:
         truth = session_truth_errors(s, store)
         if not truth.get("takes"):
             raise ReachError(f"{s.root}: no takes with both a label and simulated truth "
                              "(takes/NNNN.truth.npz) to check against")
         result["check_truth"] = truth
+        markers = session_marker_truth_errors(s, store)
+        if markers.get("takes"):
+            result["check_truth_markers"] = markers
     # A damaged take is left out, not fatal: the others are labelled, and the exit status
     # says some were left out, as build-dataset's does.
     code = 3 if summary["damaged"] else 0
@@ -130,6 +151,14 @@ def auto(ctx, session, check_truth, redo, as_json):
         if "median_segment_error_frames" in t:
             a, b = t["median_segment_error_frames"]
             click.echo(f"  segment: median onset error {a:.1f} frames, settle error {b:.1f} frames")
+        m = result.get("check_truth_markers")
+        if m:
+            verdict = "PASS" if m.get("passes") else "FAIL"
+            figures = (f"median {m['median_cm']:.2f} cm (limit 1), 95th percentile "
+                       f"{m['p95_cm']:.2f} cm (limit 2.5), " if "median_cm" in m else "")
+            click.echo(f"markers against the object's true resting places (object_pick, "
+                       f"object_place) on {m['takes']} takes: {figures}found in "
+                       f"{m['found_fraction']:.1%} (limit 98 %): {verdict}")
     ctx.exit(code)
 
 
@@ -327,7 +356,9 @@ def review(session, all_, previews, by):
 @click.option("--out", required=True, type=click.Path(dir_okay=False),
               help="FILE.png (frames over time) or .gif/.webp/.mp4/.webm (animation).")
 def show(session, take, out):
-    """Draw a take as the paper's figures do: front and side views, goals and labelled frames."""
+    """Draw a take as the paper's figures do: front and side views, goals and labelled frames;
+    a picture of a take with colour gains the colour frames at the pick and place below, with
+    the skeleton, the detected box and the goals drawn over them."""
     from ..capture.session import normalise_take_id
     from ..dataset.labels import LabelStore
     from ..dataset.preview import check_format, draw_take
@@ -340,5 +371,16 @@ def show(session, take, out):
     store = LabelStore(s.root)
     lab = store.get(tid)
     _show_warnings(store)
-    path = draw_take(s.read_take(tid), lab, out, f"{s.name} take {tid}: {lab.status}")
-    click.echo(f"wrote {path}")
+    take_ = s.read_take(tid)
+    colour, obj = None, None
+    if Path(out).suffix.lower() in (".png", ".jpg", ".jpeg"):
+        from ..markers.object import session_object
+        from ..markers.source import NoColour, open_colour
+        try:
+            colour, obj = open_colour(tid, take_.path), session_object(s)
+        except NoColour:
+            pass  # a take recorded without colour is drawn as the skeleton alone
+        except ReachError as exc:
+            click.echo(f"warning: {exc}; the skeleton alone is drawn", err=True)
+    path = draw_take(take_, lab, out, f"{s.name} take {tid}: {lab.status}", colour, obj)
+    click.echo(f"wrote {path}" + (" (with the colour frames at the pick and place)" if colour else ""))
