@@ -256,7 +256,7 @@ class SimSource:
         self.seed = int(seed)
         self.object = obj or ObjectDescription()  # the box the actor carries (its truth below)
         # Colour is drawn only when asked (milliseconds a frame): `renderer(truth_pose, camera=,
-        # truth=, frame=)` -> (H, W, 3) uint8 BGR; default sim_camera.render_colour.
+        # truth=, frame=)` -> (H, W, 3) uint8 BGR; default sim_camera.TakeRenderer.
         self.colour = bool(colour)
         self.renderer = renderer
         self.noise = bool(noise)
@@ -297,9 +297,10 @@ class SimSource:
         render = self.renderer
         if render is None:
             try:
-                from .sim_camera import render_colour as render
+                from .sim_camera import TakeRenderer
             except ImportError:
                 raise ReachError("sim --colour needs the simulated camera (reach.capture.sim_camera)") from None
+            render = self.renderer = TakeRenderer(self.object, self.seed)
         camera = self.colour_camera()
 
         def frames():

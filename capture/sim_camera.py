@@ -1,7 +1,7 @@
 """The simulated colour camera: a plausible Kinect v2 colour view of a simulated take.
 
 The camera is the Kinect v2's colour camera: 1920x1080, about 84 degrees wide (fx about
-1060 px), mounted beside the depth camera, about 5 cm towards the sensor's right (-x in the
+1066 px), mounted beside the depth camera, about 5 cm towards the sensor's right (-x in the
 skeleton's camera space) and looking the same way. The scene: a floor and a wall behind the
 actor, the actor as shaded limbs and head drawn from its true pose, and the object, a box with
 the session's ArUco markers on its faces (resting at the pick, carried by the hand, resting at
@@ -23,16 +23,12 @@ import numpy as np
 
 from ..markers.camera import CameraModel
 from ..markers.object import ObjectDescription
+from .colour import nominal_kinect2_camera
 from .skeleton import BONES, JOINT
 
-# Kinect v2 colour optics: 84.1 degrees across 1920 px gives fx = 960 / tan(42.05 deg) = 1064.
-KINECT_V2_COLOUR = CameraModel(
-    width=1920, height=1080, fx=1060.0, fy=1060.0, cx=959.5, cy=539.5,
-    distortion=(0.0, 0.0, 0.0, 0.0, 0.0),
-    # Colour camera axes (x right, y down, z forward) are the skeleton's (x to the sensor's
-    # left, y up, z forward) turned half a turn about z; the lens sits 5.2 cm to one side.
-    colour_to_camera=np.array([[-1.0, 0, 0, -0.052], [0, -1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]),
-)
+# The Kinect v2 colour camera as the simulator sees it: the one nominal model of
+# capture/colour.py (1920x1080, about 84 degrees across, 5.2 cm beside the depth camera).
+KINECT_V2_COLOUR = CameraModel.from_metadata(nominal_kinect2_camera(), "nominal Kinect v2 colour camera")
 JPEG_QUALITY = 90
 WALL_Z_M = 4.2  # the wall behind the actor, metres from the sensor
 

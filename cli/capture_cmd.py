@@ -132,6 +132,11 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
     record_colour = _colour_wanted(session_dir, kind, colour, video_consent)
     plans = read_protocol(protocol_file) if protocol_file is not None else None
     source = make_source(kind, seed, from_spec, colour=record_colour)
+    # Markers are found on the full-resolution frame while recording (in the colour worker,
+    # off the skeleton path), so that goals from markers keep the accuracy they need.
+    detector = None
+    if record_colour:
+        from ..markers.detect import detect_markers as detector
     if kind == "replay":
         _refuse_replay_into_itself(source.paths, session_dir)
         plans = source.plans()
@@ -187,7 +192,7 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
             result = record_take(
                 session, source, plan, speed=speed_v, duration_s=duration, signal=stop,
                 on_frame=lambda f, fr: bar.set(k, note=f"take {k + 1}: {f} frames"),
-                colour=record_colour, colour_size=size)
+                colour=record_colour, colour_size=size, detector=detector)
             total_frames += result.frames
             bar.set(k + 1, note="")
             bar.message(f"  take {k + 1}/{n} ({result.take_id}): {result.frames} frames, "

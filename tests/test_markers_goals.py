@@ -2,12 +2,17 @@
 through the Kinect v2 colour camera along a known track, with frames where it is hidden or
 out of view, so where the pick and place were found (or why not) is known in advance."""
 
+import math
+
 import numpy as np
 import pytest
 
 from reach.capture.sim_camera import KINECT_V2_COLOUR, yaw_rotation
 from reach.markers.object import ObjectDescription
 from reach.markers.pose import marker_goals
+
+# The Kinect v2 colour camera's focal length, from its published 84 degrees across 1920 px.
+F_PX = 960 / math.tan(math.radians(42.0))
 
 CAM, OBJ = KINECT_V2_COLOUR, ObjectDescription()
 PICK = np.array([0.3, -0.2, 2.0])
@@ -28,8 +33,8 @@ def detection(centre, rotation) -> dict:
         world = centre + OBJ.marker_corners(mid) @ rotation.T
         # Skeleton camera space -> colour camera: x and y flip, the lens 5.2 cm to the side.
         colour = np.stack([-(world[:, 0] + 0.052), -world[:, 1], world[:, 2]], -1)
-        uv = np.stack([1060.0 * colour[:, 0] / colour[:, 2] + 959.5,
-                       1060.0 * colour[:, 1] / colour[:, 2] + 539.5], -1)
+        uv = np.stack([F_PX * colour[:, 0] / colour[:, 2] + 959.5,
+                       F_PX * colour[:, 1] / colour[:, 2] + 539.5], -1)
         ids.append(mid)
         corners.append(uv.tolist())
     return {"ids": ids, "corners": corners, "dictionary": "DICT_4X4_50", "width": 1920, "height": 1080}

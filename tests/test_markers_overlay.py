@@ -9,6 +9,8 @@ with the stream's reading interface; the command line is tested on what needs no
 from functools import lru_cache
 
 import cv2
+import math
+
 import numpy as np
 import pytest
 
@@ -22,15 +24,18 @@ from reach.markers.detect import Detector
 from reach.markers.object import ObjectDescription
 from reach.markers.overlay import draw_overlay, frame_box, write_video
 
+# The Kinect v2 colour camera's focal length, from its published 84 degrees across 1920 px.
+F_PX = 960 / math.tan(math.radians(42.0))
+
 PICK_BGR, PLACE_BGR = (200, 0, 255), (255, 220, 0)
 OBJ = ObjectDescription()
 
 
 def pinhole(point):
     """Pixel of a skeleton camera-space point in the 1920x1080 Kinect v2 colour frame, by
-    hand: x and y flip, the lens 5.2 cm aside, fx = fy = 1060, centre (959.5, 539.5)."""
+    hand: x and y flip, the lens 5.2 cm aside, fx = fy = 960 / tan(42 deg), centre (959.5, 539.5)."""
     x, y, z = -(point[0] + 0.052), -point[1], point[2]
-    return int(round(1060 * x / z + 959.5)), int(round(1060 * y / z + 539.5))
+    return int(round(F_PX * x / z + 959.5)), int(round(F_PX * y / z + 539.5))
 
 
 class RenderedStream:

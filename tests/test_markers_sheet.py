@@ -106,5 +106,5 @@ def test_sheet_for_a_session_object_and_bad_requests(tmp_path):
     link.symlink_to(session / "session.json")
     before = (session / "session.json").read_bytes()
     same = reach("markers", "sheet", "--out", link, "--session", session, check=False)
-    assert same.returncode != 0 and "is one of the inputs" in same.stderr
+    assert same.returncode != 0 and "one of the inputs" in same.stderr
     assert (session / "session.json").read_bytes() == before
