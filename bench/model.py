@@ -4,8 +4,10 @@ Counting rule (shared/reference/model.md): FLOPs are 3 x the forward FLOPs that
 torch.utils.flop_counter.FlopCounterMode reports for every network pass of an iteration,
 the gradient penalty's pass counted like the others (the counter cannot see the penalty's
 autograd.grad itself). A paper-settings iteration (batch B, 5 critic steps) is 5 x
-[generator(B) + critic(3B: real, fake, interpolates)] + generator(B) + critic(B). Sampling
-counts the generator's forward FLOPs once per motion (no backward). Ratios divide by a
+[generator(B) + critic(3B: real, fake, interpolates)] + generator(B) + critic(B), with the
+paper preset's generator (Table 2: an upsampling and a stride-1 convolution per level). Sampling
+counts the generator's forward FLOPs once per motion (no backward), for the fast preset's
+generator (one convolution per level; sample_*) and the paper preset's (sample_paper_*). Ratios divide by a
 2048^3 fp32 matmul timed in the same run, so they compare across machines; absolute rates
 do not. `reach bench --only model [--threads N]` shows them.
 """
@@ -116,7 +118,8 @@ def _products_alone(fn, repeats: int = 5) -> tuple[float, int]:
 
 def _setup(config: TrainConfig, frames: int, n_takes: int = 600):
     torch.manual_seed(config.seed)
-    generator, critic = build(frames, config.ablation, config.latent_dim, _space_arrays(), config.goals_every_level)
+    generator, critic = build(frames, config.ablation, config.latent_dim, _space_arrays(), config.goals_every_level,
+                              config.level_convs)
     g = torch.Generator().manual_seed(1)
     motion = torch.randn(n_takes, frames, 75, generator=g)
     goals = torch.rand(n_takes, 6, generator=g) * 2 - 1
@@ -126,9 +129,10 @@ def _setup(config: TrainConfig, frames: int, n_takes: int = 600):
 
 
 def train_figures(batch_size: int = 64, n_critic: int = 5, frames: int = 32, repeats: int = 6,
-                  preset: str = "paper") -> dict:
-    """GFLOP/s of training iterations at the paper's settings (default), by the counting rule."""
-    config = resolve(overrides=dict(preset=preset, batch_size=batch_size, n_critic=n_critic))
+                  preset: str = "paper", **settings) -> dict:
+    """GFLOP/s of training iterations at the paper's settings (default: the paper preset, its
+    generator Table 2's), by the counting rule; `settings` override the preset's."""
+    config = resolve(overrides=dict(preset=preset, batch_size=batch_size, n_critic=n_critic, **settings))
     generator, critic, stepper = _setup(config, frames)
     b = batch_size
     z, goals = torch.randn(b, config.latent_dim), torch.rand(b, 6)
@@ -149,13 +153,15 @@ def train_figures(batch_size: int = 64, n_critic: int = 5, frames: int = 32, rep
             "matmul_gflops": matmul}
 
 
-def sample_figures(batch_size: int = SAMPLE_BATCH, batches: int = 16, frames: int = 32, repeats: int = 6) -> dict:
-    """Motions per second of batched sampling (generator forward under inference_mode).
+def sample_figures(batch_size: int = SAMPLE_BATCH, batches: int = 16, frames: int = 32, repeats: int = 6,
+                   preset: str = "fast", **settings) -> dict:
+    """Motions per second of batched sampling (generator forward under inference_mode), of the
+    preset's generator (default fast: one convolution per level; paper: Table 2's two).
 
     Each timed unit samples `batches` batches of `batch_size`, as ReachModel.generate does
     for a large request, with the sampling weights prepared once, as ReachModel does.
     """
-    config = resolve()
+    config = resolve(overrides=dict(preset=preset, **settings))
     generator, _, _ = _setup(config, frames, n_takes=8)
     generator.eval()
     g = torch.Generator().manual_seed(2)
@@ -192,6 +198,9 @@ def bench_model(workdir=None, threads: int | None = None) -> dict:
         torch.set_num_threads(threads)
     train = train_figures()
     sample = sample_figures()
-    return {**train, **sample, "threads": torch.get_num_threads(),
+    paper = sample_figures(preset="paper")
+    return {**train, **sample, **{k.replace("sample_", "sample_paper_"): v for k, v in paper.items()
+                                  if k.startswith("sample_")},
+            "threads": torch.get_num_threads(),
             "matmul_gflops": max(train["matmul_gflops"], sample["matmul_gflops"]),
             "matmul_gflops_train": train["matmul_gflops"], "matmul_gflops_sample": sample["matmul_gflops"]}

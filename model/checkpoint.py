@@ -155,7 +155,11 @@ def model_payload(generator_state: dict, config: dict, data, iteration: int) -> 
         "frames": data.frames, "fps": data.fps, "mean_duration_s": data.mean_duration_s,
         "source_fps": data.source_fps, "latent_dim": config["latent_dim"],
         "ablation": config["ablation"], "goals_every_level": bool(config["goals_every_level"]),
-        "latent": {"distribution": config["latent_distribution"], "std": config["latent_std"]},
+        # The generator's layout (networks.Generator): a file without it is the older,
+        # one-convolution-per-level layout, level_convs 1.
+        "level_convs": int(config["level_convs"]),
+        "latent": {"distribution": config["latent_distribution"], "mean": config["latent_mean"],
+                   "std": config["latent_std"]},
         "skeleton": {"joint_names": list(JOINT_NAMES), "parents": list(PARENTS)},
         "bone_lengths": torch.as_tensor(data.bone_lengths),
         "reference_rotations": torch.as_tensor(data.reference_rotations),

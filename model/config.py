@@ -1,8 +1,37 @@
 """Training configuration: one dataclass, two presets, TOML files, and command-line overrides.
 
-`paper` is the paper's method as model.md reads it (WGAN-GP, 5 critic steps, Adam 1e-4,
-no additions). `fast` (the default) adds switchable extras that make the model learn in
-minutes on a CPU; each is a field here, and setting it to its paper value turns it off:
+`paper` is the paper's method where the paper states it, and this package's choice where it
+does not. What the paper states (shared/paper/reach-and-place-paper.tex, sections
+Discriminator and Generator):
+- the Wasserstein loss (Arjovsky et al. 2017) between the critic's scores of real and
+  generated actions, both conditioned on the goals;
+- a latent code of 200 numbers, "during training drawn from a normal distribution with mu of 1
+  and sigma of 100": N(1, 100^2), which `--latent paper` (LATENTS["paper"]) draws literally;
+- the start and end goals scaled to [-1, 1] and concatenated to the latent (206 inputs), and
+  nowhere else in the generator (goals_every_level False);
+- the two tables: Table 1 (critic) and Table 2 (generator, level_convs 2: at each level an
+  upsampling layer that changes the width, then a stride-1 convolution of the same width),
+  kernel-3 convolutions in time, leaky ReLU, coordinate codes, 32 frames.
+
+What the paper leaves open, and what the preset takes (Gulrajani et al. 2017, Algorithm 1,
+unless said otherwise):
+- how the critic is kept Lipschitz (weight clipping or a gradient penalty): the gradient
+  penalty, lambda 10 (gp_lambda);
+- the optimiser and its rates: Adam, lr 1e-4 for both networks, betas (0, 0.9), constant
+  (lr_decay 1);
+- the batch: 64; critic steps per generator step: 5 (n_critic);
+- the number of iterations: none is given; the preset keeps the package's 3000 (iterations),
+  which on a CPU is far too few for this recipe to learn (benchmarks/TRAINING_SPEED.md);
+- the latent the preset draws by default: a standard normal N(0, 1) (shared/reference/model.md
+  reads mu 1, sigma 100 as a typo). With sigma 100 each of the 200 latent inputs of the dense
+  layer has a variance of 10^4, against about 1/3 for each goal coordinate in [-1, 1], so the
+  goals carry about one millionth of its input variance. This is the one place the preset
+  departs from what the paper writes; `--latent paper` restores the literal draw;
+- the layers' details the tables leave loose (upsampling kind, leaky slope, the coordinate
+  code's form, the table's "607"): model/reference.py, where the networks are written out.
+
+`fast` (the default) adds switchable extras that make the model learn in minutes on a CPU;
+each is a field here, and setting it to its paper value turns it off:
 
 - goal_weight > 0: an auxiliary goal-reaching loss, a soft minimum over frames of the hand to
   goal distance, place after pick (model/goals.py). The adversarial game alone needs thousands
@@ -18,6 +47,9 @@ minutes on a CPU; each is a field here, and setting it to its paper value turns 
 - goals_every_level: every generator convolution also reads the goals (as a per-sample input
   repeated over time), not only the dense layer: the goal signal reaches the frames that
   must meet it without passing through 600 x 4 dense units first.
+- level_convs 1: only the upsampling convolution at each generator level, without Table 2's
+  stride-1 convolutions (benchmarks/THROUGHPUT.md has what they cost; the fast preset's loss
+  weights and figures were tuned and measured on this layout).
 - a larger learning rate and fewer critic steps per generator step: the critic is small and
   the penalty keeps it Lipschitz, so it keeps up at 2 steps.
 """
@@ -37,13 +69,14 @@ DEVICES = ("auto", "cpu", "cuda")
 
 
 # Practical bounds of the real-valued settings, (low, high, low excluded): far beyond any value
-# that trains (the presets use lr 1e-3 and 1e-4, loss weights up to 15, lambda 10), near
-# enough to refuse a typo such as 1e9 before it trains to NaN. Options, TOML files and saved
+# that trains (the presets use lr 1e-3 and 1e-4, loss weights up to 15, lambda 10; the paper's
+# latent is N(1, 100^2)), near enough to refuse a typo such as 1e9 before it trains to NaN. Options, TOML files and saved
 # configurations are all checked against this one table.
 FLOAT_BOUNDS = {
     "lr": (0.0, 0.1, True),
     "gp_lambda": (0.0, 1000.0, False),
-    "latent_std": (0.0, 100.0, True),
+    "latent_mean": (-1000.0, 1000.0, False),
+    "latent_std": (0.0, 1000.0, True),       # the paper's text: 100
     "goal_weight": (0.0, 1000.0, False),
     "goal_temperature": (0.0, 1.0, True),     # metres
     "moment_weight": (0.0, 1000.0, False),
@@ -72,7 +105,8 @@ class TrainConfig:
     betas: tuple[float, float] = (0.5, 0.9)
     gp_lambda: float = 10.0
     latent_dim: int = 200
-    latent_distribution: str = "normal"   # "normal" (mean 0, std latent_std) or "uniform" in [-1, 1]
+    latent_distribution: str = "normal"   # "normal" (latent_mean, latent_std) or "uniform" in [-1, 1]
+    latent_mean: float = 0.0
     latent_std: float = 1.0
     goal_weight: float = 15.0       # auxiliary goal loss, per metre of soft goal error (benchmarks/TRAINING_SPEED.md)
     goal_temperature: float = 0.02  # metres: softness of the minimum over frames
@@ -80,6 +114,7 @@ class TrainConfig:
     smooth_weight: float = 4.0      # moment matching of third differences in time (jerk)
     foot_weight: float = 2.0        # excess foot sliding on the floor over the real batch's
     goals_every_level: bool = True  # generator convolutions read the goals too (paper: dense layer only)
+    level_convs: int = 1            # convolutions per generator level (Table 2: 2, upsampling then stride 1)
     lr_decay: float = 0.1           # final lr as a fraction of lr (linear decay); 1 = constant
     seed: int = 0
     device: str = "auto"
@@ -112,6 +147,7 @@ class TrainConfig:
              "betas must be two numbers in [0, 1)"),
             (self.latent_dim >= 1, "latent_dim must be at least 1"),
             (self.latent_distribution in ("normal", "uniform"), "latent_distribution must be normal or uniform"),
+            (self.level_convs in (1, 2), "level_convs must be 1 or 2"),
             (self.checkpoint_every >= 1 and self.eval_every >= 1, "checkpoint_every and eval_every must be at least 1"),
             (self.eval_samples >= 2, "eval_samples must be at least 2"),
             (self.threads >= 0, "threads must not be negative"),
@@ -122,12 +158,22 @@ class TrainConfig:
         return self
 
 
-# The paper's method: WGAN-GP as Gulrajani et al. give it (their Algorithm 1: lambda 10,
-# 5 critic steps, Adam lr 1e-4, betas (0, 0.9)), batch 64, no additions.
-PAPER = dict(preset="paper", n_critic=5, lr=1e-4, betas=(0.0, 0.9), goal_weight=0.0,
-             moment_weight=0.0, smooth_weight=0.0, foot_weight=0.0, goals_every_level=False, lr_decay=1.0, latent_distribution="normal", latent_std=1.0,
-             batch_size=64, gp_lambda=10.0)
+# The paper preset (the module docstring says which settings the paper states and which it
+# leaves open): Table 2's generator, goals into the dense layer only, no additions; for what
+# the paper leaves open, WGAN-GP as Gulrajani et al. give it (their Algorithm 1: lambda 10,
+# 5 critic steps, Adam lr 1e-4, betas (0, 0.9)), batch 64, a constant rate; latent N(0, 1)
+# (LATENTS["paper"] is the text's N(1, 100^2)).
+PAPER = dict(preset="paper", level_convs=2, goals_every_level=False, n_critic=5, lr=1e-4, betas=(0.0, 0.9),
+             lr_decay=1.0, batch_size=64, gp_lambda=10.0, goal_weight=0.0, moment_weight=0.0, smooth_weight=0.0,
+             foot_weight=0.0, latent_distribution="normal", latent_mean=0.0, latent_std=1.0)
 FAST = dict(preset="fast")
+
+# The latent draws `reach train --latent` names: the settings each one sets.
+LATENTS = {
+    "standard": dict(latent_distribution="normal", latent_mean=0.0, latent_std=1.0),   # N(0, 1): both presets
+    "paper": dict(latent_distribution="normal", latent_mean=1.0, latent_std=100.0),    # the text's N(1, 100^2)
+    "uniform": dict(latent_distribution="uniform"),                                     # U[-1, 1]
+}
 
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 
@@ -212,7 +258,7 @@ def resolve(file_settings: dict | None = None, overrides: dict | None = None) ->
 
 
 # Settings added after runs were first saved, with the value that reproduces those runs.
-_ABSENT_IN_OLDER_RUNS = {"smooth_weight": 0.0, "foot_weight": 0.0}
+_ABSENT_IN_OLDER_RUNS = {"smooth_weight": 0.0, "foot_weight": 0.0, "latent_mean": 0.0, "level_convs": 1}
 
 
 def from_dict(d: dict, source: str = "config") -> TrainConfig:
@@ -221,5 +267,5 @@ def from_dict(d: dict, source: str = "config") -> TrainConfig:
     return TrainConfig(**{**_ABSENT_IN_OLDER_RUNS, **from_mapping(d, source)}).validate()
 
 
-__all__ = ["TrainConfig", "FLOAT_BOUNDS", "check_setting", "ABLATIONS", "PRESETS", "DEVICES", "PAPER", "preset", "load_toml",
-           "from_mapping", "resolve", "from_dict"]
+__all__ = ["TrainConfig", "FLOAT_BOUNDS", "check_setting", "ABLATIONS", "PRESETS", "DEVICES", "PAPER", "LATENTS", "preset",
+           "load_toml", "from_mapping", "resolve", "from_dict"]

@@ -11,7 +11,7 @@ generator's output is already laid out as (batch, frames, 25, 3) for rToA, with 
   products at the input's resolution combined by shifted adds (_Shift); without (the critic),
   one product of im2col columns (_Taps) that differentiates twice for the gradient penalty.
 - sample / prepare_sampling: the generator without autograd, each upsampling convolution in
-  three strided passes, the unwhitening and decode's channel order folded into the last
+  three strided passes (a stride-1 row in three shifted adds), the unwhitening and decode's channel order folded into the last
   convolution's weights (sampling_layout), and the bones placed by one product
   (sampling_map, decode_sampled).
 - critic_scores: the critic, with the gradient penalty's directional rows
@@ -132,15 +132,23 @@ class TimeConv(nn.Module):
       Its inputs are narrow (75 to 324 channels), so the columns' K = 3 x channels makes a
       larger, faster product than the taps-side-by-side form, and no combining pass is left.
 
+    - Stride 1 in the generator (Table 2's same-width rows, goal_gradient=True): the shifted
+      adds of the upsampling form at the output's own resolution. There the goals are an input
+      that gradients flow to (the generator is conditioned on them), where the im2col columns
+      hold them as constants (the critic's goals are data).
+
     weight: (input channels, tap, output channels) with input channels ordered x, cond, code.
     """
 
     def __init__(self, c_in: int, c_out: int, stride: int = 1, upsample: bool = False, cond: int = 0,
-                 code_frames: int | None = None):
+                 code_frames: int | None = None, goal_gradient: bool = False):
         super().__init__()
         if stride not in (1, 2) or (upsample and stride != 1):
             raise ValueError("stride must be 1 or 2, and 1 when upsampling")
+        if goal_gradient and stride != 1:
+            raise ValueError("goal_gradient is for stride-1 rows (the generator's)")
         self.c_in, self.c_out, self.stride, self.upsample, self.cond = c_in, c_out, stride, upsample, cond
+        self.goal_gradient = goal_gradient or upsample
         n_code = 0 if code_frames is None else 3
         self.weight = nn.Parameter(torch.empty(c_in + cond + n_code, 3, c_out))
         self.bias = nn.Parameter(torch.empty(c_out))
@@ -173,10 +181,10 @@ class TimeConv(nn.Module):
                 affine: torch.Tensor | None = None) -> torch.Tensor:
         """affine (B, 1, 1): a per-row factor on the bias and coord code term (0 leaves a row's
         linear part alone; the gradient penalty's directional rows use it)."""
-        if not self.upsample:
+        if not self.goal_gradient:
             return self._forward_taps(x, cond, affine)
         if affine is not None:
-            raise ValueError("affine is for the critic's convolutions, which do not upsample")
+            raise ValueError("affine is for the critic's convolutions, not the generator's")
         if not torch.is_grad_enabled():
             return self.sample(x, cond)
         b, t, c = x.shape
@@ -186,8 +194,10 @@ class TimeConv(nn.Module):
             # at every frame; the shifts below then drop the taps that read the padding.
             tap_cond = torch.mm(cond, self.weight[c:c + self.cond].reshape(self.cond, 3 * self.c_out))
             p = p + tap_cond.view(b, 1, 3, self.c_out)
-        # nearest x2 upsampling: y[2s] = x[s-1] W0 + x[s] (W1 + W2), y[2s+1] = x[s] (W0 + W1) + x[s+1] W2
         p0, p1, p2 = p.unbind(2)
+        if not self.upsample:  # y[s] = x[s-1] W0 + x[s] W1 + x[s+1] W2
+            return p1 + shift(p0, 1) + shift(p2, -1) + self._code_term(t)
+        # nearest x2 upsampling: y[2s] = x[s-1] W0 + x[s] (W1 + W2), y[2s+1] = x[s] (W0 + W1) + x[s+1] W2
         even = p1 + p2 + shift(p0, 1)
         odd = p0 + p1 + shift(p2, -1)
         y = torch.stack((even, odd), 2).view(b, 2 * t, self.c_out)
@@ -196,40 +206,43 @@ class TimeConv(nn.Module):
     def sample_weights(self, t: int, scale: torch.Tensor | None = None, shift: torch.Tensor | None = None,
                        order: list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
         """What sample() multiplies by, for inputs of t frames: the taps' weights (c_in,
-        3 c_out) laid out [W1 | W2 | W0], the goals' weights (cond, 3 c_out) as [all three
-        taps summed | tap 0 | tap 2] (or None), and the per-frame term (t, 2, c_out) of the
-        bias and coord code. Optionally for y * scale + shift per output channel, and with
-        the output channels in `order` (y[..., j] is channel order[j])."""
+        3 c_out), the goals' weights (cond, 3 c_out) as [all three taps summed | tap 0 | tap 2]
+        (or None), and the per-frame term of the bias and coord code. Upsampling: taps laid
+        out [W1 | W2 | W0], per-frame term (t, 2, c_out) (even/odd output frames); stride 1:
+        [W1 | W0 | W2], (t, c_out). Optionally for y * scale + shift per output channel, and
+        with the output channels in `order` (y[..., j] is channel order[j])."""
+        if not self.upsample and self.stride != 1:
+            raise ValueError("sample() is the generator's path (upsampling or stride 1); stride 2 uses forward()")
         weight, bias = self.weight, self.bias
         if scale is not None:
             weight = weight * scale
             bias = torch.addcmul(shift, bias, scale)
-        per_frame = self._code_term(2 * t, weight, bias)
+        per_frame = self._code_term(2 * t if self.upsample else t, weight, bias)
         if order is not None:
             weight, per_frame = weight[..., order], per_frame[..., order]
         c, co = self.c_in, self.c_out
-        taps = weight[:c][:, [1, 2, 0]].reshape(c, 3 * co)
+        taps = weight[:c][:, [1, 2, 0] if self.upsample else [1, 0, 2]].reshape(c, 3 * co)
         cond = None
         if self.cond:
             w = weight[c:c + self.cond]
             cond = torch.cat([w.sum(1), w[:, 0], w[:, 2]], 1)
-        return taps, cond, per_frame.reshape(t, 2, co)
+        return taps, cond, per_frame.reshape(t, 2, co) if self.upsample else per_frame
 
     def sample(self, x: torch.Tensor, cond: torch.Tensor | None = None, weights: tuple | None = None) -> torch.Tensor:
-        """The upsampling convolution without autograd (sampling), with sample_weights()
+        """The generator's convolution without autograd (sampling), with sample_weights()
         (computed here when not given).
 
-        The same three tap products as the autograd path, laid out so that the output (B, t,
-        even/odd, c_out) takes them in three passes with no intermediate: the middle tap's
-        product broadcast to both parities plus the per-frame term, then the two same-frame
-        taps as one strided block, then the two neighbouring-frame taps as one strided view of
-        the products (interior frames; the end frames are small fix-ups). The goals'
-        per-sample term is added once, to the middle tap's block, as the sum of all three
-        taps' shares, and the shares of the taps that read the padding are taken back at the
-        two ends.
+        Upsampling: the same three tap products as the autograd path, laid out so that the
+        output (B, t, even/odd, c_out) takes them in three passes with no intermediate: the
+        middle tap's product broadcast to both parities plus the per-frame term, then the two
+        same-frame taps as one strided block, then the two neighbouring-frame taps as one
+        strided view of the products (interior frames; the end frames are small fix-ups).
+        Stride 1 (Table 2's same-width rows): one product with the three taps side by side,
+        the middle tap's block plus the per-frame term, then the two neighbours' blocks added
+        one frame later and one earlier. The goals' per-sample term is added once, to the
+        middle tap's block, as the sum of all three taps' shares, and the shares of the taps
+        that read the padding are taken back at the two ends.
         """
-        if not self.upsample:
-            raise ValueError("sample() is the upsampling convolutions' path; the critic's convolutions use forward()")
         b, t, c = x.shape
         taps, cond_weight, per_frame = self.sample_weights(t) if weights is None else weights
         co = per_frame.shape[-1]
@@ -237,6 +250,14 @@ class TimeConv(nn.Module):
         if self.cond:
             tap_cond = torch.mm(cond, cond_weight).view(b, 3, co)
             p[:, :, 0] += tap_cond[:, None, 0]
+        if not self.upsample:
+            y = p[:, :, 0] + per_frame
+            y[:, 1:] += p[:, :-1, 1]  # x[s-1] W0
+            y[:, :-1] += p[:, 1:, 2]  # x[s+1] W2
+            if self.cond:  # the taps that read the padding see no goals
+                y[:, 0] -= tap_cond[:, 1]
+                y[:, -1] -= tap_cond[:, 2]
+            return y
         y = p[:, :, :1] + per_frame
         y += p[:, :, 1:]  # even frames: x[s] W2; odd frames: x[s] W0
         # even s: + x[s-1] W0 (block 2 of frame s-1); odd s: + x[s+1] W2 (block 1 of frame s+1)
@@ -278,7 +299,7 @@ class TimeConv(nn.Module):
         return torch.mm(cols.view(b * t_out, -1), weight).view(b, t_out, self.c_out)
 
     def extra_repr(self):
-        extra = ", upsample x2" if self.upsample else ""
+        extra = ", upsample x2" if self.upsample else ", goal gradient" if self.goal_gradient else ""
         extra += f", cond={self.cond}" if self.cond else ""
         extra += ", coord code" if self.code is not None else ""
         return f"{self.c_in}, {self.c_out}, kernel=3, stride={self.stride}{extra}"
@@ -336,15 +357,17 @@ def decode_sampled(space, rel: torch.Tensor, bone_columns_map: torch.Tensor | No
 
 
 def prepare_sampling(generator) -> tuple[list, torch.Tensor]:
-    """Each of the generator's convolutions' sample_weights and its space's sampling_map: what
-    sample() multiplies by, from the current weights. Kept by whoever knows the weights are
-    fixed (a loaded model file); an optimiser step does not mark its change (the fused Adam
-    leaves tensors' version counters alone), so nothing here caches it."""
+    """Each of the generator's convolutions' sample_weights, in the order they run
+    (generator.rows()), and its space's sampling_map: what sample() multiplies by, from the
+    current weights. Kept by whoever knows the weights are fixed (a loaded model file); an
+    optimiser step does not mark its change (the fused Adam leaves tensors' version counters
+    alone), so nothing here caches it."""
     with torch.no_grad():
         scale, shift, order = sampling_layout(generator.space)
-        convs = generator.convs
-        weights = [conv.sample_weights(generator.t0 * 2 ** level) for level, conv in enumerate(convs[:-1])]
-        weights.append(convs[-1].sample_weights(generator.t0 * 4, scale, shift, order))
+        rows = generator.rows()
+        weights = [conv.sample_weights(t) for conv, t in rows[:-1]]
+        conv, t = rows[-1]
+        weights.append(conv.sample_weights(t, scale, shift, order))
         return weights, sampling_map(generator.space)
 
 
@@ -357,9 +380,10 @@ def sample(generator, z: torch.Tensor, goals: torch.Tensor, prepared: tuple | No
     x = generator.dense(torch.cat([z, goals], -1)).view(z.shape[0], generator.t0, GENERATOR_WIDTHS[0])
     x = F.leaky_relu(x, LEAK, inplace=True)
     cond = goals if generator.goals_every_level else None
-    for conv, w in zip(generator.convs[:-1], weights):
+    rows = generator.rows()
+    for (conv, _), w in zip(rows[:-1], weights):
         x = F.leaky_relu(conv.sample(x, cond, w), LEAK, inplace=True)
-    return decode_sampled(generator.space, generator.convs[-1].sample(x, cond, weights[-1]), bone_columns_map)
+    return decode_sampled(generator.space, rows[-1][0].sample(x, cond, weights[-1]), bone_columns_map)
 
 
 def critic_scores(critic, motion: torch.Tensor, goals: torch.Tensor, slopes: list | None = None,

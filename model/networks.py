@@ -4,9 +4,10 @@ the fixed layers between them (MotionSpace).
 What the networks compute, and the choices where the paper's tables are loose, are written in
 reference.py as plain torch layers; fast.py holds the CPU path these classes run on (TimeConv,
 the no-autograd sampling path, the critic's directional pass for the gradient penalty). The
-classes here fix the structure and the parameter names that model files store
-(dense.*, convs.N.weight / bias, out.*, space.*), and to_reference builds the reference network
-with the same weights, which is what tests/test_model_fast.py compares against.
+classes here fix the structure and the parameter names that model files store (dense.*,
+convs.N.weight / bias, stride1.N.* for Table 2's stride-1 rows when level_convs is 2, out.*,
+space.*), and to_reference builds the reference network with the same weights, which is what
+tests/test_model_fast.py and tests/test_model_table2.py compare against.
 """
 
 from __future__ import annotations
@@ -112,15 +113,23 @@ class MotionSpace(nn.Module):
 
 
 class Generator(nn.Module):
-    """Latent code and scaled goals -> positions in metres (B, frames, 25, 3)."""
+    """Latent code and scaled goals -> positions in metres (B, frames, 25, 3).
+
+    level_convs: convolutions per level of Table 2. 2 is the table: an upsampling convolution
+    that changes the width, then a stride-1 convolution of the same width (stride1.N); 1 is
+    the upsampling convolution alone, the layout of model files written before the stride-1
+    rows were added (their state dicts have no stride1.* keys) and the fast preset's.
+    """
 
     def __init__(self, frames: int, space: MotionSpace, latent_dim: int = 200, coord: bool = True,
-                 goals_every_level: bool = False):
+                 goals_every_level: bool = False, level_convs: int = 1):
         super().__init__()
         if frames % 8 or frames < 8:
             raise ValueError(f"frames must be a positive multiple of 8, got {frames}")
+        if level_convs not in (1, 2):
+            raise ValueError(f"level_convs must be 1 or 2, got {level_convs}")
         self.frames, self.latent_dim, self.coord = frames, latent_dim, coord
-        self.goals_every_level = goals_every_level
+        self.goals_every_level, self.level_convs = goals_every_level, level_convs
         self.space = space
         self.t0 = frames // 8
         w0, w1, w2 = GENERATOR_WIDTHS
@@ -130,21 +139,34 @@ class Generator(nn.Module):
         # goals_every_level (the fast preset's, not the paper's): each convolution also reads
         # the scaled goals, as the critic's first layer does, instead of only the dense layer.
         cond = GOAL_DIM if goals_every_level else 0
-        self.convs = nn.ModuleList([
-            TimeConv(c_in, c_out, upsample=True, cond=cond,
-                     code_frames=self.t0 * 2 ** (level + 1) if coord else None)
-            for level, (c_in, c_out) in enumerate([(w0, w1), (w1, w2), (w2, MOTION_CHANNELS)])])
+        widths = [(w0, w1), (w1, w2), (w2, MOTION_CHANNELS)]
+        code = [self.t0 * 2 ** (level + 1) if coord else None for level in range(3)]
+        self.convs = nn.ModuleList([TimeConv(c_in, c_out, upsample=True, cond=cond, code_frames=code[level])
+                                    for level, (c_in, c_out) in enumerate(widths)])
+        # Table 2's stride-1 rows, each reading the coord code at its level's resolution too.
+        self.stride1 = nn.ModuleList([TimeConv(c_out, c_out, cond=cond, code_frames=code[level], goal_gradient=True)
+                                      for level, (_, c_out) in enumerate(widths)] if level_convs == 2 else [])
+
+    def rows(self) -> list[tuple[TimeConv, int]]:
+        """The convolutions in the order they run, each with the frames of its input: every
+        one but the last is followed by leaky ReLU."""
+        out = []
+        for level, up in enumerate(self.convs):
+            t = self.t0 * 2 ** level
+            out.append((up, t))
+            if self.stride1:
+                out.append((self.stride1[level], 2 * t))
+        return out
 
     def raw(self, z: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """The network's own output: (B, frames, 75), the whitened representation."""
         x = self.dense(torch.cat([z, goals], -1)).view(z.shape[0], self.t0, GENERATOR_WIDTHS[0])
         x = F.leaky_relu(x, LEAK, inplace=True)
         cond = goals if self.goals_every_level else None
-        for level, conv in enumerate(self.convs):
-            x = conv(x, cond)
-            if level < 2:
-                x = F.leaky_relu(x, LEAK, inplace=True)
-        return x
+        rows = self.rows()
+        for conv, _ in rows[:-1]:
+            x = F.leaky_relu(conv(x, cond), LEAK, inplace=True)
+        return rows[-1][0](x, cond)
 
     def forward(self, z: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         if not torch.is_grad_enabled():
@@ -189,11 +211,11 @@ class Critic(nn.Module):
 
 
 def build(frames: int, ablation: str, latent_dim: int, space_arrays: dict,
-          goals_every_level: bool = False) -> tuple[Generator, Critic]:
+          goals_every_level: bool = False, level_convs: int = 1) -> tuple[Generator, Critic]:
     """A generator and critic for a dataset's frame count and statistics."""
     space = MotionSpace(REPRESENTATIONS[ablation], **space_arrays)
     coord = ablation != "no-coord"
-    return Generator(frames, space, latent_dim, coord, goals_every_level), Critic(frames, coord)
+    return Generator(frames, space, latent_dim, coord, goals_every_level, level_convs), Critic(frames, coord)
 
 
 
@@ -216,7 +238,7 @@ def to_reference(module: nn.Module) -> nn.Module:
     dtype = module.dense.weight.dtype
     if isinstance(module, Generator):
         reference = ReferenceGenerator(module.frames, module.space, module.latent_dim, module.coord,
-                                       module.goals_every_level).to(dtype)
+                                       module.goals_every_level, module.level_convs).to(dtype)
         w0, t0 = GENERATOR_WIDTHS[0], module.t0
         dense = reference.dense
         dense.weight.data.copy_(module.dense.weight.view(t0, w0, -1).transpose(0, 1).reshape(w0 * t0, -1))
@@ -229,7 +251,10 @@ def to_reference(module: nn.Module) -> nn.Module:
         reference.out.load_state_dict(module.out.state_dict())
     else:
         raise TypeError(f"no reference for {type(module).__name__}")
-    for mine, theirs in zip(module.convs, reference.convs):
+    pairs = list(zip(module.convs, reference.convs))
+    if isinstance(module, Generator):
+        pairs += zip(module.stride1, reference.stride1)
+    for mine, theirs in pairs:
         theirs.load_state_dict(to_reference(mine).state_dict())
     return reference
 

@@ -7,14 +7,22 @@ across) both give the same outputs and gradients. Nothing here trains or samples
 package; read this file to see what the networks compute.
 
 Choices where the paper's tables are loose (shared/reference/model.md lists them):
-- Generator upsampling: nearest-neighbour x2, then a kernel-3 convolution that halves the
-  channels (603 -> 300, 303 -> 150, 153 -> 75). A plain upsample cannot halve channels as the
-  table's "upsample" rows do; nearest + conv is the reading the brief asks for, avoids the
-  checkerboard artefacts of strided transposed convolutions (Odena et al. 2016), and costs
-  fewer FLOPs than transposed conv + conv.
-- Coordinate code at every generator level: computed at the resolution of the convolution
-  that reads it (after the upsample), so each conv knows the exact time of each frame rather
-  than seeing two copies of a coarse code. The table's "607" is taken as 600 + 3.
+- Generator levels (Table 2): each level is an "upsample" row that doubles time and changes the
+  width (600 -> 300, 300 -> 150, 150 -> 75), then a "conv" row, stride 1, of the same width
+  (300, 150, 75). A plain upsample cannot change channels as the table's "upsample" rows do;
+  they are read as nearest-neighbour x2 followed by a kernel-3 convolution to the new width,
+  which avoids the checkerboard artefacts of strided transposed convolutions (Odena et al.
+  2016) and costs fewer FLOPs than transposed conv + conv. The stride-1 row is a kernel-3
+  convolution at the level's resolution; the last one (75 -> 75) is the output.
+  level_convs=2 is this layout (the paper preset's). level_convs=1 keeps only the upsampling
+  row of each level: the layout of model files written before the stride-1 rows were added,
+  and the fast preset's (cheaper, and what its loss weights were tuned on).
+- Coordinate code at every generator convolution (the paper: "on all levels"): the table
+  lists coordCode once, after the dense layer, and the text says the generator uses it "both
+  on the encoding and on the decoding step and on all levels", so each convolution, upsampling
+  or stride-1, reads the code computed at the resolution it convolves (after the upsample):
+  each conv knows the exact time of each frame rather than seeing two copies of a coarse
+  code. The table's "607" is taken as 600 + 3.
 - Coordinate code: t a ramp from -1 to 1 over the clip, sin(t), sin(2t) with phase 2 pi i / T,
   so that sin(t) is the clip's fundamental and sin(2t) its octave ("two octaves").
 - Activation: leaky ReLU with slope 0.2 (the DCGAN / WGAN-GP reference value; the paper names
@@ -102,31 +110,41 @@ class ReferenceGenerator(nn.Module):
         concat(latent 200, goals 6)             206
         dense, leaky ReLU                       600 x frames/8
         upsample x2, coord code, conv, leaky    300 x frames/4
+        coord code, conv, leaky                 300 x frames/4    (level_convs=2)
         upsample x2, coord code, conv, leaky    150 x frames/2
-        upsample x2, coord code, conv            75 x frames
+        coord code, conv, leaky                 150 x frames/2    (level_convs=2)
+        upsample x2, coord code, conv            75 x frames      (leaky when level_convs=2)
+        coord code, conv                         75 x frames      (level_convs=2)
         unit bone directions, rToA              25 x 3 x frames   (decode)
+
+    convs holds the upsampling rows, stride1 the stride-1 rows (empty when level_convs=1).
     """
 
     def __init__(self, frames: int, space: nn.Module, latent_dim: int = 200, coord: bool = True,
-                 goals_every_level: bool = False):
+                 goals_every_level: bool = False, level_convs: int = 1):
         super().__init__()
+        if level_convs not in (1, 2):
+            raise ValueError(f"level_convs must be 1 or 2, got {level_convs}")
         self.t0, self.goals_every_level, self.space = frames // 8, goals_every_level, space
         w0, w1, w2 = GENERATOR_WIDTHS
         cond = GOAL_DIM if goals_every_level else 0
+        widths = [(w0, w1), (w1, w2), (w2, MOTION_CHANNELS)]
+        code = [self.t0 * 2 ** (level + 1) if coord else None for level in range(3)]
         self.dense = nn.Linear(latent_dim + GOAL_DIM, w0 * self.t0)
-        self.convs = nn.ModuleList([
-            ReferenceConv(c_in, c_out, upsample=True, cond=cond,
-                          code_frames=self.t0 * 2 ** (level + 1) if coord else None)
-            for level, (c_in, c_out) in enumerate([(w0, w1), (w1, w2), (w2, MOTION_CHANNELS)])])
+        self.convs = nn.ModuleList([ReferenceConv(c_in, c_out, upsample=True, cond=cond, code_frames=code[level])
+                                    for level, (c_in, c_out) in enumerate(widths)])
+        self.stride1 = nn.ModuleList([ReferenceConv(c_out, c_out, cond=cond, code_frames=code[level])
+                                      for level, (_, c_out) in enumerate(widths)] if level_convs == 2 else [])
         self.act = nn.LeakyReLU(LEAK)
 
     def raw(self, z: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """(B, frames, 75): the whitened representation, channels last (the data's layout)."""
         x = self.act(self.dense(torch.cat([z, goals], 1))).view(z.shape[0], GENERATOR_WIDTHS[0], self.t0)
         cond = goals if self.goals_every_level else None
-        x = self.act(self.convs[0](x, cond))
-        x = self.act(self.convs[1](x, cond))
-        return self.convs[2](x, cond).transpose(1, 2)
+        rows = [conv for level in range(3) for conv in (self.convs[level], *self.stride1[level:level + 1])]
+        for row in rows[:-1]:
+            x = self.act(row(x, cond))
+        return rows[-1](x, cond).transpose(1, 2)
 
     def forward(self, z: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         return decode(self.space, self.raw(z, goals))

@@ -90,7 +90,7 @@ class _StopFlag:
 def sample_latent(n: int, config: TrainConfig, generator: torch.Generator) -> torch.Tensor:
     if config.latent_distribution == "uniform":
         return torch.rand(n, config.latent_dim, generator=generator) * 2 - 1
-    return torch.randn(n, config.latent_dim, generator=generator) * config.latent_std
+    return torch.randn(n, config.latent_dim, generator=generator) * config.latent_std + config.latent_mean
 
 
 class _Tensors:
@@ -287,7 +287,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
     np.random.seed(config.seed)
     random.seed(config.seed)
     generator, critic = build(data.frames, config.ablation, config.latent_dim, data.space_arrays(),
-                              config.goals_every_level)
+                              config.goals_every_level, config.level_convs)
     generator.to(device)
     critic.to(device)
     draws = torch.Generator().manual_seed(config.seed * 1_000_003 + ranks.rank)
