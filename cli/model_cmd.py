@@ -8,7 +8,7 @@ import click
 
 from ..checks import ValueRangeError, finite_number, position
 from ..fileio import to_json
-from ..model.config import ABLATIONS, DEVICES, FLOAT_BOUNDS, PRESETS, check_setting
+from ..model.config import ABLATIONS, DEVICES, FLOAT_BOUNDS, LATENTS, PRESETS, check_setting
 from .progress import Progress
 
 
@@ -58,8 +58,15 @@ def _minutes(ctx, param, value):
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Run folder: config.json, metrics.jsonl, checkpoint.pt, model.pt.")
 @click.option("--preset", type=click.Choice(PRESETS), default=None,
-              help="fast (default): the paper's networks plus switchable additions that learn in minutes "
-                   "on a CPU; paper: the paper's method exactly.")
+              help="fast (default): the paper's networks, one convolution per generator level, plus "
+                   "switchable additions that learn in minutes on a CPU. paper: what the paper states "
+                   "(Wasserstein loss, Tables 1 and 2, goals scaled to [-1, 1] into the dense layer only) "
+                   "and, where it leaves settings open, WGAN-GP's: gradient penalty 10 (not clipping), "
+                   "Adam 1e-4 betas (0, 0.9), batch 64, 5 critic steps, a constant rate, --iterations "
+                   "as given (the paper gives none); latent N(0, 1) unless --latent paper.")
+@click.option("--latent", type=click.Choice(tuple(LATENTS)), default=None,
+              help="The latent draw: standard N(0, 1) (both presets' default); paper: the paper's text, "
+                   "N(1, 100^2), literally; uniform: U[-1, 1].")
 @click.option("--ablation", type=click.Choice(ABLATIONS), default=None, help="The paper's ablations (default none).")
 @click.option("--iterations", type=click.IntRange(min=1), default=None, help="Generator steps.")
 @click.option("--batch-size", type=click.IntRange(min=2), default=None)
@@ -81,7 +88,7 @@ def _minutes(ctx, param, value):
               help="TOML file of settings (top level or a [train] table); command-line options win.")
 @click.option("--resume", is_flag=True, help="Continue RUN from its checkpoint with its saved configuration.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary alone on stdout.")
-def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, goal_weight, seed, device,
+def train(dataset, out, preset, latent, ablation, iterations, batch_size, n_critic, lr, goal_weight, seed, device,
           checkpoint_every, threads, eval_every, minutes, config_file, resume, as_json):
     """Train the goal-conditioned WGAN on DATASET (a folder from `reach build-dataset`).
 
@@ -108,12 +115,12 @@ def train(dataset, out, preset, ablation, iterations, batch_size, n_critic, lr, 
                      time_limit_s=None if minutes is None else minutes * 60.0)
     config = None
     if resume:
-        given = [k.replace("_", "-") for k, v in overrides.items() if v is not None]
+        given = [k.replace("_", "-") for k, v in overrides.items() if v is not None] + (["latent"] if latent else [])
         if given or config_file:
             _err(f"warning: --resume continues with the run's saved configuration; ignoring "
                  f"{', '.join('--' + g for g in given + (['config'] if config_file else []))}")
     else:
-        config = resolve(load_toml(config_file) if config_file else {}, overrides)
+        config = resolve(load_toml(config_file) if config_file else {}, {**overrides, **LATENTS.get(latent, {})})
 
     state = {"bar": None, "i0": 0}
 
