@@ -70,8 +70,8 @@ DEVICES = ("auto", "cpu", "cuda")
 
 # Practical bounds of the real-valued settings, (low, high, low excluded): far beyond any value
 # that trains (the presets use lr 1e-3 and 1e-4, loss weights up to 15, lambda 10; the paper's
-# latent is N(1, 100^2)), near enough to refuse a typo such as 1e9 before it trains to NaN. Options, TOML files and saved
-# configurations are all checked against this one table.
+# latent is N(1, 100^2)), near enough to refuse a typo such as 1e9 before it trains to NaN.
+# Options, TOML files and saved configurations are all checked against this one table.
 FLOAT_BOUNDS = {
     "lr": (0.0, 0.1, True),
     "gp_lambda": (0.0, 1000.0, False),
@@ -267,5 +267,5 @@ def from_dict(d: dict, source: str = "config") -> TrainConfig:
     return TrainConfig(**{**_ABSENT_IN_OLDER_RUNS, **from_mapping(d, source)}).validate()
 
 
-__all__ = ["TrainConfig", "FLOAT_BOUNDS", "check_setting", "ABLATIONS", "PRESETS", "DEVICES", "PAPER", "LATENTS", "preset",
-           "load_toml", "from_mapping", "resolve", "from_dict"]
+__all__ = ["TrainConfig", "FLOAT_BOUNDS", "check_setting", "ABLATIONS", "PRESETS", "DEVICES", "PAPER", "LATENTS",
+           "preset", "load_toml", "from_mapping", "resolve", "from_dict"]

@@ -7,13 +7,14 @@ time is then one matrix product over batch x frames rows (TimeConv), which runs 
 than Conv1d's (batch, channels, frames) path forward and backward at these sizes, and the
 generator's output is already laid out as (batch, frames, 25, 3) for rToA, with no transposes.
 
-- TimeConv: the tables' convolution rows. With upsampling (the generator), the taps'
-  products at the input's resolution combined by shifted adds (_Shift); without (the critic),
-  one product of im2col columns (_Taps) that differentiates twice for the gradient penalty.
+- TimeConv: the tables' convolution rows. With upsampling, and at stride 1 in the generator,
+  the taps' products at the input's resolution combined by shifted adds (_Shift); in the
+  critic, one product of im2col columns (_Taps) that differentiates twice for the gradient
+  penalty.
 - sample / prepare_sampling: the generator without autograd, each upsampling convolution in
-  three strided passes (a stride-1 row in three shifted adds), the unwhitening and decode's channel order folded into the last
-  convolution's weights (sampling_layout), and the bones placed by one product
-  (sampling_map, decode_sampled).
+  three strided passes (a stride-1 row in three shifted adds), the unwhitening and decode's
+  channel order folded into the last convolution's weights (sampling_layout), and the bones
+  placed by one product (sampling_map, decode_sampled).
 - critic_scores: the critic, with the gradient penalty's directional rows
   (losses.critic_loss) passed through its linear part with recorded slopes.
 
