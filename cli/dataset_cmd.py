@@ -18,12 +18,15 @@ from .progress import Progress
                    "warning, to what the longest action segment holds (at most 1024).")
 @click.option("--val-fraction", default=0.1, show_default=True, type=float,
               help="Fraction of takes held out for validation (split by take).")
+@click.option("--test-fraction", default=0.1, show_default=True, type=float,
+              help="Fraction of takes held out for the final test figures of `reach evaluate` "
+                   "(split by take; never trained or tuned on).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the split.")
 @click.option("--strict", is_flag=True, help="Write nothing (exit 1) if any take is left out.")
 @click.option("--mirror", is_flag=True, help="Add each take's left-right mirror image.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @click.pass_context
-def build_dataset(ctx, sessions, out, frames, val_fraction, seed, strict, mirror, as_json):
+def build_dataset(ctx, sessions, out, frames, val_fraction, test_fraction, seed, strict, mirror, as_json):
     """Clean, trim, resample and convert the labelled takes of SESSION... into a dataset.
 
     Exit 0 when every take was used, 3 when some were left out (listed on stderr), 1 when
@@ -34,8 +37,8 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, seed, strict, mirror
     from ..dataset.build import BuildOptions, build_dataset as build, check_session_numbers
     from ..fileio import to_json
 
-    options = BuildOptions(frames=frames, val_fraction=val_fraction, seed=seed, strict=strict,
-                           mirror=mirror)
+    options = BuildOptions(frames=frames, val_fraction=val_fraction, test_fraction=test_fraction,
+                           seed=seed, strict=strict, mirror=mirror)
     options.check()
     for p in sessions:  # before Session.open, so the message names the field
         check_session_numbers(p)

@@ -72,6 +72,7 @@ class BuildOptions:
     strict: bool = False
     mirror: bool = False
     clean: CleanConfig = field(default_factory=CleanConfig)
+    test_fraction: float = 0.1
 
     def check(self) -> None:
         """Refuse options no build can use. A --frames above what the takes hold is not an
@@ -83,6 +84,10 @@ class BuildOptions:
         fraction = finite_number(self.val_fraction, "--val-fraction", low=0)
         if fraction >= 1:
             raise ValueRangeError(f"--val-fraction must be in [0, 1), got {self.val_fraction}")
+        test = finite_number(self.test_fraction, "--test-fraction", low=0)
+        if fraction + test >= 1:
+            raise ValueRangeError(f"--val-fraction + --test-fraction must be below 1, got "
+                                  f"{self.val_fraction} + {self.test_fraction}")
 
 
 @dataclass
@@ -225,14 +230,27 @@ def mirrored(p: PreparedTake) -> PreparedTake:
 
 
 # --- over the dataset ----------------------------------------------------------------------
-def split_takes(keys: list[tuple[str, str]], val_fraction: float, seed: int) -> set[tuple[str, str]]:
-    """The validation keys: a seeded choice of whole takes (mirror images follow their take)."""
+def split_takes(keys: list[tuple[str, str]], val_fraction: float, seed: int,
+                test_fraction: float = 0.0) -> dict[tuple[str, str], str]:
+    """The held-out keys and their split ("val" or "test"): a seeded choice of whole takes
+    (mirror images follow their take, since they share its key). Every key not returned is
+    training. Each held-out split asked for gets at least one take while one take is left to
+    train on; test takes are drawn first, from the same permutation, so a dataset built with
+    --test-fraction 0 keeps the validation takes an earlier build chose."""
     keys = sorted(keys)
-    n_val = int(round(val_fraction * len(keys)))
-    if val_fraction > 0 and len(keys) >= 2:
-        n_val = min(max(n_val, 1), len(keys) - 1)
+
+    def count(fraction: float, room: int) -> int:
+        n = int(round(fraction * len(keys)))
+        if fraction > 0 and room >= 2:
+            n = max(n, 1)
+        return max(min(n, room - 1), 0)
+
     order = np.random.default_rng(seed).permutation(len(keys))
-    return {keys[i] for i in order[:n_val]}
+    n_val = count(val_fraction, len(keys))
+    n_test = count(test_fraction, len(keys) - n_val)
+    chosen = {keys[i]: "val" for i in order[:n_val]}
+    chosen |= {keys[i]: "test" for i in order[n_val:n_val + n_test]}
+    return chosen
 
 
 def dataset_shape(train_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -391,10 +409,11 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
         return BuildResult(1, None, [], left_out, warnings=warnings,
                            message=f"--strict: {len(left_out)} take(s) left out, nothing written")
 
-    val_keys = split_takes([p.key for p in prepared], options.val_fraction, options.seed)
+    held_out = split_takes([p.key for p in prepared], options.val_fraction, options.seed,
+                           options.test_fraction)
     takes = sorted(prepared + ([mirrored(p) for p in prepared] if options.mirror else []),
                    key=lambda p: (p.session, p.take, p.mirrored))
-    split = np.array(["val" if p.key in val_keys else "train" for p in takes])
+    split = np.array([held_out.get(p.key, "train") for p in takes])
     train = split == "train"
     raw = np.stack([p.positions_raw for p in takes])
     lengths, reference = dataset_shape(raw[train])
@@ -430,7 +449,7 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
         "goal_min": [float(v) for v in goal_min],
         "goal_max": [float(v) for v in goal_max],
         "mean_duration_s": float(durations[train].mean()),
-        "splits": {"train": int(train.sum()), "val": int((~train).sum())},
+        "splits": {name: int((split == name).sum()) for name in ("train", "val", "test")},
         "mirrored_takes": int(sum(p.mirrored for p in takes)),
         "sessions": [_session_summary(s) for s in sessions],
         "inputs": inputs,
@@ -438,6 +457,7 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
         "cleaning": cleaning,
         "seed": options.seed,
         "options": {"frames": options.frames, "val_fraction": options.val_fraction,
+                    "test_fraction": options.test_fraction,
                     "seed": options.seed, "strict": options.strict, "mirror": options.mirror,
                     "clean": asdict(options.clean)},
     }

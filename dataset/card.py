@@ -58,7 +58,8 @@ def dataset_card(manifest: dict, takes) -> str:
         "",
         f"- takes used: {len(originals)} (of {len(m['inputs'])} input takes)",
         f"- mirrored copies added: {m['mirrored_takes']}",
-        f"- train: {m['splits']['train']}, val: {m['splits']['val']} (split by take with seed "
+        f"- train: {m['splits']['train']}, val: {m['splits']['val']}, test: {m['splits'].get('test', 0)} "
+        f"(split by take with seed "
         f"{m['seed']}; a take and its mirror image share a split)",
         f"- frames per take: {m['frames']} (trimmed to the action segment and resampled on the "
         f"timestamps from about {m['source_fps']} Hz)",

@@ -14,10 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from ..capture.skeleton import N_JOINTS
-from ..dataset.reader import (MANIFEST_FILE, SPLITS, TAKES_FILE, manifest_array, read_manifest, read_takes,
-                              split_rows)
+from ..dataset.reader import MANIFEST_FILE, TAKES_FILE, manifest_array, read_manifest, read_takes, split_rows
 from ..errors import InputFormatError
 from ..fileio import sha256_file
+
+# What training may see: it fits on train and measures (and is tuned) on val. The test split is
+# for `reach evaluate`'s final figures alone, so no training code path asks for its rows.
+TRAINING_SPLITS = ("train", "val")
 
 MANIFEST_KEYS = ("frames", "joint_names", "parents", "bone_lengths", "reference_rotations",
                  "normalisation", "goal_min", "goal_max", "mean_duration_s")
@@ -51,9 +54,9 @@ class MotionData:
                     goal_min=self.goal_min, goal_max=self.goal_max)
 
 
-def load(dataset, splits=SPLITS) -> MotionData:
-    """Read a dataset folder through reach.dataset.reader; errors name the file and the key,
-    column or row."""
+def load(dataset, splits=TRAINING_SPLITS) -> MotionData:
+    """Read `splits` of a dataset folder through reach.dataset.reader (by default the training
+    splits, never test); errors name the file and the key, column or row."""
     dataset = Path(dataset)
     manifest = read_manifest(dataset, MANIFEST_KEYS)
     mpath = dataset / MANIFEST_FILE
@@ -95,4 +98,4 @@ def load(dataset, splits=SPLITS) -> MotionData:
     )
 
 
-__all__ = ["MotionData", "load", "MANIFEST_KEYS"]
+__all__ = ["MotionData", "load", "MANIFEST_KEYS", "TRAINING_SPLITS"]

@@ -45,6 +45,8 @@ def report_markdown(r: dict, images: list[str]) -> str:
         ("Success at 10 cm: pick", r["success_10cm"]["pick"], real["success_10cm"]["pick"], None),
         ("Success at 10 cm: place", r["success_10cm"]["place"], real["success_10cm"]["place"], None),
         ("Success at 10 cm: both in one sample", r["success_10cm"]["both"], real["success_10cm"]["both"], None),
+        ("Strict success (one effector): both", r["success_10cm_strict"]["both"],
+         real["success_10cm_strict"]["both"], None),
         ("Bone-length error (fraction)", r["bone_length_error"], real["bone_length_error"], None),
         ("Foot skating ratio", r["foot_skating_ratio"], real["foot_skating_ratio"], None),
         ("Jitter (m/s^3)", jit["generated"], jit["real"], jit.get("truth")),
@@ -53,9 +55,13 @@ def report_markdown(r: dict, images: list[str]) -> str:
          r["extra"]["root_drift_m"]["real"], None),
         ("Diversity APD at fixed goals (m)", r["apd"]["generated"], r["apd"]["real"], None),
     ]
+    learned = r["learned"]
     lines = [
         "# Evaluation report", "",
-        f"**Data: {r['data']['statement']}.**", "",
+        f"**learned: {'yes' if learned['verdict'] else 'no'}** ({learned['rule']}; checks: "
+        + ", ".join(f"{k} {'pass' if v else 'fail'}" for k, v in learned["checks"].items()) + ").", "",
+        f"**Data: {r['data']['statement']}.** Reported on the **{r['split']}** split"
+        + (f" ({r['split_note']})" if r.get("split_note") else "") + ".", "",
         f"Run `{r.get('run', '?')}`, dataset `{r.get('dataset', '?')}`: {sizes['generated']} generated "
         f"motions at the goals of {sizes['held_out']} held-out takes; diversity from "
         f"{sizes['diversity_k']} samples at each of {sizes['diversity_goal_pairs']} goal pairs; "
@@ -70,6 +76,19 @@ def report_markdown(r: dict, images: list[str]) -> str:
         f"| floor (train vs held-out): {fmt(f['floor'])} | |",
         f"| Precision / recall | {fmt(r['precision'])} / {fmt(r['recall'])} | | |",
         "",
+        "## References at the same goals", "",
+        "| Set | Strict success, both | Frechet (95 % interval) | APD (m) | Foot skating | Jitter |",
+        "|---|---|---|---|---|---|",
+    ]
+    sets = [("model", _flat(r))] + ([("fresh data", r["fresh"])] if r.get("fresh") else []) \
+        + [(f"baseline: {name}", b) for name, b in r["baselines"].items()]
+    for name, m in sets:
+        fr = m["frechet"]
+        lines.append(f"| {name} | {fmt(m['success_10cm_strict']['both'])} | {fmt(fr['value'])} "
+                     f"({fmt(fr['low'])} to {fmt(fr['high'])}) | {fmt(m['apd'])} | "
+                     f"{fmt(m['foot_skating_ratio'])} | {fmt(m['jitter'])} |")
+    lines += [
+        "", f"Frechet floor at matched goals (fresh vs held-out): {fmt(f['floor_matched'])}.", "",
         "Real takes' own goal error is the check that the dataset's goals are where its "
         "(retargeted) hands were; it should be near 0. The APD of real takes is over the takes "
         "with the nearest goal pairs, so it also holds their goals' spread.", "",
@@ -79,6 +98,12 @@ def report_markdown(r: dict, images: list[str]) -> str:
     if images:
         lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in images]
     return "\n".join(lines) + "\n"
+
+
+def _flat(r: dict) -> dict:
+    """The model's figures under the flat keys of the fresh and baseline sets."""
+    return {"success_10cm_strict": r["success_10cm_strict"], "frechet": r["frechet"], "apd": r["apd"]["generated"],
+            "foot_skating_ratio": r["foot_skating_ratio"], "jitter": r["jitter"]["generated"]}
 
 
 def draw_charts(result: Evaluation) -> dict[str, np.ndarray]:
@@ -127,7 +152,7 @@ def draw_strip(result: Evaluation, data: EvalData, out_png: Path, n_goals: int =
     """Held-out takes, each above a generated sample at the same goals (reach.dataset.render)."""
     from ..dataset.render import render_strip
 
-    val = data.val
+    val = data.held_out
     rows = goal_pairs_for_diversity(len(val), n_goals)
     motions, goals, highlight, titles, floors, frames = [], [], [], [], [], []
     even = set(np.linspace(0, data.frames - 1, 8).round().astype(int).tolist())

@@ -35,7 +35,7 @@ def add_simulated_truth(data: EvalData, search=()) -> None:
     rotations = np.asarray(data.manifest["reference_rotations"], np.float64)
     opened: dict[str, tuple[Session, dict]] = {}  # session name -> (session, its labels)
     motions, fps, ids = [], [], []
-    val = data.val
+    val = data.held_out
     for i, take_id in enumerate(val.take_ids):
         name = val.sessions[i]
         if val.mirrored[i] or name not in sessions:

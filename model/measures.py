@@ -101,6 +101,36 @@ def goal_errors(motions, pick, place) -> GoalErrors:
     return GoalErrors(d_pick.min(axis=1), d_after.min(axis=1), pick_frame, d_after.argmin(axis=1))
 
 
+def effector_goal_errors(motions, pick, place) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) pick and (N, 3) place errors of each effector of skeleton.HANDS on its own.
+
+    Effector e's pick error is its smallest distance to the pick goal over all frames; its
+    place error its smallest distance to the place goal strictly after that frame
+    (place_frames_allowed): the one effector carries the object from pick to place.
+    """
+    pts = hand_points(motions)
+    n, t = pts.shape[:2]
+    pick = np.broadcast_to(np.asarray(pick, np.float64), (n, 3))
+    place = np.broadcast_to(np.asarray(place, np.float64), (n, 3))
+    d_pick = np.linalg.norm(pts - pick[:, None, None, :], axis=-1)    # (N, T, 3)
+    d_place = np.linalg.norm(pts - place[:, None, None, :], axis=-1)  # (N, T, 3)
+    frame = d_pick.argmin(axis=1)                                     # (N, 3)
+    allowed = np.stack([place_frames_allowed(frame[:, e], t) for e in range(pts.shape[2])], axis=-1)
+    return d_pick.min(axis=1), np.where(allowed, d_place, np.inf).min(axis=1)
+
+
+def strict_success(motions, pick, place, threshold_m: float = SUCCESS_M) -> dict:
+    """success_10cm_strict: fractions of samples in which one and the same effector (left
+    hand, right hand or the hands' midpoint) comes within the threshold of the pick goal
+    ("pick"), of the place goal after its own closest pick ("place"), and of both ("both"):
+    what carrying an object means. A pick with the left hand and a place with the right
+    passes the lenient success_10cm but not this."""
+    e_pick, e_place = effector_goal_errors(motions, pick, place)
+    ok_pick, ok_place = e_pick <= threshold_m, e_place <= threshold_m
+    return {"pick": float(ok_pick.any(axis=1).mean()), "place": float(ok_place.any(axis=1).mean()),
+            "both": float((ok_pick & ok_place).any(axis=1).mean())}
+
+
 def goal_summary(errors: GoalErrors, threshold_m: float = SUCCESS_M) -> dict:
     """Median errors in cm and success rates (fractions) at pick, place and both in one sample."""
     ok_pick, ok_place = errors.pick <= threshold_m, errors.place <= threshold_m
@@ -178,8 +208,9 @@ def foot_skating_ratio(motions, floor_y: float, fps, **kwargs) -> float:
 def jitter_per_clip(motions, fps) -> np.ndarray:
     """(N,) mean over joints and frames of |third difference of position| * fps^3, m/s^3.
 
-    `fps` is each clip's own frame rate (scalar or (N,)): a 32-frame clip resampled from a
-    3.3 s action plays at about 10 Hz, not the sensor's 30.
+    `fps` is the clips' frame rate (scalar or (N,)). The evaluation passes one rate for every
+    set (its stated rule, see reach.model.evaluate.MEASURE_RATE_RULE): a 32-frame clip
+    resampled from a 3.3 s action plays at about 10 Hz, not the sensor's 30.
     """
     m = _batch(motions)
     fps = np.broadcast_to(np.asarray(fps, np.float64), (m.shape[0],))
@@ -353,7 +384,7 @@ def precision_recall(generated, real, k: int = 3) -> tuple[float, float]:
 
 
 __all__ = [
-    "SUCCESS_M", "GoalErrors", "goal_errors", "goal_summary", "hand_points", "place_frames_allowed", "bone_length_error",
+    "SUCCESS_M", "GoalErrors", "goal_errors", "goal_summary", "effector_goal_errors", "strict_success", "hand_points", "place_frames_allowed", "bone_length_error",
     "root_drift", "estimate_floor", "skating_frames", "foot_skating_ratio", "jitter",
     "jitter_per_clip", "high_frequency_energy", "apd", "nearest_goal_groups", "FeatureSpace",
     "frechet_distance", "bootstrap_frechet", "knn_radii", "precision_recall",

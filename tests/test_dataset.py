@@ -87,7 +87,7 @@ def test_writes_the_three_files_in_the_contract_format(dataset):
     for key in ("relative", "positions"):
         assert len(m["normalisation"][key]["mean"]) == 75 and min(m["normalisation"][key]["std"]) >= 1e-6
     assert len(m["goal_min"]) == 6 and all(a < b for a, b in zip(m["goal_min"], m["goal_max"]))
-    assert m["splits"] == {"train": 16, "val": 2} and m["mean_duration_s"] > 1
+    assert m["splits"] == {"train": 14, "val": 2, "test": 2} and m["mean_duration_s"] > 1
     assert len(m["inputs"]) == 18 and all(len(i["sha256"]) == 64 for i in m["inputs"])
     assert m["left_out"] == [] and m["cleaning"]["frames"] > 18 * 60
     assert m["outputs"]["takes.parquet"] == sha(dataset / "takes.parquet")
@@ -104,7 +104,7 @@ def test_writes_the_three_files_in_the_contract_format(dataset):
     ids = t.column("take_id").to_pylist()
     assert len(set(ids)) == 18 and ids[0] == "S1/0001" and ids[-1] == "S2/0008"
     card = (dataset / "README.md").read_text()
-    for word in ("P01", "P02", "train: 16, val: 2", "SpineBase", "Left out", "swapped frames repaired"):
+    for word in ("P01", "P02", "train: 14, val: 2, test: 2", "SpineBase", "Left out", "swapped frames repaired"):
         assert word in card
 
 
@@ -148,9 +148,10 @@ def test_builds_from_the_import_fixtures(tmp_path):
     reach("label", "set", s, "1", "--pick-frame", 1, "--place-frame", 6, "--hands", "right")
     reach("label", "set", s, "2", "--pick-frame", 2, "--place-frame", 9)
     out = tmp_path / "D"
-    reach("build-dataset", s, "--out", out, "--frames", 16, "--val-fraction", 0)
+    reach("build-dataset", s, "--out", out, "--frames", 16, "--val-fraction", 0,
+          "--test-fraction", 0)
     m, t = check_invariants(out)
-    assert t.num_rows == 2 and m["splits"] == {"train": 2, "val": 0}
+    assert t.num_rows == 2 and m["splits"] == {"train": 2, "val": 0, "test": 0}
     assert t.column("label_source").to_pylist() == ["confirmed", "confirmed"]
     assert m["cleaning"]["absent_frames"] >= 1 and m["cleaning"]["inferred_kept"] > 0
     assert all(f > 0 for f in t.column("inferred_fraction").to_pylist())
@@ -256,7 +257,7 @@ def test_builds_are_deterministic_and_replace_only_previous_builds(sessions, dat
 def test_mirror_doubles_the_takes_within_their_split(sessions, tmp_path):
     out = tmp_path / "M"
     summary = reach_json("build-dataset", sessions[0], "--out", out, "--mirror", "--json")
-    assert summary["exit_code"] == 0 and summary["splits"] == {"train": 18, "val": 2}
+    assert summary["exit_code"] == 0 and summary["splits"] == {"train": 16, "val": 2, "test": 2}
     m, t = load(out)
     ids = t.column("take_id").to_pylist()
     split = dict(zip(ids, t.column("split").to_pylist()))
@@ -282,8 +283,8 @@ def test_reader_gives_the_splits_and_the_representations_agree(dataset, tmp_path
 
     m = read_manifest(dataset, ("bone_lengths", "reference_rotations", "goal_min", "goal_max"))
     takes = read_takes(dataset, ("take_id", "split", "pick", "place", "positions", "relative"), FRAMES)
-    train, val = split_rows(takes, "train"), split_rows(takes, "val")
-    assert len(train) == 16 and len(val) == 2 and len(takes["take_id"]) == 18
+    train, val, test = split_rows(takes, "train"), split_rows(takes, "val"), split_rows(takes, "test")
+    assert len(train) == 14 and len(val) == 2 and len(test) == 2 and len(takes["take_id"]) == 18
     assert takes["positions"].shape == (18, FRAMES, 25, 3) and takes["pick"].shape == (18, 3)
     lengths = manifest_array(dataset, m, "bone_lengths", (25,))
     rotations = manifest_array(dataset, m, "reference_rotations", (25, 3, 3))
@@ -305,7 +306,7 @@ def test_reader_gives_the_splits_and_the_representations_agree(dataset, tmp_path
 
 def test_library_build_reports_without_writing(sessions, tmp_path):
     result = build_dataset([sessions[1]], tmp_path / "L", BuildOptions(frames=16, val_fraction=0.25, seed=3))
-    assert result.exit_code == 0 and result.manifest["splits"] == {"train": 6, "val": 2}
+    assert result.exit_code == 0 and result.manifest["splits"] == {"train": 5, "val": 2, "test": 1}
     assert result.manifest["frames"] == 16 and len(result.used) == 8
 
 

@@ -335,8 +335,12 @@ def test_evaluate_command_on_a_trained_run(tiny_run):
     numbers = [report["goal_error_cm"][k] for k in ("pick", "place")]
     numbers += [report["success_10cm"][k] for k in ("pick", "place", "both")]
     numbers += [report["bone_length_error"], report["foot_skating_ratio"], report["precision"], report["recall"]]
-    numbers += list(report["jitter"].values()) + list(report["apd"].values()) + list(report["frechet"].values())
+    numbers += list(report["jitter"].values()) + list(report["apd"].values())
+    numbers += [v for k, v in report["frechet"].items() if k != "floor_matched"]
     assert all(isinstance(v, float) and np.isfinite(v) for v in numbers)
+    # Real-data path (no fresh set here): no matched floor, the verdict says it used the baselines.
+    assert report["frechet"]["floor_matched"] is None and report["fresh"] is None
+    assert report["learned"]["reference"] == "baselines" and set(report["baselines"]) == {"lookup", "knn", "shift"}
     assert all(0 <= report["success_10cm"][k] <= 1 for k in ("pick", "place", "both"))
     # The relative representation keeps the dataset's bones whatever the weights.
     assert report["bone_length_error"] < 1e-5
