@@ -21,10 +21,15 @@ def _headline(r: dict) -> list[str]:
 
     f = r["frechet"]
     jit = r["jitter"]
+    learned = r["learned"]
     return [
-        f"data: {r['data']['kind']}",
+        f"learned: {'yes' if learned['verdict'] else 'no'} ({learned['rule']}; "
+        + ", ".join(f"{k} {'pass' if v else 'fail'}" for k, v in learned["checks"].items()) + ")",
+        f"data: {r['data']['kind']}, split: {r['split']}" + (f" ({r['split_note']})" if r.get("split_note") else ""),
+        f"strict success at 10 cm (one effector): pick {r['success_10cm_strict']['pick']:.0%}, "
+        f"place {r['success_10cm_strict']['place']:.0%}, both {r['success_10cm_strict']['both']:.0%}",
         f"goal error (median): pick {fmt(r['goal_error_cm']['pick'])} cm, place {fmt(r['goal_error_cm']['place'])} cm",
-        f"success at 10 cm: pick {r['success_10cm']['pick']:.0%}, place {r['success_10cm']['place']:.0%}, "
+        f"lenient success at 10 cm: pick {r['success_10cm']['pick']:.0%}, place {r['success_10cm']['place']:.0%}, "
         f"both {r['success_10cm']['both']:.0%}",
         f"bone-length error {fmt(r['bone_length_error'])}, foot skating ratio {fmt(r['foot_skating_ratio'])}",
         "jitter (m/s^3): generated " + fmt(jit["generated"]) + ", real " + fmt(jit["real"])
@@ -43,13 +48,20 @@ def _headline(r: dict) -> list[str]:
               help="Generated motions for the per-sample measures, cycling over the held-out "
                    "goal pairs (default: 4 per held-out take).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw.")
+@click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Sampling seeds: with more than one, report.json's spread gives each figure's mean and "
+                   "standard deviation over them.")
+@click.option("--split", type=click.Choice(["test", "val"]), default="test", show_default=True,
+              help="Held-out split to report on (a dataset without a test split is reported on val, and "
+                   "the report says so).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON alone on stdout.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Folder for report.json, report.md and the PNG plots (default: RUN/evaluation).")
 @click.option("--sessions", "search", multiple=True, type=click.Path(file_okay=False, path_type=Path),
               help=_SESSIONS_HELP)
-def evaluate(run, dataset, samples, seed, as_json, out, search):
-    """Measure RUN's model against the held-out takes of its dataset.
+def evaluate(run, dataset, samples, seed, seeds, split, as_json, out, search):
+    """Measure RUN's model against the held-out (test) takes of its dataset, beside three baselines
+    that learn nothing, and say whether it learned.
 
     Samples the model at the goals of the held-out takes (and K times at each of M of them for
     diversity) and reports goal error and success, bone-length error, foot skating, jitter
@@ -65,8 +77,8 @@ def evaluate(run, dataset, samples, seed, as_json, out, search):
     measured = dataset if dataset is not None else run_dataset(run) if (run / CONFIG_FILE).exists() else None
     refuse_overlap([("--out", out)], [("the dataset", measured),
                                       *((f"the run's {name}", run / name) for name in RUN_FILES)])
-    result = evaluate_run(run, dataset, out, EvalConfig(samples=samples, seed=seed), progress=_err,
-                          search=search)
+    result = evaluate_run(run, dataset, out, EvalConfig(samples=samples, seed=seed, seeds=seeds), progress=_err,
+                          search=search, split=split)
     if as_json:
         click.echo(json.dumps(result.report, indent=2))
     else:

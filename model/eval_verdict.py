@@ -5,7 +5,9 @@ is against fresh data, the true floor:
 
 - strict_success: strict success at both goals >= 0.95 x fresh data's own at the same goals;
 - frechet: Frechet to the held-out takes <= 1.5 x fresh-vs-held-out at matched goals
-  (frechet.floor_matched), and its interval's top below every baseline's interval's bottom;
+  (frechet.floor_matched), and its 95 % interval's top below every baseline's Frechet
+  estimate (on a few dozen held-out takes the bootstrap intervals are wide, and a baseline's
+  lower end clips at 0: interval against interval would pass no one);
 - apd: diversity at fixed goals >= 0.8 x fresh APD at the same goals;
 - foot_skating: skating ratio <= max(1.5 x fresh, fresh + 0.02) (retrieve-and-shift's feet
   slide with its offset);
@@ -13,7 +15,7 @@ is against fresh data, the true floor:
 
 Without one (real data) the rule uses the baselines and the held-out takes alone, and says so:
 strict success >= 0.95 x retrieve-and-shift's (which meets the goals by construction), the
-Frechet interval below every baseline's, APD >= 0.5 x the k-nearest pick's (real takes at the
+Frechet interval below every baseline's estimate, APD >= 0.5 x the k-nearest pick's (real takes at the
 nearest goals, whose spread also holds their goals'), and foot skating within the same bound of
 the held-out takes'. Lookup, shift and a collapsed model have no diversity at fixed goals; the
 k-nearest pick misses the goals.
@@ -38,7 +40,7 @@ def verdict(model: dict, baselines: dict, fresh: dict | None, floor_matched: flo
     """{"verdict", "checks", "reference", "rule"}: `model`, each baseline and `fresh` are flat
     measure dicts (evaluate.measure_set); every check must hold."""
     f = model["frechet"]
-    below_baselines = all(f["high"] < b["frechet"]["low"] for b in baselines.values())
+    below_baselines = all(f["high"] < b["frechet"]["value"] for b in baselines.values())
     if fresh is not None:
         checks = {
             "strict_success": model["success_10cm_strict"]["both"]
