@@ -159,9 +159,18 @@ def test_a_pick_with_one_hand_and_a_place_with_the_other_fails_strict_success():
     lenient = measures.goal_summary(measures.goal_errors(m, pick, place))["success_10cm"]
     assert lenient == {"pick": 1.0, "place": 1.0, "both": 1.0}
     assert measures.strict_success(m, pick, place)["both"] == 0.0
-    # The same hand carrying it from pick to place passes both.
+    # The fast preset's goal loss learns the strict rule: its soft minimum over one effector's
+    # pick then place stays at the distance the carrying hand would still have to cover.
+    import torch
+    from reach.model.goals import hard_goal_loss, soft_goal_loss
+    goals = torch.tensor(np.concatenate([pick, place])[None])
+    hard = float(hard_goal_loss(m[None], goals)[0])
+    soft = float(soft_goal_loss(torch.tensor(m[None]), goals, temperature=1e-4)[0])
+    assert hard > 0.3 and soft == pytest.approx(hard, abs=1e-3)
+    # The same hand carrying it from pick to place passes both, and costs nothing.
     m[20, JOINT["HandLeft"]] = place
     assert measures.strict_success(m, pick, place)["both"] == 1.0
+    assert float(soft_goal_loss(torch.tensor(m[None]), goals, temperature=1e-4)[0]) == pytest.approx(0, abs=1e-3)
 
 
 def test_jitter_of_a_clip_and_of_it_resampled_by_the_rule_agree():

@@ -71,7 +71,7 @@ def test_metric_losses_and_measure_agree_on_known_motions(kind):
     assert metrics == {"goal_error_pick_cm": pytest.approx(pick_m * 100, abs=1e-7),
                        "goal_error_place_cm": pytest.approx(place_m * 100, abs=1e-7),
                        "goal_success_pick": 1.0, "goal_success_place": ok_place,
-                       "goal_success_both": ok_place}
+                       "goal_success_both": ok_place, "goal_success_strict_both": ok_place}
 
     goals = torch.tensor(np.concatenate([PICK, PLACE])[None])
     hard = hard_goal_loss(torch.tensor(m), goals)
