@@ -99,7 +99,10 @@ def samples_stage(run_dir: Path, dataset_dir: Path, samples_dir: Path, options: 
 
     model = load_model(run_dir / "model.pt")
     takes = pd.read_parquet(dataset_dir / "takes.parquet", columns=["split", "pick", "place"])
-    val = takes[takes["split"] == "val"]
+    # The samples are drawn at the goals the figures are reported on: test, else val.
+    val = takes[takes["split"] == "test"]
+    if not len(val):
+        val = takes[takes["split"] == "val"]
     if not len(val):
         val = takes
     rows = val.iloc[np.linspace(0, len(val) - 1, min(options.sample_pairs, len(val))).astype(int)]
@@ -171,7 +174,10 @@ def run_demo(out, options: DemoOptions = DemoOptions(), log: Callable[[str], Non
 
 def headline(report: dict) -> dict:
     s, g, f, a = report["success_10cm"], report["goal_error_cm"], report["frechet"], report["apd"]
+    strict, learned = report["success_10cm_strict"], report["learned"]
     return {
+        "learned": learned["verdict"], "learned_checks": learned["checks"], "split": report["split"],
+        "success_strict_both_10cm": strict["both"],
         "success_both_10cm": s["both"], "success_pick_10cm": s["pick"], "success_place_10cm": s["place"],
         "goal_error_pick_cm": g["pick"], "goal_error_place_cm": g["place"],
         "frechet": f["value"], "frechet_floor": f["floor"],

@@ -93,15 +93,20 @@ def evaluate(run, dataset, samples, seed, seeds, split, as_json, out, search):
               help="Study folder: runs/NAME per variant, table.md, table.json, strips/, report.md.")
 @click.option("--iterations", type=click.IntRange(min=1), default=None,
               help="Generator steps for every variant (default: the training default).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every variant's training and evaluation.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="First training seed of every variant (and the evaluation's seed).")
+@click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Training seeds per variant (seed, seed + 1, ...): figures are means with their spread, "
+                   "and a verdict is given only where a difference exceeds the spread.")
 @click.option("--base-preset", type=click.Choice(["fast", "paper"]), default="fast", show_default=True,
               help="Preset the three ablations are trained with.")
 @click.option("--sessions", "search", multiple=True, type=click.Path(file_okay=False, path_type=Path),
               help=_SESSIONS_HELP)
-def ablate(dataset, out, iterations, seed, base_preset, search):
+def ablate(dataset, out, iterations, seed, seeds, base_preset, search):
     """Train the full model (default and --preset paper) and the paper's three ablations with
-    the same budget and seed, evaluate each, and say measure by measure whether the paper's
-    by-eye observations hold."""
+    the same budget and seeds, evaluate each on the test split, and say measure by measure
+    whether the paper's by-eye observations hold. On the fast preset the jerk and foot-sliding
+    losses are off for every variant, since they target the judged measures."""
     from ..model.ablate import run_ablation
     from .stage_progress import StageProgress
 
@@ -109,7 +114,7 @@ def ablate(dataset, out, iterations, seed, base_preset, search):
     with StageProgress() as bars:
         result = run_ablation(dataset, out, iterations, seed, base_preset, progress=bars.message,
                               on_step=lambda variant, i, n, losses: bars.step(f"  {variant}", i, n, "iterations"),
-                              search=search)
+                              search=search, seeds=seeds)
     click.echo((out / "table.md").read_text(), nl=False)
     for c in result.claims:
         click.echo(f"{c['variant']}: {c['verdict']} - {c['sentence']}")

@@ -1,11 +1,18 @@
 """`reach ablate`: the paper's ablations trained side by side and measured.
 
-Variants, all with the same iterations (generator steps) and seed:
+Variants, all with the same iterations (generator steps), each trained with --seeds training
+seeds (default 3) so that every figure is a mean with its spread over seeds:
 - default: the full model with reach's default (fast) training preset;
 - paper: the full model with `--preset paper`, the paper's method exactly;
 - no-coord, absolute-root, absolute-positions: the paper's three ablations (Fig. Ablation),
   each on the base preset (the default unless told otherwise), so that each differs from
   `default` in the one thing the paper took away.
+
+On the fast preset the losses that target the judged measures are switched off for every
+variant (JUDGED_LOSSES_OFF: the jerk moment loss and the foot-sliding loss), so that no verdict
+on jitter, high-frequency share or foot skating is confounded by a loss aimed at it; the
+report says so. A verdict is given only where the difference of the means exceeds the spread
+(the two standard deviations over seeds added); otherwise "no clear difference".
 
 The paper judged its ablations only by eye. Each of its observations becomes a measure here,
 compared with the full model of the same preset:
@@ -31,8 +38,11 @@ from ..fileio import atomic_write_json, atomic_write_text
 from .evaluate import (EvalConfig, EvalData, add_simulated_truth, data_note, evaluate, goal_pairs_for_diversity,
                        read_dataset, write_report)
 from .charts import fmt
+from .eval_fresh import fresh_source
 
 ABLATIONS = ("no-coord", "absolute-root", "absolute-positions")
+JUDGED_LOSSES_OFF = {"smooth_weight": 0.0, "foot_weight": 0.0}
+DEFAULT_SEEDS = 3
 MARGIN = 0.10   # a difference under 10 % of the full model's figure is called no clear difference
 
 
@@ -107,14 +117,20 @@ def lookup(report: dict, dotted: str):
     return node
 
 
-def verdict(claim: Claim, full: float | None, ablated: float | None) -> tuple[str, str]:
-    """('bears out' | 'does not bear out' | 'no clear difference' | 'not measured', sentence)."""
+def verdict(claim: Claim, full: float | None, ablated: float | None, spread: float = 0.0) -> tuple[str, str]:
+    """('bears out' | 'does not bear out' | 'no clear difference' | 'not measured', sentence).
+
+    `full` and `ablated` are means over seeds, `spread` the sum of their standard deviations:
+    a difference within it is no clear difference, whatever its sign."""
     if full is None or ablated is None:
         return "not measured", f"{claim.label}: not measured"
     scale = max(abs(full), 1e-12)
     change = (ablated - full) / scale
     said = "higher" if claim.direction > 0 else "lower"
     figures = f"{claim.label} {fmt(ablated)} against {fmt(full)} for the full model"
+    if spread > 0 and abs(ablated - full) <= spread:
+        return "no clear difference", (f"{figures}: the difference is within the spread over seeds "
+                                       f"({fmt(spread)}), so the measure does not show the ablation {said}")
     if full == 0 and ablated == 0:
         return "no clear difference", f"{figures}: both zero, so the measure cannot tell them apart"
     if abs(change) < MARGIN and not (full == 0 and ablated != 0):
@@ -131,8 +147,9 @@ def verdict(claim: Claim, full: float | None, ablated: float | None) -> tuple[st
 @dataclass
 class AblationResult:
     out: Path
-    rows: dict                     # variant -> report
+    rows: dict                     # variant -> the first seed's report
     claims: list[dict]
+    spread: dict = field(default_factory=dict)  # variant -> {table label: {mean, std, values}}
     files: list[Path] = field(default_factory=list)
 
 
@@ -170,59 +187,83 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
                  base_preset: str = "fast", eval_config: EvalConfig | None = None,
                  progress: Callable[[str], None] | None = None, on_step=None,
                  train_fn=_train_default, load_fn=_load_default, search=(),
-                 settings: dict | None = None) -> AblationResult:
-    """Train, evaluate and compare every variant; write table.md/json, strips and report.md.
+                 settings: dict | None = None, seeds: int = DEFAULT_SEEDS) -> AblationResult:
+    """Train every variant with `seeds` training seeds (seed, seed + 1, ...), evaluate each
+    run on the test split, compare the means with their spread; write table.md/json, strips
+    and report.md. Runs lie in OUT/runs/NAME/seed-S.
 
-    A variant whose run already lies finished in OUT/runs/NAME with the same settings is
-    evaluated again, not retrained, so an interrupted study continues where it stopped.
+    A run that already lies finished with the same settings is evaluated again, not retrained,
+    so an interrupted study continues where it stopped.
     """
+    if seeds < 1:
+        raise ReachError("ablate: --seeds must be at least 1")
     out = Path(out)
     say = progress or (lambda message: None)
+    settings = {**(JUDGED_LOSSES_OFF if base_preset == "fast" else {}), **(settings or {})}
     eval_config = replace(eval_config or EvalConfig(), seed=seed)
     data = read_dataset(dataset, search)
     add_simulated_truth(data, search)
-    rows, timings = {}, {}
-    strip_goals = goal_pairs_for_diversity(len(data.val), 3)
+    fresh = fresh_source(data, search)  # simulated once, then reused by every run's evaluation
+    held = data.held_out
+    per_seed, timings = {}, {}
+    strip_goals = goal_pairs_for_diversity(len(held), 3)
     strips = {}
-    for k, variant in enumerate(variants(base_preset), start=1):
-        run_dir = out / "runs" / variant.name
-        if _finished(run_dir, variant, iterations, seed):
-            say(f"[{k}/5] {variant.name}: already trained in {run_dir}")
-            timings[variant.name] = _recorded_time(run_dir)
+    runs = [(v, seed + i) for v in variants(base_preset) for i in range(seeds)]
+    for k, (variant, run_seed) in enumerate(runs, start=1):
+        run_dir = out / "runs" / variant.name / f"seed-{run_seed}"
+        tag = f"[{k}/{len(runs)}] {variant.name}, seed {run_seed}"
+        if _finished(run_dir, variant, iterations, run_seed):
+            say(f"{tag}: already trained in {run_dir}")
+            seconds = _recorded_time(run_dir)
         else:
             if run_dir.exists() and any(run_dir.iterdir()):
                 raise ReachError(f"{run_dir} holds a run with other settings (or an unfinished one); "
                                  "remove it or choose another --out")
-            say(f"[{k}/5] {variant.name}: training (preset {variant.preset}, ablation {variant.ablation})")
+            say(f"{tag}: training (preset {variant.preset}, ablation {variant.ablation})")
             step = (lambda i, n, losses, v=variant.name: on_step(v, i, n, losses)) if on_step else None
-            seconds = (train_fn(dataset, run_dir, variant, iterations, seed, step, settings) if settings
-                       else train_fn(dataset, run_dir, variant, iterations, seed, step))
-            timings[variant.name] = seconds
+            seconds = train_fn(dataset, run_dir, variant, iterations, run_seed, step, settings)
             atomic_write_json(run_dir / "ablate.json", {"training_s": seconds})
-        say(f"[{k}/5] {variant.name}: evaluating")
+        say(f"{tag}: evaluating")
         model = load_fn(run_dir)
-        result = evaluate(model, data, eval_config)
+        result = evaluate(model, data, eval_config, fresh)
         result.report["run"], result.report["dataset"] = str(run_dir), str(dataset)
-        result.report["variant"] = {"name": variant.name, "preset": variant.preset,
-                                    "ablation": variant.ablation, "iterations": iterations, "seed": seed}
-        result.report["training_s"] = timings[variant.name]
+        result.report["variant"] = {"name": variant.name, "preset": variant.preset, "ablation": variant.ablation,
+                                    "iterations": iterations, "seed": run_seed, "settings": settings}
+        result.report["training_s"] = seconds
         write_report(result, data, run_dir / "evaluation")
-        rows[variant.name] = result.report
-        picks, places = data.val.pick[strip_goals], data.val.place[strip_goals]
-        strips[variant.name] = np.asarray(model.sample(picks, places, n=len(strip_goals), seed=seed))
+        per_seed.setdefault(variant.name, []).append(result.report)
+        if variant.name not in strips:
+            picks, places = held.pick[strip_goals], held.place[strip_goals]
+            strips[variant.name] = np.asarray(model.sample(picks, places, n=len(strip_goals), seed=seed))
 
+    spread = {name: {label: _mean_std([lookup(r, path) for r in reports]) for label, path in TABLE}
+              for name, reports in per_seed.items()}
     claims = []
-    full = rows["default"]
     for c in CLAIMS:
-        if c.variant not in rows:
+        if c.variant not in per_seed:
             continue
-        f, a = lookup(full, c.measure), lookup(rows[c.variant], c.measure)
-        word, sentence = verdict(c, f, a)
+        f = _mean_std([lookup(r, c.measure) for r in per_seed["default"]])
+        a = _mean_std([lookup(r, c.measure) for r in per_seed[c.variant]])
+        if f is None or a is None:
+            word, sentence = verdict(c, None, None)
+        else:
+            word, sentence = verdict(c, f["mean"], a["mean"], f["std"] + a["std"])
         claims.append({"variant": c.variant, "paper_saw": c.saw, "measure": c.measure,
-                       "full": f, "ablation": a, "verdict": word, "sentence": sentence})
-    result = AblationResult(out, rows, claims)
-    result.files = _write_outputs(result, data, strips, strip_goals, iterations, seed, base_preset)
+                       "full": None if f is None else f["mean"], "ablation": None if a is None else a["mean"],
+                       "full_std": None if f is None else f["std"], "ablation_std": None if a is None else a["std"],
+                       "verdict": word, "sentence": sentence})
+    result = AblationResult(out, {name: reports[0] for name, reports in per_seed.items()}, claims, spread)
+    result.files = _write_outputs(result, data, strips, strip_goals, iterations, seed, base_preset, seeds, settings)
     return result
+
+
+def _mean_std(values) -> dict | None:
+    """{mean, std (over seeds, 0 for one), values}, or None where any seed did not measure it."""
+    if not values or any(v is None or isinstance(v, (dict, list)) for v in values):
+        return None
+    a = np.asarray(values, np.float64)
+    return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
+            "values": a.tolist()}
 
 
 def _recorded_time(run_dir: Path):
@@ -233,52 +274,69 @@ def _recorded_time(run_dir: Path):
 
 
 def _write_outputs(result: AblationResult, data: EvalData, strips: dict, strip_goals,
-                   iterations, seed, base_preset) -> list[Path]:
+                   iterations, seed, base_preset, seeds, settings) -> list[Path]:
     from ..dataset.render import render_strip
 
     out = result.out
     names = list(result.rows)
-    table = {"variants": {n: {label: lookup(r, path) for label, path in TABLE} for n, r in result.rows.items()},
-             "settings": {"iterations": iterations, "seed": seed, "base_preset": base_preset,
+    def mean(name, label):
+        m = result.spread[name][label]
+        return None if m is None else m["mean"]
+
+    def cell(name, label):
+        m = result.spread[name][label]
+        return "-" if m is None else fmt(m["mean"]) + (f" ± {fmt(m['std'])}" if seeds > 1 else "")
+
+    table = {"variants": {n: {label: mean(n, label) for label, _ in TABLE} for n in names},
+             "spread": result.spread,
+             "settings": {"iterations": iterations, "seed": seed, "seeds": seeds, "base_preset": base_preset,
+                          "training_overrides": settings, "split": data.split,
                           "dataset": str(data.path), "data": data.kind},
              "full_model_learned": _learned(result.rows["default"]),
              "claims": result.claims}
     atomic_write_json(out / "table.json", table)
     md = ["| measure | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for label, path in TABLE:
-        md.append(f"| {label} | " + " | ".join(fmt(lookup(result.rows[n], path)) for n in names) + " |")
+    for label, _ in TABLE:
+        md.append(f"| {label} | " + " | ".join(cell(n, label) for n in names) + " |")
     atomic_write_text(out / "table.md", "\n".join(md) + "\n")
     files = [out / "table.json", out / "table.md"]
     (out / "strips").mkdir(parents=True, exist_ok=True)
     for name, motions in strips.items():
         path = out / "strips" / f"{name}.png"
-        goals = [(data.val.pick[i], data.val.place[i]) for i in strip_goals]
-        titles = [f"{name}: sample at the goals of held-out {data.val.take_ids[i]}" for i in strip_goals]
+        held = data.held_out
+        goals = [(held.pick[i], held.place[i]) for i in strip_goals]
+        titles = [f"{name}: sample at the goals of held-out {held.take_ids[i]}" for i in strip_goals]
         render_strip(list(motions), goals, None, path, titles=titles,
-                     floor_y=[float(data.val.floor_y[i]) for i in strip_goals])
+                     floor_y=[float(held.floor_y[i]) for i in strip_goals])
         files.append(path)
-    atomic_write_text(out / "report.md", _report(result, data, iterations, seed, base_preset, md))
+    atomic_write_text(out / "report.md", _report(result, data, iterations, seed, base_preset, md, seeds, settings))
     files.append(out / "report.md")
     return files
 
 
-def _report(result: AblationResult, data: EvalData, iterations, seed, base_preset, table_md) -> str:
+def _report(result: AblationResult, data: EvalData, iterations, seed, base_preset, table_md, seeds,
+            settings) -> str:
     statement = data_note(data.kind)
+    off = ", ".join(f"{k} = {v:g}" for k, v in settings.items()) or "none"
     lines = [
         "# Ablation study", "",
-        f"**Data: {statement}.**", "",
+        f"**Data: {statement}.** Measured on the {data.split} split.", "",
         f"Every variant trained for {iterations if iterations is not None else 'the default number of'} "
-        f"iterations with seed {seed}; the ablations use the `{base_preset}` preset, as `default` "
-        "does, so each differs from it in one thing. One training run per variant: a difference "
-        "smaller than the spread between seeds would not show here, so read small differences "
-        f"as no difference (under {MARGIN:.0%} is reported as such).", "",
+        f"iterations with {seeds} training seed(s) from {seed}; the ablations use the `{base_preset}` "
+        "preset, as `default` does, so each differs from it in one thing. Figures are means over "
+        "seeds (± the standard deviation); a verdict is given only where the difference of the means "
+        "exceeds the two spreads added, and differences under "
+        f"{MARGIN:.0%} are no clear difference either.", "",
+        f"Training settings shared by every variant: {off}"
+        + (" (the fast preset's jerk and foot-sliding losses are switched off, since they target the "
+           "very measures that judge the ablations)." if base_preset == "fast" else "."), "",
     ]
     full = result.rows.get("default")
     if full and not _learned(full):
         lines += [
-            f"**The full model has not learned the task at this budget** (goal success at 10 cm "
-            f"at both goals {full['success_10cm']['both']:.0%}, Frechet {fmt(full['frechet']['value'])} "
-            f"against a floor of {fmt(full['frechet']['floor'])}): every comparison below is "
+            f"**The full model has not learned the task at this budget** (learned: no; strict success at "
+            f"both goals {full['success_10cm_strict']['both']:.0%}, Frechet {fmt(full['frechet']['value'])}; "
+            f"checks {full['learned']['checks']}): every comparison below is "
             "between unfinished models and says little about the paper's claims. Train longer "
             "(--iterations).", ""]
     lines += [
@@ -301,9 +359,8 @@ def _report(result: AblationResult, data: EvalData, iterations, seed, base_prese
 
 
 def _learned(report: dict) -> bool:
-    """The issue's quality bar for a trained model: most samples reach both goals and the
-    distribution sits within twice its floor."""
-    return report["success_10cm"]["both"] >= 0.8 and report["frechet"]["value"] <= 2 * report["frechet"]["floor"]
+    """The evaluation's verdict (reach.model.eval_verdict) on the full model."""
+    return bool(report["learned"]["verdict"])
 
 
 def _versus(default: dict | None, paper: dict | None) -> str:

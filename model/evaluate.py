@@ -29,6 +29,7 @@ from .eval_data import EvalData, Split, goal_pairs_for_diversity, read_dataset, 
 from .eval_provenance import data_kind, data_note, find_sessions
 from .eval_report import draw_charts, draw_strip, report_markdown, write_report
 from .eval_baselines import baselines
+from .eval_fresh import fresh_source
 from .eval_truth import add_simulated_truth
 from .eval_verdict import verdict
 
@@ -366,8 +367,8 @@ def evaluate_run(run_dir, dataset=None, out=None, config: EvalConfig = EvalConfi
                  progress=None, search=(), split: str = "test") -> Evaluation:
     """Load RUN/model.pt and its dataset, evaluate on `split`, and write the report into `out`.
 
-    Fresh data is not re-simulated here yet: the report's fresh set is null and the verdict
-    uses the baselines alone (it says so)."""
+    On simulated data fresh takes are re-simulated at the held-out goals (eval_fresh); on
+    real data the report's fresh set is null and the verdict uses the baselines alone."""
     run_dir = Path(run_dir)
     model_path = run_dir / "model.pt"
     if not model_path.exists():
@@ -383,7 +384,10 @@ def evaluate_run(run_dir, dataset=None, out=None, config: EvalConfig = EvalConfi
     _note(progress, f"loading {model_path}")
     model = load_model(model_path)
     _note(progress, f"sampling and measuring ({data.kind} data, {len(data.held_out)} {data.split} takes)")
-    result = evaluate(model, data, config)
+    fresh = fresh_source(data, search)
+    if fresh is not None:
+        _note(progress, f"simulating {config.fresh_k} fresh takes at each held-out take's goals")
+    result = evaluate(model, data, config, fresh)
     result.report["run"] = str(run_dir)
     result.report["dataset"] = str(dataset)
     if out is not None:

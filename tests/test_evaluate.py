@@ -240,12 +240,13 @@ def _fake_study(data):
               "absolute-root": DriftingModel(data), "absolute-positions": ReplayModel(data, noise=0.01)}
     trained = []
 
-    def train_fn(dataset, run_dir, variant, iterations, seed, on_step):
+    def train_fn(dataset, run_dir, variant, iterations, seed, on_step, settings):
+        assert settings == {"smooth_weight": 0.0, "foot_weight": 0.0}  # the judged measures' losses off
         run_dir.mkdir(parents=True)
         (run_dir / "config.json").write_text(json.dumps(
             {"preset": variant.preset, "ablation": variant.ablation, "seed": seed, "iterations": iterations}))
         (run_dir / "model.pt").write_bytes(b"fake")
-        trained.append(variant.name)
+        trained.append((variant.name, seed))
         return 1.5
 
     return ablate, models, trained, train_fn
@@ -255,8 +256,9 @@ def test_ablation_study_measures_each_claim(data, tmp_path):
     ablate, models, trained, train_fn = _fake_study(data)
     out = tmp_path / "study"
     result = ablate.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
-                            load_fn=lambda run_dir: models[run_dir.name])
-    assert trained == ["default", "paper", "no-coord", "absolute-root", "absolute-positions"]
+                                 load_fn=lambda run_dir: models[run_dir.parent.name], seeds=2)
+    names = ["default", "paper", "no-coord", "absolute-root", "absolute-positions"]
+    assert trained == [(n, s) for n in names for s in (0, 1)]
     verdicts = {(c["variant"], c["measure"]): c["verdict"] for c in result.claims}
     assert verdicts == {
         ("no-coord", "jitter.generated"): "bears out",
@@ -272,19 +274,23 @@ def test_ablation_study_measures_each_claim(data, tmp_path):
     assert table["variants"]["paper"]["APD generated (m)"] == 0.0
     report = (out / "report.md").read_text()
     assert "the entire skeleton drifts" in report and "**no clear difference**" in report
-    assert table["full_model_learned"] and "has not learned" not in report
+    # A model that replays the data (held-out takes included) has no diversity at fixed
+    # goals: the verdict says it has not learned, and the report warns.
+    assert not table["full_model_learned"] and "has not learned" in report
+    assert "jerk and foot-sliding losses are switched off" in report
+    assert table["settings"]["seeds"] == 2 and table["spread"]["default"]["jitter generated (m/s^3)"]["std"] >= 0
     assert "| measure | default | paper | no-coord | absolute-root | absolute-positions |" in (out / "table.md").read_text()
     for name in table["variants"]:
         assert (out / "strips" / f"{name}.png").stat().st_size > 1000
-        assert (out / "runs" / name / "evaluation" / "report.json").exists()
+        assert (out / "runs" / name / "seed-1" / "evaluation" / "report.json").exists()
     # Run again: finished variants are evaluated, not retrained.
     ablate.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
-                   load_fn=lambda run_dir: models[run_dir.name])
-    assert len(trained) == 5
+                        load_fn=lambda run_dir: models[run_dir.parent.name], seeds=1)
+    assert len(trained) == 10
     # Other settings in the same folder are refused rather than mixed in.
     with pytest.raises(Exception, match="other settings"):
         ablate.run_ablation(data.path, out, iterations=4, seed=0, eval_config=FAST, train_fn=train_fn,
-                       load_fn=lambda run_dir: models[run_dir.name])
+                            load_fn=lambda run_dir: models[run_dir.parent.name], seeds=1)
 
 
 def test_verdicts_say_plainly_when_the_measure_disagrees():
@@ -298,6 +304,9 @@ def test_verdicts_say_plainly_when_the_measure_disagrees():
     bones = next(c for c in CLAIMS if c.measure == "bone_length_error")
     assert verdict(bones, 0.0, 0.04)[0] == "bears out"
     assert verdict(bones, None, 0.04)[0] == "not measured"
+    # A difference within the spread over seeds is no clear difference, however large.
+    assert verdict(jitter, 10.0, 5.0, spread=6.0)[0] == "no clear difference"
+    assert verdict(jitter, 10.0, 5.0, spread=4.0)[0] == "bears out"
 
 
 # --- simulated data: the noise-free truth -------------------------------------------------
@@ -336,11 +345,13 @@ def test_evaluate_command_on_a_trained_run(tiny_run):
     numbers += [report["success_10cm"][k] for k in ("pick", "place", "both")]
     numbers += [report["bone_length_error"], report["foot_skating_ratio"], report["precision"], report["recall"]]
     numbers += list(report["jitter"].values()) + list(report["apd"].values())
-    numbers += [v for k, v in report["frechet"].items() if k != "floor_matched"]
+    numbers += [v for k, v in report["frechet"].items() if k not in ("floor_matched", "vs_fresh")]
     assert all(isinstance(v, float) and np.isfinite(v) for v in numbers)
-    # Real-data path (no fresh set here): no matched floor, the verdict says it used the baselines.
-    assert report["frechet"]["floor_matched"] is None and report["fresh"] is None
-    assert report["learned"]["reference"] == "baselines" and set(report["baselines"]) == {"lookup", "knn", "shift"}
+    # Simulated data: fresh takes re-simulated at the test takes' goals give the matched floor,
+    # and the verdict is against them; the baselines are measured like the model.
+    assert report["split"] == "test" and report["fresh"]["jitter"] > 0
+    assert report["frechet"]["floor_matched"] > 0 and report["learned"]["reference"] == "fresh"
+    assert set(report["baselines"]) == {"lookup", "knn", "shift"} and report["learned"]["verdict"] is False
     assert all(0 <= report["success_10cm"][k] <= 1 for k in ("pick", "place", "both"))
     # The relative representation keeps the dataset's bones whatever the weights.
     assert report["bone_length_error"] < 1e-5
@@ -369,15 +380,17 @@ def test_ablate_command_trains_and_compares_every_variant(tiny_run):
     from cli_helpers import reach
 
     out = tiny_run / "STUDY"
-    proc = reach("ablate", tiny_run / "DS", "--out", out, "--iterations", "1", "--seed", "2")
+    proc = reach("ablate", tiny_run / "DS", "--out", out, "--iterations", "1", "--seed", "2", "--seeds", "1")
     table = json.loads((out / "table.json").read_text())
     assert list(table["variants"]) == ["default", "paper", "no-coord", "absolute-root", "absolute-positions"]
     for name, row in table["variants"].items():
-        config = json.loads((out / "runs" / name / "config.json").read_text())
+        config = json.loads((out / "runs" / name / "seed-2" / "config.json").read_text())
         assert config["iterations"] == 1 and config["seed"] == 2
         assert (out / "strips" / f"{name}.png").exists()
         assert 0 <= row["success 10 cm both"] <= 1
-    assert json.loads((out / "runs" / "paper" / "config.json").read_text())["preset"] == "paper"
+    assert json.loads((out / "runs" / "paper" / "seed-2" / "config.json").read_text())["preset"] == "paper"
+    # The fast preset's losses aimed at the judged measures are off in every variant.
+    assert json.loads((out / "runs" / "default" / "seed-2" / "config.json").read_text())["smooth_weight"] == 0.0
     # Only the absolute-positions generator can stretch bones; the others keep the shape.
     bones = {n: r["bone-length error"] for n, r in table["variants"].items()}
     assert bones["absolute-positions"] > 100 * max(v for n, v in bones.items() if n != "absolute-positions")

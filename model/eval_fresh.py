@@ -1,0 +1,106 @@
+"""Fresh data at the held-out takes' goals, for simulated sessions: the true floor of every
+measure (issue 11, item 2).
+
+For each held-out take, K new takes are simulated by the session's own simulator settings and
+subject (the take file's metadata `sim`: seed, height, noise, SimParams as `sim.params`) at
+the take's planned goals with its hands, under plan indices the session never used (new seeds,
+never trained on). Each goes through the build's labelling-free path: the sensor frames are
+written to a take file and read back, cleaned, trimmed to the simulator's truth segment with
+its truth pick and place frames as the label (no labeller involved), resampled, levelled to the
+body frame (dataset.build.prepare_take) and retargeted to the dataset's shape as the build does.
+A mirrored held-out take gets mirrored fresh takes.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ReachError
+from .eval_data import EvalData, Split
+from .eval_provenance import find_sessions
+
+FRESH_INDEX_BASE = 1_000_000  # plan indices above every recorded take's: draws never seen
+                              # (index = base x (1 + seed mod 1000) + held-out take x K + j)
+
+
+def _sim_params(d: dict):
+    from ..capture.sim_params import ActorParams, SimParams, StyleParams, TimelineParams
+
+    def ranges(cls, values):
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+    return SimParams(ranges(ActorParams, d["actor"]), ranges(StyleParams, d["style"]),
+                     ranges(TimelineParams, d["timeline"]))
+
+
+def fresh_source(data: EvalData, search=()):
+    """A callable (held-out Split, K, seed) -> (n, K, T, 25, 3) for evaluate(fresh=...), or
+    None where the data is not simulated."""
+    if data.kind != "simulated":
+        return None
+    sessions = find_sessions(data.manifest, data.path, search)
+    made: dict = {}  # (take ids, K, seed) -> the set: a study evaluating many runs simulates once
+
+    def fresh(held: Split, k: int, seed: int) -> np.ndarray:
+        key = (tuple(held.take_ids), k, seed)
+        if key not in made:
+            made[key] = np.stack([_fresh_takes(data, sessions, held, i, k, seed) for i in range(len(held))])
+        return made[key]
+
+    return fresh
+
+
+def _fresh_takes(data: EvalData, sessions: dict, held: Split, i: int, k: int, seed: int) -> np.ndarray:
+    from ..capture.frames import TakePlan
+    from ..capture.session import Session
+    from ..capture.sim import SimSource
+    from ..capture.takefile import TakeWriter, read_metadata, read_take
+    from ..dataset.build import BuildOptions, mirrored, prepare_take, to_relative
+    from ..dataset.clean import CleanConfig
+    from ..dataset.labels import Label
+    from ..dataset.representation import r_to_a
+
+    name, take_name = held.sessions[i], held.take_ids[i].split("/", 1)[1]
+    if held.mirrored[i]:
+        take_name = take_name.removesuffix("-mirror")  # the builder's id for a take's mirror image
+    if name not in sessions:
+        raise ReachError(f"fresh data: session {name} of take {held.take_ids[i]} not found (pass --sessions)")
+    session = Session.open(sessions[name])
+    meta = read_metadata(session.take_path(take_name))
+    sim, planned = meta.get("sim"), meta.get("planned")
+    if not sim or "params" not in sim or not planned:
+        raise ReachError(f"fresh data: take {held.take_ids[i]} records no simulator settings (sim.params)")
+    with np.load(session.truth_path(take_name)) as z:
+        hands = str(z["hands"])
+    source = SimSource(sim["seed"], height_m=sim["height_m"], noise=sim["noise"],
+                       second_body_probability=sim["second_body_probability"], params=_sim_params(sim["params"]))
+    options = data.manifest.get("options", {})
+    build = BuildOptions(frames=data.frames, clean=CleanConfig(**options.get("clean", {})))
+    reference = np.asarray(data.manifest["reference_directions"], np.float64)
+    rotations = np.asarray(data.manifest["reference_rotations"], np.float64)
+    out = []
+    with tempfile.TemporaryDirectory(prefix="reach-fresh-") as tmp:
+        for j in range(k):
+            index = FRESH_INDEX_BASE * (1 + seed % 1000) + i * k + j
+            plan = TakePlan(index, tuple(planned["pick"]), tuple(planned["place"]), hands)
+            simulated = source.simulate(plan)
+            path = Path(tmp) / f"fresh{j}.take"
+            writer = TakeWriter(path, {**meta, "plan_index": index})
+            for frame in simulated.frames:
+                writer.write(frame)
+            writer.close("complete", sync=False)
+            truth = simulated.truth
+            label = Label(take=take_name, status="auto", pick_frame=int(truth["pick_frame"]),
+                          place_frame=int(truth["place_frame"]), segment=tuple(truth["segment"]), hands=hands)
+            prepared = prepare_take(read_take(path), label, name, build)
+            if held.mirrored[i]:
+                prepared = mirrored(prepared)
+            raw = prepared.positions_raw[None]
+            out.append(r_to_a(to_relative(raw, rotations, reference), data.bone_lengths, rotations)[0])
+    return np.stack(out)
+
+
+__all__ = ["fresh_source", "FRESH_INDEX_BASE"]
