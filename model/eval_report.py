@@ -118,8 +118,10 @@ def draw_charts(result: Evaluation) -> dict[str, np.ndarray]:
             histogram_chart("Place error of generated samples", result.errors.place * 100, threshold_cm),
         ]),
         "success": bar_chart(
-            f"Goal success at {threshold_cm:g} cm (generated)", ["pick", "place", "both in one sample"],
-            [r["success_10cm"][k] for k in ("pick", "place", "both")], [g, g, g], "fraction", ymax=1.0),
+            f"Goal success at {threshold_cm:g} cm (generated)",
+            ["pick", "place", "both in one sample", "both, one effector"],
+            [r["success_10cm"][k] for k in ("pick", "place", "both")] + [r["success_10cm_strict"]["both"]],
+            [g, g, g, g], "fraction", ymax=1.0),
         "bone_length_error": bar_chart(
             "Bone-length error", ["generated", "held-out real"],
             [r["bone_length_error"], real["bone_length_error"]], [g, rc], "mean |L - Lref| / Lref",

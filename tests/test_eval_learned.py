@@ -114,6 +114,21 @@ def test_constructed_models_get_the_verdict_fresh_data_alone_passes(data):
         [False, False, False, False, True], summary
 
 
+def test_without_fresh_data_the_verdict_uses_the_baselines_and_seeds_give_a_spread(data):
+    from reach.model.eval_baselines import KnnBaseline
+
+    knn = AsModel(KnnBaseline(data.train, data.fps))
+    r = evaluate.evaluate(knn, data, evaluate.EvalConfig(**{**CONFIG.__dict__, "seeds": 3})).report
+    assert r["fresh"] is None and r["frechet"]["floor_matched"] is None
+    assert r["learned"]["reference"] == "baselines" and r["learned"]["verdict"] is False
+    assert not r["learned"]["checks"]["strict_success"]   # the nearest takes miss the goals
+    spread = r["spread"]["success_10cm_strict.both"]
+    assert len(spread["values"]) == 3 and spread["values"][0] == r["success_10cm_strict"]["both"]
+    assert spread["std"] == pytest.approx(np.std(spread["values"], ddof=1))
+    # A different random pick among the nearest takes for each sampling seed: APD moves.
+    assert len(set(r["spread"]["apd"]["values"])) == 3
+
+
 def test_training_never_reads_the_test_split(tmp_path, monkeypatch):
     from reach.model import data as model_data
     from reach.model.config import resolve

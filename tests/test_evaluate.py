@@ -405,20 +405,20 @@ def test_ablate_command_trains_and_compares_every_variant(tiny_run):
 
 def test_simulated_data_is_said_so_and_its_truth_is_resampled_like_the_takes(sim_dataset):
     data = evaluate.read_dataset(sim_dataset / "DS")
-    assert data.kind == "simulated"
+    assert data.kind == "simulated" and data.split == "test"
     evaluate.add_simulated_truth(data)
-    originals = [t for t, m in zip(data.val.take_ids, data.val.mirrored) if not m]
-    assert data.truth_ids == originals and len(originals) == 6   # mirror images left out
-    rows = [data.val.take_ids.index(t) for t in data.truth_ids]
+    originals = [t for t, m in zip(data.held_out.take_ids, data.held_out.mirrored) if not m]
+    assert data.truth_ids == originals and len(originals) == 2   # the test split, mirror images left out
+    rows = [data.held_out.take_ids.index(t) for t in data.truth_ids]
     # Same frames, same timing, same shape: the truth sits within sensor noise of the takes
     # (up to the floor levelling, a rotation of a degree or two about the root).
-    gap = np.linalg.norm(data.truth - data.val.positions[rows], axis=-1)
+    gap = np.linalg.norm(data.truth - data.held_out.positions[rows], axis=-1)
     assert np.median(gap) < 0.03
     assert bones_kept(data.truth, data.bone_lengths)
-    assert np.allclose(data.truth_fps, data.val.fps[rows])
+    assert np.allclose(data.truth_fps, data.held_out.fps[rows])
     # The sensor's noise shows as jitter the noise-free truth does not have.
     from reach.model import measures
-    assert measures.jitter(data.truth, data.truth_fps) < measures.jitter(data.val.positions[rows], data.val.fps[rows])
+    assert measures.jitter(data.truth, data.truth_fps) < measures.jitter(data.held_out.positions[rows], data.held_out.fps[rows])
     report = evaluate.evaluate(ReplayModel(data), data, FAST).report
     assert set(report["jitter"]) == {"generated", "real", "truth"}
     assert report["data"]["kind"] == "simulated" and "simulator" in report["data"]["statement"]
@@ -439,7 +439,7 @@ def test_sessions_are_found_by_their_hashes_not_their_names(sim_dataset, tmp_pat
     evaluate.add_simulated_truth(data)
     assert data.truth is None                # no session to read the truth from
     evaluate.add_simulated_truth(data, search=[sim_dataset])
-    assert len(data.truth_ids) == 6
+    assert len(data.truth_ids) == 2     # the test split's takes, mirror images left out
     # A different session under the same name is not taken for it.
     shutil.copytree(sim_dataset / "S1", moved / "S1")
     take = sorted((moved / "S1" / "takes").glob("*.arrows"))[0]
