@@ -46,7 +46,8 @@ def demo(out, takes, minutes, seed, as_json):
         f"  evaluation  {summary['report']} (and report.md, plots)",
         f"  samples     {', '.join(summary['samples'])}",
         f"  learned: {'yes' if h['learned'] else 'no'} ("
-        + ", ".join(f"{k} {'pass' if v else 'fail'}" for k, v in h["learned_checks"].items()) + f"; {h['split']} split)",
+        + ", ".join(f"{k} {'pass' if v else 'fail'}" for k, v in h["learned_checks"].items())
+        + f"; {h['split']} split)",
         f"  strict success at 10 cm (one effector, pick then place): {h['success_strict_both_10cm']:.0%}",
         f"  lenient goal success at 10 cm: both {h['success_both_10cm']:.0%} (pick {h['success_pick_10cm']:.0%}, "
         f"place {h['success_place_10cm']:.0%}); median error pick {h['goal_error_pick_cm']:.1f} cm, "

@@ -205,7 +205,7 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
     add_simulated_truth(data, search)
     fresh = fresh_source(data, search)  # simulated once, then reused by every run's evaluation
     held = data.held_out
-    per_seed, timings = {}, {}
+    per_seed = {}
     strip_goals = goal_pairs_for_diversity(len(held), 3)
     strips = {}
     runs = [(v, seed + i) for v in variants(base_preset) for i in range(seeds)]

@@ -99,10 +99,11 @@ class _Context:
     f_fresh: np.ndarray | None = None  # features of the whole fresh set
 
 
-def measure_set(motions: np.ndarray, fixed: np.ndarray, ctx: _Context, seed: int) -> dict:
+def measure_set(motions: np.ndarray, fixed: np.ndarray, ctx: _Context, seed: int,
+                against_fresh: bool = True) -> dict:
     """Every measure of one set: `motions` (n, T, 25, 3) at held-out goal pair i % n_held_out,
     `fixed` (M, K, T, 25, 3) K motions at each diversity goal pair. The same keys for the
-    model, fresh data and every baseline."""
+    model, fresh data and every baseline (the fresh set itself is not compared with itself)."""
     held, c = ctx.data.held_out, ctx.config
     index = np.arange(len(motions)) % len(held)
     pick, place = held.pick[index], held.place[index]
@@ -118,7 +119,7 @@ def measure_set(motions: np.ndarray, fixed: np.ndarray, ctx: _Context, seed: int
     features = ctx.space.transform(motions)
     low, high = measures.bootstrap_frechet(features[:size], ctx.f_held, c.bootstrap, seed)
     out["frechet"] = {"value": measures.frechet_distance(features[:size], ctx.f_held), "low": low, "high": high}
-    if ctx.f_fresh is not None:
+    if ctx.f_fresh is not None and against_fresh:
         low, high = measures.bootstrap_frechet(features, ctx.f_fresh, c.bootstrap, seed, paired=False)
         out["frechet_fresh"] = {"value": measures.frechet_distance(features, ctx.f_fresh), "low": low, "high": high}
     out["precision"], out["recall"] = measures.precision_recall(features[:size], ctx.f_held, c.pr_k)
@@ -167,7 +168,8 @@ def evaluate(model, data: EvalData, config: EvalConfig = EvalConfig(), fresh=Non
     if fresh is not None:
         fresh_set = np.asarray(fresh(held, config.fresh_k, seeds["fresh"]), np.float64)
         if fresh_set.shape[:2] != (n_held, config.fresh_k) or fresh_set.shape[3:] != (25, 3):
-            raise ReachError(f"the fresh set is shaped {fresh_set.shape}, expected ({n_held}, {config.fresh_k}, T, 25, 3)")
+            raise ReachError(f"the fresh set is shaped {fresh_set.shape}, expected "
+                             f"({n_held}, {config.fresh_k}, T, 25, 3)")
         ctx.f_fresh = space.transform(fresh_set.reshape(-1, *fresh_set.shape[2:]))
 
     generated, fixed = _sample_set(model, ctx, n, seeds["samples"])
@@ -210,8 +212,7 @@ def evaluate(model, data: EvalData, config: EvalConfig = EvalConfig(), fresh=Non
     if fresh_set is not None:
         fixed_fresh = fresh_set[pairs][:, :min(k, config.fresh_k)]
         flat = fresh_set.transpose(1, 0, 2, 3, 4).reshape(-1, *fresh_set.shape[2:])  # take i at i % n_held
-        fresh_measured = _public(measure_set(flat[:n] if len(flat) >= n else flat, fixed_fresh, ctx,
-                                             seeds["bootstrap"]))
+        fresh_measured = _public(measure_set(flat[:n], fixed_fresh, ctx, seeds["bootstrap"], against_fresh=False))
         matched = [measures.frechet_distance(space.transform(fresh_set[:size, j]), f_held)
                    for j in range(config.fresh_k)]
         report["frechet"]["floor_matched"] = float(np.mean(matched))

@@ -384,7 +384,8 @@ def precision_recall(generated, real, k: int = 3) -> tuple[float, float]:
 
 
 __all__ = [
-    "SUCCESS_M", "GoalErrors", "goal_errors", "goal_summary", "effector_goal_errors", "strict_success", "hand_points", "place_frames_allowed", "bone_length_error",
+    "SUCCESS_M", "GoalErrors", "goal_errors", "goal_summary", "effector_goal_errors", "strict_success",
+    "hand_points", "place_frames_allowed", "bone_length_error",
     "root_drift", "estimate_floor", "skating_frames", "foot_skating_ratio", "jitter",
     "jitter_per_clip", "high_frequency_energy", "apd", "nearest_goal_groups", "FeatureSpace",
     "frechet_distance", "bootstrap_frechet", "knn_radii", "precision_recall",
