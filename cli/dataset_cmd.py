@@ -78,6 +78,6 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, test_fraction, seed,
     else:
         m = result.manifest
         click.echo(f"wrote {result.out}: {len(result.used)} takes used "
-                   f"(train {m['splits']['train']}, val {m['splits']['val']}"
+                   f"(train {m['splits']['train']}, val {m['splits']['val']}, test {m['splits']['test']}"
                    f"{', with mirror images' if mirror else ''}), {len(result.left_out)} left out")
     ctx.exit(result.exit_code)
