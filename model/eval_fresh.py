@@ -47,46 +47,60 @@ def fresh_source(data: EvalData, search=()):
     def fresh(held: Split, k: int, seed: int) -> np.ndarray:
         key = (tuple(held.take_ids), k, seed)
         if key not in made:
-            made[key] = np.stack([_fresh_takes(data, sessions, held, i, k, seed) for i in range(len(held))])
+            made[key] = _fresh_set(data, sessions, held, k, seed)
         return made[key]
 
     return fresh
 
 
-def _fresh_takes(data: EvalData, sessions: dict, held: Split, i: int, k: int, seed: int) -> np.ndarray:
+def _fresh_set(data: EvalData, sessions: dict, held: Split, k: int, seed: int) -> np.ndarray:
+    """(n, K, T, 25, 3): a take and its mirror image share one simulation, mirrored."""
+    from ..dataset.build import mirrored, to_relative
+    from ..dataset.representation import r_to_a
+
+    reference = np.asarray(data.manifest["reference_directions"], np.float64)
+    rotations = np.asarray(data.manifest["reference_rotations"], np.float64)
+    simulated: dict = {}  # (session, take) -> K PreparedTakes
+    out = []
+    for i, take_id in enumerate(held.take_ids):
+        name, take_name = held.sessions[i], take_id.split("/", 1)[1]
+        if held.mirrored[i]:
+            take_name = take_name.removesuffix("-mirror")  # the builder's id for a take's mirror image
+        if (name, take_name) not in simulated:
+            simulated[name, take_name] = _simulate(data, sessions, name, take_name, k, seed, i)
+        prepared = [mirrored(p) if held.mirrored[i] else p for p in simulated[name, take_name]]
+        raw = np.stack([p.positions_raw for p in prepared])
+        out.append(r_to_a(to_relative(raw, rotations, reference), data.bone_lengths, rotations))
+    return np.stack(out)
+
+
+def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int, seed: int, i: int) -> list:
+    """K fresh takes like `take_name` of session `name`, each through the build's path."""
     from ..capture.frames import TakePlan
     from ..capture.session import Session
     from ..capture.sim import SimSource
     from ..capture.takefile import TakeWriter, read_metadata, read_take
-    from ..dataset.build import BuildOptions, mirrored, prepare_take, to_relative
+    from ..dataset.build import BuildOptions, prepare_take
     from ..dataset.clean import CleanConfig
     from ..dataset.labels import Label
-    from ..dataset.representation import r_to_a
 
-    name, take_name = held.sessions[i], held.take_ids[i].split("/", 1)[1]
-    if held.mirrored[i]:
-        take_name = take_name.removesuffix("-mirror")  # the builder's id for a take's mirror image
     if name not in sessions:
-        raise ReachError(f"fresh data: session {name} of take {held.take_ids[i]} not found (pass --sessions)")
+        raise ReachError(f"fresh data: session {name} of take {take_name} not found (pass --sessions)")
     session = Session.open(sessions[name])
     meta = read_metadata(session.take_path(take_name))
     sim, planned = meta.get("sim"), meta.get("planned")
     if not sim or "params" not in sim or not planned:
-        raise ReachError(f"fresh data: take {held.take_ids[i]} records no simulator settings (sim.params)")
+        raise ReachError(f"fresh data: take {name}/{take_name} records no simulator settings (sim.params)")
     with np.load(session.truth_path(take_name)) as z:
         hands = str(z["hands"])
     source = SimSource(sim["seed"], height_m=sim["height_m"], noise=sim["noise"],
                        second_body_probability=sim["second_body_probability"], params=_sim_params(sim["params"]))
-    options = data.manifest.get("options", {})
-    build = BuildOptions(frames=data.frames, clean=CleanConfig(**options.get("clean", {})))
-    reference = np.asarray(data.manifest["reference_directions"], np.float64)
-    rotations = np.asarray(data.manifest["reference_rotations"], np.float64)
-    out = []
+    build = BuildOptions(frames=data.frames, clean=CleanConfig(**data.manifest.get("options", {}).get("clean", {})))
+    prepared = []
     with tempfile.TemporaryDirectory(prefix="reach-fresh-") as tmp:
         for j in range(k):
             index = FRESH_INDEX_BASE * (1 + seed % 1000) + i * k + j
-            plan = TakePlan(index, tuple(planned["pick"]), tuple(planned["place"]), hands)
-            simulated = source.simulate(plan)
+            simulated = source.simulate(TakePlan(index, tuple(planned["pick"]), tuple(planned["place"]), hands))
             path = Path(tmp) / f"fresh{j}.take"
             writer = TakeWriter(path, {**meta, "plan_index": index})
             for frame in simulated.frames:
@@ -95,12 +109,8 @@ def _fresh_takes(data: EvalData, sessions: dict, held: Split, i: int, k: int, se
             truth = simulated.truth
             label = Label(take=take_name, status="auto", pick_frame=int(truth["pick_frame"]),
                           place_frame=int(truth["place_frame"]), segment=tuple(truth["segment"]), hands=hands)
-            prepared = prepare_take(read_take(path), label, name, build)
-            if held.mirrored[i]:
-                prepared = mirrored(prepared)
-            raw = prepared.positions_raw[None]
-            out.append(r_to_a(to_relative(raw, rotations, reference), data.bone_lengths, rotations)[0])
-    return np.stack(out)
+            prepared.append(prepare_take(read_take(path), label, name, build))
+    return prepared
 
 
 __all__ = ["fresh_source", "FRESH_INDEX_BASE"]
