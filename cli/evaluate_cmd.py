@@ -21,10 +21,15 @@ def _headline(r: dict) -> list[str]:
 
     f = r["frechet"]
     jit = r["jitter"]
+    learned = r["learned"]
     return [
-        f"data: {r['data']['kind']}",
+        f"learned: {'yes' if learned['verdict'] else 'no'} ({learned['rule']}; "
+        + ", ".join(f"{k} {'pass' if v else 'fail'}" for k, v in learned["checks"].items()) + ")",
+        f"data: {r['data']['kind']}, split: {r['split']}" + (f" ({r['split_note']})" if r.get("split_note") else ""),
+        f"strict success at 10 cm (one effector): pick {r['success_10cm_strict']['pick']:.0%}, "
+        f"place {r['success_10cm_strict']['place']:.0%}, both {r['success_10cm_strict']['both']:.0%}",
         f"goal error (median): pick {fmt(r['goal_error_cm']['pick'])} cm, place {fmt(r['goal_error_cm']['place'])} cm",
-        f"success at 10 cm: pick {r['success_10cm']['pick']:.0%}, place {r['success_10cm']['place']:.0%}, "
+        f"lenient success at 10 cm: pick {r['success_10cm']['pick']:.0%}, place {r['success_10cm']['place']:.0%}, "
         f"both {r['success_10cm']['both']:.0%}",
         f"bone-length error {fmt(r['bone_length_error'])}, foot skating ratio {fmt(r['foot_skating_ratio'])}",
         "jitter (m/s^3): generated " + fmt(jit["generated"]) + ", real " + fmt(jit["real"])
@@ -43,13 +48,20 @@ def _headline(r: dict) -> list[str]:
               help="Generated motions for the per-sample measures, cycling over the held-out "
                    "goal pairs (default: 4 per held-out take).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw.")
+@click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Sampling seeds: with more than one, report.json's spread gives each figure's mean and "
+                   "standard deviation over them.")
+@click.option("--split", type=click.Choice(["test", "val"]), default="test", show_default=True,
+              help="Held-out split to report on (a dataset without a test split is reported on val, and "
+                   "the report says so).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON alone on stdout.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Folder for report.json, report.md and the PNG plots (default: RUN/evaluation).")
 @click.option("--sessions", "search", multiple=True, type=click.Path(file_okay=False, path_type=Path),
               help=_SESSIONS_HELP)
-def evaluate(run, dataset, samples, seed, as_json, out, search):
-    """Measure RUN's model against the held-out takes of its dataset.
+def evaluate(run, dataset, samples, seed, seeds, split, as_json, out, search):
+    """Measure RUN's model against the held-out (test) takes of its dataset, beside three baselines
+    that learn nothing, and say whether it learned.
 
     Samples the model at the goals of the held-out takes (and K times at each of M of them for
     diversity) and reports goal error and success, bone-length error, foot skating, jitter
@@ -65,8 +77,8 @@ def evaluate(run, dataset, samples, seed, as_json, out, search):
     measured = dataset if dataset is not None else run_dataset(run) if (run / CONFIG_FILE).exists() else None
     refuse_overlap([("--out", out)], [("the dataset", measured),
                                       *((f"the run's {name}", run / name) for name in RUN_FILES)])
-    result = evaluate_run(run, dataset, out, EvalConfig(samples=samples, seed=seed), progress=_err,
-                          search=search)
+    result = evaluate_run(run, dataset, out, EvalConfig(samples=samples, seed=seed, seeds=seeds), progress=_err,
+                          search=search, split=split)
     if as_json:
         click.echo(json.dumps(result.report, indent=2))
     else:
@@ -81,15 +93,20 @@ def evaluate(run, dataset, samples, seed, as_json, out, search):
               help="Study folder: runs/NAME per variant, table.md, table.json, strips/, report.md.")
 @click.option("--iterations", type=click.IntRange(min=1), default=None,
               help="Generator steps for every variant (default: the training default).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every variant's training and evaluation.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="First training seed of every variant (and the evaluation's seed).")
+@click.option("--seeds", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Training seeds per variant (seed, seed + 1, ...): figures are means with their spread, "
+                   "and a verdict is given only where a difference exceeds the spread.")
 @click.option("--base-preset", type=click.Choice(["fast", "paper"]), default="fast", show_default=True,
               help="Preset the three ablations are trained with.")
 @click.option("--sessions", "search", multiple=True, type=click.Path(file_okay=False, path_type=Path),
               help=_SESSIONS_HELP)
-def ablate(dataset, out, iterations, seed, base_preset, search):
+def ablate(dataset, out, iterations, seed, seeds, base_preset, search):
     """Train the full model (default and --preset paper) and the paper's three ablations with
-    the same budget and seed, evaluate each, and say measure by measure whether the paper's
-    by-eye observations hold."""
+    the same budget and seeds, evaluate each on the test split, and say measure by measure
+    whether the paper's by-eye observations hold. On the fast preset the jerk and foot-sliding
+    losses are off for every variant, since they target the judged measures."""
     from ..model.ablate import run_ablation
     from .stage_progress import StageProgress
 
@@ -97,7 +114,7 @@ def ablate(dataset, out, iterations, seed, base_preset, search):
     with StageProgress() as bars:
         result = run_ablation(dataset, out, iterations, seed, base_preset, progress=bars.message,
                               on_step=lambda variant, i, n, losses: bars.step(f"  {variant}", i, n, "iterations"),
-                              search=search)
+                              search=search, seeds=seeds)
     click.echo((out / "table.md").read_text(), nl=False)
     for c in result.claims:
         click.echo(f"{c['variant']}: {c['verdict']} - {c['sentence']}")
