@@ -43,7 +43,8 @@ def test_counting_rule_for_one_paper_iteration(monkeypatch):
 def test_bench_model_returns_both_figures_against_one_matmul_rate(monkeypatch):
     original_train, original_sample = flops.train_figures, flops.sample_figures
     monkeypatch.setattr(flops, "train_figures", lambda: original_train(batch_size=8, n_critic=1, repeats=1))
-    monkeypatch.setattr(flops, "sample_figures", lambda: original_sample(batch_size=16, batches=1, repeats=1))
+    monkeypatch.setattr(flops, "sample_figures",
+                        lambda **kw: original_sample(batch_size=16, batches=1, repeats=1, **kw))
     result = flops.bench_model()
     for key in ("matmul_gflops", "train_gflops", "train_ratio", "sample_motions_per_s", "sample_ratio"):
         assert result[key] > 0
