@@ -145,7 +145,10 @@ def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dic
     Most of a take's cost is waiting for the disk, so while the main thread opens the next
     stream, a few threads fill and close the takes already open.
     """
+    from ..fileio import check_inside
+
     session.takes_dir.mkdir(parents=True, exist_ok=True)
+    check_inside(session.takes_dir, session.root)  # never through a linked takes/ folder
     staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=session.root))
     try:
         with exclusive(staging, "in use by a running import"), \

@@ -198,6 +198,10 @@ class Session:
         """Claim the next free take id and open its writer: the take file is created
         exclusively, under the id lock, and an id another process took first is skipped
         (retried with the next one), never shared. `metadata` gets the claimed take_id."""
+        from ..fileio import check_inside
+
+        # takes/ linked to another place would put the session's takes outside it.
+        check_inside(self.takes_dir, self.root)
         with locked(self.root / IDS_LOCK, what="take ids are being claimed"):
             while True:
                 take_id, path = self.new_take_path()

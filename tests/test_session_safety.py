@@ -358,3 +358,17 @@ def test_verify_fails_a_take_whose_sidecar_cannot_vouch_for_it(base_session, tmp
     proc = reach("info", s, "--verify", check=False)
     assert proc.returncode == 3, proc.stderr
     assert "take 0002 failed" in proc.stderr and "holds no hash" in proc.stderr
+
+
+def test_capture_never_writes_takes_through_a_linked_takes_folder(tmp_path):
+    """takes/ as a link to a folder elsewhere: recording refuses instead of writing there."""
+    session = tmp_path / "S"
+    reach("capture", session, "--source", "sim", "--takes", "1", "--seed", "2", "--yes", "--speed", "max")
+    elsewhere = tmp_path / "elsewhere"
+    (session / "takes").rename(elsewhere)
+    (session / "takes").symlink_to(elsewhere, target_is_directory=True)
+    before = sorted(p.name for p in elsewhere.iterdir())
+    proc = reach("capture", session, "--source", "sim", "--takes", "1", "--seed", "3", "--yes", "--speed", "max",
+                 check=False)
+    assert proc.returncode == 1 and "outside" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in elsewhere.iterdir()) == before
