@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .progress import Progress
+from .progress import LazyProgress
 
 
 @click.command("build-dataset")
@@ -43,26 +43,12 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, test_fraction, seed,
     for p in sessions:  # before Session.open, so the message names the field
         check_session_numbers(p)
     total = sum(len(Session.open(p).take_paths()) for p in sessions)
-    bar = None
-
-    def progress(n):
-        # Opened at the first take, so an input or --out refused before it is the only line.
-        nonlocal bar
-        if bar is None:
-            bar = Progress(total, label="Building", unit="takes")
-        bar.update(n)
-
-    def warn(text):
-        if bar is None:
-            click.echo(f"warning: {text}", err=True)
-        else:
-            bar.message(f"warning: {text}")
-
+    # Opened at the first take, so an input or --out refused before it is the only line.
+    bar = LazyProgress("Building", "takes", total)
     try:
-        result = build(sessions, out, options, progress=progress, warn=warn)
+        result = build(sessions, out, options, progress=bar.update, warn=bar.warn)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     for lo in result.left_out:
         click.echo(f"left out: {lo['session']}/{lo['take']}: {lo['reason']}", err=True)
     summary = {"out": str(result.out) if result.out else None, "exit_code": result.exit_code,

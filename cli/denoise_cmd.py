@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .progress import Progress
+from .progress import LazyProgress
 
 
 def _frames(text):
@@ -72,26 +72,12 @@ def denoise(ctx, run, session, takes, out, method, params, mask, check_truth, th
     if method == "model" or check_truth:
         import torch
         torch.set_num_threads(threads)
-    bar = None
-
-    def progress(done, total):
-        nonlocal bar
-        if bar is None:
-            bar = Progress(total, label="Denoising", unit="takes")
-        bar.set(done)
-
-    def warn(text):
-        if bar is None:
-            click.echo(f"warning: {text}", err=True)
-        else:
-            bar.message(f"warning: {text}")
-
+    bar = LazyProgress("Denoising", "takes")
     try:
         result = run_denoise(run, session, out=out, takes=takes, method=method, params=_param(params),
-                             mask=_frames(mask), check_truth=check_truth, progress=progress, warn=warn)
+                             mask=_frames(mask), check_truth=check_truth, progress=bar.set, warn=bar.warn)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     summary = {"out": out, "method": method, "exit_code": result.exit_code, "written": result.written,
                "skipped": result.skipped}
     if result.truth is not None:
