@@ -5,9 +5,11 @@ is against fresh data, the true floor:
 
 - strict_success: strict success at both goals >= 0.95 x fresh data's own at the same goals;
 - frechet: Frechet to the held-out takes <= 1.5 x fresh-vs-held-out at matched goals
-  (frechet.floor_matched), and its 95 % interval's top below every baseline's Frechet
-  estimate (on a few dozen held-out takes the bootstrap intervals are wide, and a baseline's
-  lower end clips at 0: interval against interval would pass no one);
+  (frechet.floor_matched). Not also "below every baseline's": measured on the demo's data
+  (seed 0, 60 test takes) the nearest-goal lookup scored 142 against fresh data's own 181
+  (interval 110-256), so that clause would fail fresh data itself. The lookup is caught by the
+  other checks (no diversity at fixed goals, 7 % strict success), as every baseline is by at
+  least one;
 - apd: diversity at fixed goals >= 0.8 x fresh APD at the same goals;
 - foot_skating: skating ratio <= max(1.5 x fresh, fresh + 0.02) (retrieve-and-shift's feet
   slide with its offset);
@@ -45,7 +47,7 @@ def verdict(model: dict, baselines: dict, fresh: dict | None, floor_matched: flo
         checks = {
             "strict_success": model["success_10cm_strict"]["both"]
                               >= SUCCESS_OF_FRESH * fresh["success_10cm_strict"]["both"],
-            "frechet": f["value"] <= FRECHET_OF_FLOOR * floor_matched and below_baselines,
+            "frechet": f["value"] <= FRECHET_OF_FLOOR * floor_matched,
             "apd": model["apd"] >= APD_OF_FRESH * fresh["apd"],
             "foot_skating": _skating_ok(model["foot_skating_ratio"], fresh["foot_skating_ratio"]),
             "precision": model["precision"] >= PRECISION_OF_FRESH * fresh["precision"],
