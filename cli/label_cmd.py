@@ -141,8 +141,9 @@ def auto(ctx, session, check_truth, redo, goals, as_json):
         t = result["check_truth"]
         verdict = "PASS" if t["passes"] else "FAIL"
         click.echo(f"against truth on {t['takes']} takes: median goal error "
-                   f"{t['median_goal_error_cm']:.2f} cm (limit 3), 95th percentile "
-                   f"{t['p95_goal_error_cm']:.2f} cm (limit 8), max {t['max_goal_error_cm']:.2f} cm: "
+                   f"{t['median_goal_error_cm']:.2f} cm (limit {t['limits_cm']['median']:g}), 95th percentile "
+                   f"{t['p95_goal_error_cm']:.2f} cm (limit {t['limits_cm']['p95']:g}), "
+                   f"max {t['max_goal_error_cm']:.2f} cm: "
                    f"{verdict}")
         click.echo(f"  pick median {t['median_pick_error_cm']:.2f} cm, place median "
                    f"{t['median_place_error_cm']:.2f} cm, median frame error "

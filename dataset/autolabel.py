@@ -20,13 +20,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..capture.skeleton import HAND_CLOSED, JOINT
+from ..capture.skeleton import HAND_CLOSED, HAND_LEFT, HAND_RIGHT, JOINT
 from ..capture.skeleton import hand_point
 from ..capture.takefile import Take
 from .clean import CleanConfig, CleanTrack, UnusableTake, clean_track
 from .labels import Label
 
-HAND_LEFT, HAND_RIGHT = JOINT["HandLeft"], JOINT["HandRight"]
+# The limits `label auto --check-truth` judges the automatic pass by (goal error against the
+# simulator's truth, cm): the label-pass acceptance of the labelling issue.
+CHECK_MEDIAN_LIMIT_CM, CHECK_P95_LIMIT_CM = 3.0, 8.0
 SHOULDER_LEFT, SHOULDER_RIGHT = JOINT["ShoulderLeft"], JOINT["ShoulderRight"]
 MOTION_JOINTS = tuple(JOINT[n] for n in ("Head", "SpineShoulder", "SpineBase", "HandLeft", "HandRight"))
 
@@ -617,7 +619,9 @@ def truth_errors(labels: dict[str, Label], truths: dict[str, dict]) -> dict:
     if len(confident):
         out["confident_median_goal_error_cm"] = cm(np.median(confident))
         out["confident_p95_goal_error_cm"] = cm(np.percentile(confident, 95))
-    out["passes"] = out["median_goal_error_cm"] <= 3.0 and out["p95_goal_error_cm"] <= 8.0
+    out["limits_cm"] = {"median": CHECK_MEDIAN_LIMIT_CM, "p95": CHECK_P95_LIMIT_CM}
+    out["passes"] = (out["median_goal_error_cm"] <= CHECK_MEDIAN_LIMIT_CM
+                     and out["p95_goal_error_cm"] <= CHECK_P95_LIMIT_CM)
     return out
 
 
