@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("starlette")
-pytest.importorskip("httpx")
+pytest.importorskip("httpx2", reason="Starlette's test client needs httpx2 (a test dependency)")
 from starlette.testclient import TestClient  # noqa: E402
 
 from reach.capture.takefile import read_take  # noqa: E402
