@@ -222,7 +222,7 @@ def test_dataset_browsing_by_split(session, model_dataset):
     app, _, _ = build([session], dataset_path=model_dataset, by="t", token=TOKEN)
     c = TestClient(app)
     index = c.get("/api/dataset", headers=auth()).json()
-    assert index["splits"] == {"train": 10, "val": 2}
+    assert index["splits"] == {"train": 8, "val": 2, "test": 2}  # 6 takes and their mirrors: 4+1+1 takes
     assert sum(t["mirrored"] for t in index["takes"]) == 6
     assert "# " in index["card"]  # the dataset card (markdown) comes along
     header, times, joints, states = decode_frames(c.get("/api/dataset/takes/3/frames", headers=auth()).content)
