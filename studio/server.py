@@ -81,6 +81,8 @@ def serve(sessions, model_path=None, dataset_path=None, host: str = "127.0.0.1",
     server = uvicorn.Server(config)
     try:
         server.run(sockets=[sock])
+    except KeyboardInterrupt:  # uvicorn shuts down gracefully, then passes Ctrl-C on
+        pass
     finally:
         sock.close()
     say("studio stopped")

@@ -261,3 +261,22 @@ def test_only_loopback_counts_as_local():
 
     assert all(map(is_loopback, ["127.0.0.1", "localhost", "::1", "127.5.0.1"]))
     assert not any(map(is_loopback, ["0.0.0.0", "192.168.1.4", "::", "example.org"]))
+
+
+def test_ctrl_c_stops_the_server_cleanly(session):
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    proc = subprocess.Popen([sys.executable, "-m", "reach.cli.main", "studio", str(session), "--no-browser", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    info = json.loads(proc.stdout.readline())
+    assert info["url"] == f"http://localhost:{info['port']}/?token={info['token']}"
+    req = urllib.request.Request(f"http://127.0.0.1:{info['port']}/api/takes",
+                                 headers={"Authorization": f"Bearer {info['token']}"})
+    assert len(json.loads(urllib.request.urlopen(req, timeout=30).read())["takes"]) == 7
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 0
+    err = proc.stderr.read().splitlines()
+    assert err[0] == info["url"] and err[-1] == "studio stopped"
