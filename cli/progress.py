@@ -30,6 +30,7 @@ class Progress:
 
     BAR_WIDTH = 24
     REDRAW_S = 0.1
+    MIN_RATE_S = 1.0  # no rate or time left is shown before this much time has passed
 
     def __init__(self, total: float, label: str, unit: str = "", stream=None, tty: bool | None = None,
                  clock=time.monotonic):
@@ -59,6 +60,14 @@ class Progress:
         unit = f" {self.unit}" if self.unit else ""
         count = f"{self.done:g}/{self.total:g}{unit}"
         rate = self.rate()
+        if self.clock() - self.started < self.MIN_RATE_S:
+            # Too soon to tell: one quick first step would promise thousands a second.
+            tail = f"{count}, {format_duration(self.clock() - self.started)} elapsed"
+            note = f" ({self._note})" if self._note else ""
+            if self.tty:
+                filled = int(round(frac * self.BAR_WIDTH))
+                return f"{self.label} [{'#' * filled}{'-' * (self.BAR_WIDTH - filled)}] {frac * 100:3.0f}% {tail}{note}"
+            return f"{self.label}: {frac * 100:.0f}% {tail}{note}"
         if rate == 0 or rate >= 1:
             rate_s = f"{rate:,.0f}{unit}/s" if rate >= 100 else f"{rate:.3g}{unit}/s"
         else:

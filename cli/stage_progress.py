@@ -16,8 +16,8 @@ class StageProgress:
     """Opens a bar when a stage's first step arrives and closes it when another stage starts,
     when a message arrives after the bar finished, or on close()."""
 
-    def __init__(self, stream=None, tty: bool | None = None):
-        self._stream, self._tty = stream, tty
+    def __init__(self, stream=None, tty: bool | None = None, clock=None):
+        self._stream, self._tty, self._clock = stream, tty, clock
         self._stage: str | None = None
         self._bar: Progress | None = None
 
@@ -26,7 +26,8 @@ class StageProgress:
         if self._bar is None or stage != self._stage:
             self.close()
             self._stage = stage
-            self._bar = Progress(total, stage, unit, stream=self._stream, tty=self._tty)
+            self._bar = Progress(total, stage, unit, stream=self._stream, tty=self._tty,
+                                 **({"clock": self._clock} if self._clock else {}))
         self._bar.set(done)
 
     def message(self, text: str) -> None:

@@ -278,3 +278,11 @@ def test_progress_rates_read_as_plain_numbers():
     clock.t = 1.0
     bar.set(1160)
     assert "1,160 takes/s" in out.getvalue()
+
+
+def test_progress_shows_no_rate_before_a_second_has_passed():
+    clock, out = _Clock(), io.StringIO()
+    bar = Progress(total=3000, label="train", unit="iterations", stream=out, tty=False, clock=clock)
+    clock.t = 0.01
+    bar.set(1)
+    assert out.getvalue().strip() == "train: 0% 1/3000 iterations, 0:00 elapsed"
