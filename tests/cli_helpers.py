@@ -32,3 +32,13 @@ def popen_reach(*args, **kw):
     cmd = [sys.executable, "-m", "reach.cli.main", *map(str, args)]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"}, **kw)
+
+
+def labelled_fixture_copy(folder):
+    """A copy of fixtures/sim/lab1 at folder/lab1, labelled by `reach label auto`."""
+    import shutil
+
+    session = Path(folder) / "lab1"
+    shutil.copytree(FIXTURES / "sim" / "lab1", session)
+    reach("label", "auto", session)
+    return session

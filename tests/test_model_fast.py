@@ -166,8 +166,15 @@ def test_time_conv_equals_the_reference_conv_forward_backward_and_without_autogr
 @pytest.mark.parametrize("ablation", ABLATIONS)
 @pytest.mark.parametrize("goals_every_level", [False, True])
 def test_generator_equals_the_reference_forward_backward_and_sampling(ablation, goals_every_level):
-    torch.manual_seed(1)
-    g, _ = build(32, ablation, 200, _space_arrays(), goals_every_level)
+    check_generator_equals_its_reference(ablation, goals_every_level, seed=1)
+
+
+def check_generator_equals_its_reference(ablation, goals_every_level, seed, level_convs=1):
+    """A generator and its reference (same weights, float64) agree on the raw output, the
+    positions, the latent's, goals' and every weight's gradient, and the no-autograd sampling
+    path. Returns (generator, reference) for further checks."""
+    torch.manual_seed(seed)
+    g, _ = build(32, ablation, 200, _space_arrays(), goals_every_level, level_convs=level_convs)
     _float64(g)
     reference = to_reference(g)
     z = torch.randn(4, 200, dtype=torch.float64, requires_grad=True)
@@ -188,6 +195,7 @@ def test_generator_equals_the_reference_forward_backward_and_sampling(ablation, 
         prepared = g.sample(z.detach(), goals.detach(), g.prepare_sampling())
     torch.testing.assert_close(sampled, pos_ref.detach(), **TOL)
     torch.testing.assert_close(prepared, sampled, rtol=0, atol=0)
+    return g, reference
 
 
 @pytest.mark.parametrize("coord", [True, False])

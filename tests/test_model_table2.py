@@ -16,7 +16,8 @@ from reach.model.networks import TimeConv, build, to_reference
 from reach.model.reference import ReferenceGenerator
 
 from old_model import OLD_LAYOUT, PICK, PLACE, SAMPLES, SEED, write_old_model
-from test_model_fast import ABLATIONS, TOL, _assert_same_gradients, _float64, _space_arrays
+from test_model_fast import (ABLATIONS, TOL, _assert_same_gradients, _float64, _space_arrays,
+                             check_generator_equals_its_reference)
 
 FIXTURE = Path(__file__).resolve().parent.parent / "fixtures" / "models" / "old-layout-samples.npz"
 
@@ -97,30 +98,10 @@ def test_stride_2_has_no_sampling_path():
 @pytest.mark.parametrize("ablation", ABLATIONS)
 @pytest.mark.parametrize("goals_every_level", [False, True])
 def test_table_2_generator_equals_the_reference_forward_backward_and_sampling(ablation, goals_every_level):
-    torch.manual_seed(4)
-    g, _ = build(32, ablation, 200, _space_arrays(), goals_every_level, level_convs=2)
+    g, reference = check_generator_equals_its_reference(ablation, goals_every_level, seed=4, level_convs=2)
     assert len(g.stride1) == 3
-    _float64(g)
-    reference = to_reference(g)
-    z = torch.randn(4, 200, dtype=torch.float64, requires_grad=True)
-    goals = (torch.rand(4, 6, dtype=torch.float64) * 2 - 1).requires_grad_(True)
-    z_ref, goals_ref = z.detach().clone().requires_grad_(True), goals.detach().clone().requires_grad_(True)
-    torch.testing.assert_close(g.raw(z, goals), reference.raw(z_ref, goals_ref), **TOL)
-    pos, pos_ref = g(z, goals), reference(z_ref, goals_ref)
-    assert pos.shape == (4, 32, 25, 3)
-    torch.testing.assert_close(pos, pos_ref, **TOL)
-    weights = torch.randn_like(pos)
-    (pos * weights).sum().backward()
-    (pos_ref * weights).sum().backward()
-    torch.testing.assert_close(z.grad, z_ref.grad, **TOL)
-    torch.testing.assert_close(goals.grad, goals_ref.grad, **TOL)
-    _assert_same_gradients(g, reference)  # every stride1.* weight and bias among them
+    # every stride1.* weight and bias is among the gradients compared
     assert any(name.startswith("stride1.") for name, _ in reference.named_parameters())
-    with torch.inference_mode():
-        sampled = g(z.detach(), goals.detach())
-        prepared = g.sample(z.detach(), goals.detach(), g.prepare_sampling())
-    torch.testing.assert_close(sampled, pos_ref.detach(), **TOL)
-    torch.testing.assert_close(prepared, sampled, rtol=0, atol=0)
 
 
 def test_stride_1_rows_change_the_function():

@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,17 +18,14 @@ from reach.studio.app import MAX_BODY_BYTES  # noqa: E402
 from reach.studio.catalogue import decode_frames  # noqa: E402
 from reach.studio.server import build  # noqa: E402
 
-from cli_helpers import FIXTURES, reach  # noqa: E402
+from cli_helpers import labelled_fixture_copy, reach  # noqa: E402
 
 TOKEN = "test-token-0123456789"
 
 
 @pytest.fixture
 def session(tmp_path):
-    s = tmp_path / "lab1"
-    shutil.copytree(FIXTURES / "sim" / "lab1", s)
-    reach("label", "auto", s)
-    return s
+    return labelled_fixture_copy(tmp_path)
 
 
 def client_for(*sessions, by="tester"):

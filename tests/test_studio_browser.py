@@ -9,15 +9,13 @@ from __future__ import annotations
 import csv
 import json
 import os
-import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from cli_helpers import FIXTURES, reach
+from cli_helpers import labelled_fixture_copy
 
 CHROMIUM = os.environ.get("REACH_CHROMIUM", "/usr/bin/chromium")
 if not Path(CHROMIUM).exists():
@@ -53,10 +51,7 @@ class Studio:
 
 @pytest.fixture
 def session(tmp_path):
-    s = tmp_path / "lab1"
-    shutil.copytree(FIXTURES / "sim" / "lab1", s)
-    reach("label", "auto", s)
-    return s
+    return labelled_fixture_copy(tmp_path)
 
 
 @pytest.fixture(scope="module")
