@@ -100,9 +100,13 @@ def evaluate(run, dataset, samples, seed, seeds, split, as_json, out, search):
                    "and a verdict is given only where a difference exceeds the spread.")
 @click.option("--base-preset", type=click.Choice(["fast", "paper"]), default="fast", show_default=True,
               help="Preset the three ablations are trained with.")
+@click.option("--variants", "names", default=None, metavar="NAME,...",
+              help="Only these variants, comma-separated, default among them (default: all of "
+                   "default, paper, no-coord, absolute-root, absolute-positions). Leaving out paper "
+                   "saves most of a CPU study's time: its 5 critic steps per iteration cost about 2.5x.")
 @click.option("--sessions", "search", multiple=True, type=click.Path(file_okay=False, path_type=Path),
               help=_SESSIONS_HELP)
-def ablate(dataset, out, iterations, seed, seeds, base_preset, search):
+def ablate(dataset, out, iterations, seed, seeds, base_preset, names, search):
     """Train the full model (default and --preset paper) and the paper's three ablations with
     the same budget and seeds, evaluate each on the test split, and say measure by measure
     whether the paper's by-eye observations hold. On the fast preset the jerk and foot-sliding
@@ -114,7 +118,8 @@ def ablate(dataset, out, iterations, seed, seeds, base_preset, search):
     with StageProgress() as bars:
         result = run_ablation(dataset, out, iterations, seed, base_preset, progress=bars.message,
                               on_step=lambda variant, i, n, losses: bars.step(f"  {variant}", i, n, "iterations"),
-                              search=search, seeds=seeds)
+                              search=search, seeds=seeds,
+                              names=None if names is None else [n.strip() for n in names.split(",") if n.strip()])
     click.echo((out / "table.md").read_text(), nl=False)
     for c in result.claims:
         click.echo(f"{c['variant']}: {c['verdict']} - {c['sentence']}")

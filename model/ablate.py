@@ -53,9 +53,22 @@ class Variant:
     ablation: str
 
 
-def variants(base_preset: str = "fast") -> list[Variant]:
-    return ([Variant("default", "fast", "none"), Variant("paper", "paper", "none")]
-            + [Variant(a, base_preset, a) for a in ABLATIONS])
+VARIANT_NAMES = ("default", "paper") + ABLATIONS
+
+
+def variants(base_preset: str = "fast", names=None) -> list[Variant]:
+    """The study's variants, all of them or those named (in the study's order). `default` is
+    always among them: every claim is judged against it."""
+    every = ([Variant("default", "fast", "none"), Variant("paper", "paper", "none")]
+             + [Variant(a, base_preset, a) for a in ABLATIONS])
+    if names is None:
+        return every
+    unknown = sorted(set(names) - set(VARIANT_NAMES))
+    if unknown:
+        raise ReachError(f"ablate: unknown variant {', '.join(unknown)} (known: {', '.join(VARIANT_NAMES)})")
+    if "default" not in names:
+        raise ReachError("ablate: the variants must include default: every claim is judged against it")
+    return [v for v in every if v.name in names]
 
 
 @dataclass(frozen=True)
@@ -187,16 +200,18 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
                  base_preset: str = "fast", eval_config: EvalConfig | None = None,
                  progress: Callable[[str], None] | None = None, on_step=None,
                  train_fn=_train_default, load_fn=_load_default, search=(),
-                 settings: dict | None = None, seeds: int = DEFAULT_SEEDS) -> AblationResult:
+                 settings: dict | None = None, seeds: int = DEFAULT_SEEDS, names=None) -> AblationResult:
     """Train every variant with `seeds` training seeds (seed, seed + 1, ...), evaluate each
     run on the test split, compare the means with their spread; write table.md/json, strips
     and report.md. Runs lie in OUT/runs/NAME/seed-S.
 
     A run that already lies finished with the same settings is evaluated again, not retrained,
-    so an interrupted study continues where it stopped.
+    so an interrupted study continues where it stopped. `names` keeps only those variants
+    (`default` among them), e.g. to leave out the paper preset where it cannot learn in the time.
     """
     if seeds < 1:
         raise ReachError("ablate: --seeds must be at least 1")
+    chosen = variants(base_preset, names)
     out = Path(out)
     say = progress or (lambda message: None)
     settings = {**(JUDGED_LOSSES_OFF if base_preset == "fast" else {}), **(settings or {})}
@@ -208,7 +223,7 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
     per_seed = {}
     strip_goals = goal_pairs_for_diversity(len(held), 3)
     strips = {}
-    runs = [(v, seed + i) for v in variants(base_preset) for i in range(seeds)]
+    runs = [(v, seed + i) for v in chosen for i in range(seeds)]
     for k, (variant, run_seed) in enumerate(runs, start=1):
         run_dir = out / "runs" / variant.name / f"seed-{run_seed}"
         tag = f"[{k}/{len(runs)}] {variant.name}, seed {run_seed}"
@@ -365,11 +380,11 @@ def _learned(report: dict) -> bool:
 
 def _versus(default: dict | None, paper: dict | None) -> str:
     if not default or not paper:
-        return "not run."
+        return "not run in this study (left out with --variants)."
     return (f"goal success at 10 cm (both) {fmt(paper['success_10cm']['both'])} against "
             f"{fmt(default['success_10cm']['both'])}, Frechet {fmt(paper['frechet']['value'])} "
             f"against {fmt(default['frechet']['value'])} (floor {fmt(default['frechet']['floor'])}), "
             f"APD {fmt(paper['apd']['generated'])} against {fmt(default['apd']['generated'])}.")
 
 
-__all__ = ["Variant", "variants", "Claim", "CLAIMS", "verdict", "run_ablation", "AblationResult", "lookup"]
+__all__ = ["Variant", "variants", "VARIANT_NAMES", "Claim", "CLAIMS", "verdict", "run_ablation", "AblationResult", "lookup"]

@@ -10,7 +10,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from reach.errors import InputFormatError
+from reach.errors import InputFormatError, ReachError
 from reach.capture.skeleton import HAND_RIGHT, JOINT
 from reach.dataset.representation import bone_vectors, reference_rotations, retarget
 from reach.geometry import unit
@@ -291,6 +291,22 @@ def test_ablation_study_measures_each_claim(data, tmp_path):
     with pytest.raises(Exception, match="other settings"):
         ablate.run_ablation(data.path, out, iterations=4, seed=0, eval_config=FAST, train_fn=train_fn,
                             load_fn=lambda run_dir: models[run_dir.parent.name], seeds=1)
+
+
+def test_ablation_study_of_named_variants_trains_only_those(data, tmp_path):
+    ablate, models, trained, train_fn = _fake_study(data)
+    out = tmp_path / "study"
+    result = ablate.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
+                                 load_fn=lambda run_dir: models[run_dir.parent.name], seeds=1,
+                                 names=["absolute-root", "default"])
+    assert trained == [("default", 0), ("absolute-root", 0)]   # the study's order, not the caller's
+    assert [c["variant"] for c in result.claims] == ["absolute-root"]
+    assert not (out / "runs" / "paper").exists()
+    assert "not run in this study" in (out / "report.md").read_text()
+    for names, message in ((["no-coord"], "must include default"), (["default", "sideways"], "unknown variant sideways")):
+        with pytest.raises(ReachError, match=message):
+            ablate.run_ablation(data.path, tmp_path / "other", iterations=3, train_fn=train_fn, names=names)
+    assert not (tmp_path / "other").exists() and len(trained) == 2
 
 
 def test_verdicts_say_plainly_when_the_measure_disagrees():
