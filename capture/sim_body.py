@@ -136,8 +136,14 @@ def body_dims(height: float, leg_scale: float = 1.0, arm_scale: float = 1.0,
 
 def draw_body(rng: np.random.Generator, height_m: float | None = None) -> BodyDims:
     """A random adult: height from a normal population clipped to 1.55-1.95 m, unless given,
-    and limb proportions varied by a few percent."""
-    height = float(height_m) if height_m is not None else float(np.clip(rng.normal(1.72, 0.09), 1.55, 1.95))
+    and limb proportions varied by a few percent.
+
+    The height is drawn even when given, so that a given height changes only the height: the
+    same rng then draws the same proportions (and the caller the same stance, handedness and
+    cadence) as without it. Fresh takes re-simulate a session's subject from its recorded seed
+    and height; skipping the draw made them another person."""
+    drawn = float(np.clip(rng.normal(1.72, 0.09), 1.55, 1.95))
+    height = float(height_m) if height_m is not None else drawn
     scales = np.clip(rng.normal(1.0, [0.02, 0.025, 0.04, 0.05]), 0.9, 1.1)
     return body_dims(height, *map(float, scales))
 

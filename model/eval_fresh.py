@@ -36,6 +36,15 @@ def _sim_params(d: dict):
                      ranges(TimelineParams, d["timeline"]))
 
 
+def session_source(sim: dict):
+    """The simulator of a recorded session, rebuilt from a take's metadata `sim`: the same
+    subject (seed, height, proportions, stance, handedness, cadence) and settings."""
+    from ..capture.sim import SimSource
+
+    return SimSource(sim["seed"], height_m=sim["height_m"], noise=sim["noise"],
+                     second_body_probability=sim["second_body_probability"], params=_sim_params(sim["params"]))
+
+
 def fresh_source(data: EvalData, search=()):
     """A callable (held-out Split, K, seed) -> (n, K, T, 25, 3) for evaluate(fresh=...), or
     None where the data is not simulated."""
@@ -78,7 +87,6 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
     """K fresh takes like `take_name` of session `name`, each through the build's path."""
     from ..capture.frames import TakePlan
     from ..capture.session import Session
-    from ..capture.sim import SimSource
     from ..capture.takefile import TakeWriter, read_metadata, read_take
     from ..dataset.build import BuildOptions, prepare_take
     from ..dataset.clean import CleanConfig
@@ -93,8 +101,7 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
         raise ReachError(f"fresh data: take {name}/{take_name} records no simulator settings (sim.params)")
     with np.load(session.truth_path(take_name)) as z:
         hands = str(z["hands"])
-    source = SimSource(sim["seed"], height_m=sim["height_m"], noise=sim["noise"],
-                       second_body_probability=sim["second_body_probability"], params=_sim_params(sim["params"]))
+    source = session_source(sim)
     build = BuildOptions(frames=data.frames, clean=CleanConfig(**data.manifest.get("options", {}).get("clean", {})))
     prepared = []
     with tempfile.TemporaryDirectory(prefix="reach-fresh-") as tmp:
@@ -113,4 +120,4 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
     return prepared
 
 
-__all__ = ["fresh_source", "FRESH_INDEX_BASE"]
+__all__ = ["fresh_source", "session_source", "FRESH_INDEX_BASE"]

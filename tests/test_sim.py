@@ -383,3 +383,26 @@ def test_minimum_jerk_profile():
     assert v.argmax() == 50 and v[0] == pytest.approx(0, abs=1e-3)  # bell-shaped, symmetric
     np.testing.assert_allclose(v, v[::-1], atol=1e-9)
 
+
+
+def test_a_given_height_changes_only_the_height():
+    drawn = SimSource(seed=9).actor
+    given = SimSource(seed=9, height_m=1.9).actor
+    assert given.body.height == 1.9 and drawn.body.height != 1.9
+    np.testing.assert_array_equal(given.spot, drawn.spot)
+    assert (given.handedness, given.tilt_deg, given.cadence, given.tracking_id) == \
+        (drawn.handedness, drawn.tilt_deg, drawn.cadence, drawn.tracking_id)
+
+
+def test_a_session_rebuilt_from_its_metadata_is_the_same_subject():
+    """Fresh takes for the evaluation re-simulate a session from its recorded settings: a take
+    re-simulated that way under its own plan index is the recorded take (the recorded height is
+    rounded to 0.1 mm, so positions agree to well under a millimetre)."""
+    from reach.model.eval_fresh import session_source
+
+    source = SimSource(seed=23)
+    plan = TakePlan(6, (0.25, -0.3, 2.1), (-0.4, 0.35, 1.95), "left")
+    recorded = source.simulate(plan).truth["positions"]
+    again = session_source(source.take_metadata()["sim"]).simulate(plan).truth["positions"]
+    assert recorded.shape == again.shape
+    assert np.abs(recorded - again).max() < 5e-4
