@@ -132,3 +132,37 @@ def read_protocol(path) -> list[TakePlan]:
     if not plans:
         raise InputFormatError(path, None, "protocol has no takes")
     return plans
+
+
+def colour_view_warnings(plans: list[TakePlan], camera, obj=None, path=None) -> list[str]:
+    """One line for each planned goal where the box, held there square to the sensor, would
+    not lie wholly in the colour camera's frame (`camera`: a CameraModel or its metadata)
+    with the take's hands (with either grip, one hand or both, when the plan leaves the hands
+    open): markers cannot measure such a goal, and the take keeps its hand goals. Not an
+    error: the take is recorded as planned."""
+    from ..markers.camera import CameraModel
+    from ..markers.object import ObjectDescription, held_box_in_frame
+
+    if isinstance(camera, dict):
+        camera = CameraModel.from_metadata(camera, "colour camera")
+    obj = obj or ObjectDescription()
+    where = f"{path}: " if path is not None else ""
+    grip_names = {"left": "in the left hand", "right": "in the right hand", "one": "in one hand",
+                  "both": "in both hands"}
+    lines = []
+    for plan in plans:
+        for name in ("pick", "place"):
+            goal = getattr(plan, name)
+            if goal is None:
+                continue
+            grips = [plan.hands] if plan.hands else ["one", "both"]
+            unseen = [g for g in grips if not held_box_in_frame(
+                camera, obj, goal, "right" if g == "one" else g, rotation=np.eye(3))]
+            if not unseen:
+                continue
+            held = " or ".join(grip_names[g] for g in unseen)
+            lines.append(f"{where}take {plan.index}: the {name} goal ({', '.join(f'{v:g}' for v in goal)}) "
+                         f"puts the box held {held} partly outside the colour camera's frame: markers "
+                         "cannot measure it there and the take will use its hand goals (aim the camera "
+                         "to see the whole goal area)")
+    return lines

@@ -41,6 +41,11 @@ from .skeleton import HANDS, HAND_CLOSED, HAND_LEFT, HAND_OPEN, HAND_RIGHT, JOIN
 # Kinect v2 tracking ids seen in real files sit just above 2**56 (e.g. 72057594037931101).
 TRACKING_ID_BASE = 72_057_594_037_927_936
 _SIDES = {"left": 1.0, "right": -1.0}
+# Colour on: drawn goals keep the held box this far (m) inside the colour frame on every side
+# (the grasp lands up to 2.5 cm off the goal per axis, the grip slips about a centimetre), and
+# a pair is drawn again up to this many times to find one in view.
+COLOUR_VIEW_PAD_M = 0.04
+COLOUR_VIEW_TRIES = 200
 
 
 @dataclass
@@ -354,12 +359,16 @@ class SimSource:
         return self.actor.handedness
 
     def _draw_goals(self, rng, home: Stance, style: Style) -> tuple[np.ndarray, np.ndarray]:
-        """A random pair over the workspace that this actor can reach (stepping allowed)."""
+        """A random pair over the workspace that this actor can reach (stepping allowed).
+        With colour on, only pairs where the held box lies wholly in the colour camera's
+        frame (a lab sets its camera up to see the goal area); without colour the draws are
+        exactly those of a session without the check."""
         lo = np.array([WORKSPACE[a][0] for a in "xyz"])
         hi = np.array([WORKSPACE[a][1] for a in "xyz"])
+        seen = self._goal_seen() if self.colour else None
         best = None
         for _ in range(40):
-            pick, place = lo + rng.random(3) * (hi - lo), lo + rng.random(3) * (hi - lo)
+            pick, place = self._goal_pair(rng, lo, hi, seen)
             if np.linalg.norm(pick - place) < 0.25:
                 continue
             p1 = solve_reach(self.actor.body, self._to_level(pick), "right", 0.12, home, style, FLOOR_Y)
@@ -371,6 +380,25 @@ class SimSource:
             if short < 0.005:
                 break
         return best[1], best[2]
+
+    def _goal_seen(self):
+        """Whether the colour camera sees the whole box held at a goal, by either grip and at
+        any turn, with room for where the hand actually closes (a few cm off the goal)."""
+        from ..markers.camera import CameraModel
+        from ..markers.object import held_box_in_frame
+
+        camera = CameraModel.from_metadata(self.colour_camera(), "simulated colour camera")
+        return lambda goal: held_box_in_frame(camera, self.object, goal, pad_m=COLOUR_VIEW_PAD_M)
+
+    @staticmethod
+    def _goal_pair(rng, lo, hi, seen) -> tuple[np.ndarray, np.ndarray]:
+        """A pick and a place drawn over the box lo..hi; with `seen`, drawn again (up to
+        COLOUR_VIEW_TRIES times) until it holds for both."""
+        for _ in range(COLOUR_VIEW_TRIES if seen is not None else 1):
+            pick, place = lo + rng.random(3) * (hi - lo), lo + rng.random(3) * (hi - lo)
+            if seen is None or (seen(pick) and seen(place)):
+                break
+        return pick, place
 
     def simulate(self, plan: TakePlan) -> SimulatedTake:
         rng = np.random.default_rng([self.seed, int(plan.index)])

@@ -92,7 +92,7 @@ def grip_offset(hands: str, obj: ObjectDescription, rng: np.random.Generator) ->
     """Box centre relative to the grasp point: one hand grips the box by its top, so the
     centre lies half a box height and a palm below the hand; two hands hold it by its sides,
     a little above the centre. A few centimetres of slack either way."""
-    below = obj.size[1] / 2 + 0.035 if hands != "both" else 0.03
+    below = obj.held_below(hands)
     return np.array([rng.normal(0, 0.012), -below + rng.normal(0, 0.008), rng.normal(0, 0.012)])
 
 

@@ -103,3 +103,21 @@ class CameraModel:
         except ValueRangeError as exc:
             raise CalibrationError(f"{where}: {exc}") from None
         return cls(int(w), int(h), fx, fy, cx, cy, dist, m)
+
+
+def box_in_frame(camera: CameraModel, size, centre, rotation=None, pad_m: float = 0.0) -> bool:
+    """Whether a box of `size` (w, h, d metres), centred at `centre` (skeleton camera space),
+    lies wholly inside the camera's frame: all eight corners in front of the lens and within
+    the image. `rotation` (3x3, box frame -> camera space) turns it; without one, any turn
+    about the up axis is allowed for (the box's footprint widened to its diagonal). `pad_m`
+    grows the box on every side, for a box whose place is known only to a few centimetres."""
+    half = 0.5 * np.asarray(size, float)
+    if rotation is None:
+        r = float(np.hypot(half[0], half[2]))
+        half = np.array([r, half[1], r])
+        rotation = np.eye(3)
+    half = half + float(pad_m)
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
+    uv, depth = camera.project(np.asarray(centre, float) + corners @ np.asarray(rotation, float).T)
+    return bool((depth > 0.05).all() and (uv >= 0).all() and (uv[:, 0] <= camera.width - 1).all()
+                and (uv[:, 1] <= camera.height - 1).all())

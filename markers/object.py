@@ -25,6 +25,11 @@ FACES = ("front", "back", "left", "right", "top", "bottom")
 DEFAULT_SIZE_M = (0.20, 0.20, 0.20)  # width (x), height (y), depth (z)
 DEFAULT_MARKER_M = 0.15
 DEFAULT_MARKERS = {"front": 0, "right": 1, "back": 2, "left": 3, "top": 4}
+# How the box is held at a goal (the hand's grasp point): one hand grips it by its top, so its
+# centre is half a box height and a palm below the hand; two hands hold it by its sides, its
+# centre a little below theirs.
+PALM_M = 0.035
+BOTH_HANDS_BELOW_M = 0.03
 
 # Per face: the outward normal, and the marker's image right and image down axes, in the box frame.
 _FACE_AXES = {
@@ -70,9 +75,27 @@ class ObjectDescription:
         h = self.marker_size / 2
         return np.array([c - h * r - h * d, c + h * r - h * d, c + h * r + h * d, c - h * r + h * d])
 
+    def held_below(self, hands: str) -> float:
+        """How far (m) the box's centre is below the grasp point when held by `hands`."""
+        return BOTH_HANDS_BELOW_M if hands == "both" else self.size[1] / 2 + PALM_M
+
     def as_dict(self) -> dict:
         return {"size_m": list(self.size), "marker_size_m": self.marker_size,
                 "markers": dict(self.markers), "dictionary": self.dictionary}
+
+
+def held_box_in_frame(camera, obj: ObjectDescription, goal, hands: str | None = None,
+                      pad_m: float = 0.0, rotation=None) -> bool:
+    """Whether the box held at `goal` (a grasp point, skeleton camera space) lies wholly in
+    the colour camera's frame: held as `hands` says, or, when the hands are not known, held
+    either way (in one hand and in both). `rotation`: the box's turn (None: any turn about
+    the up axis; the identity: square to the sensor)."""
+    from .camera import box_in_frame
+
+    grips = ("right", "both") if hands is None else (hands,)
+    goal = np.asarray(goal, float)
+    return all(box_in_frame(camera, obj.size, goal - [0.0, obj.held_below(g), 0.0], rotation, pad_m)
+               for g in grips)
 
 
 def object_from_info(info: dict, path="session.json") -> ObjectDescription:

@@ -11,6 +11,7 @@ import numpy as np
 from ..capture.frames import TakePlan
 from ..capture.sim import SimSource
 from ..capture.sim_camera import KINECT_V2_COLOUR, Lighting, lighting_over, object_track, render_colour, yaw_rotation
+from .camera import box_in_frame
 from .detect import Detector
 from .object import ObjectDescription
 from .pose import marker_goals, track_box
@@ -39,15 +40,11 @@ def simulated_detections(truth: dict, obj: ObjectDescription, seed: int, stride:
     return dets, times
 
 
-def in_view(camera, obj: ObjectDescription, centre, margin_px: float = 0.0) -> bool:
-    """Whether the whole box, centred at `centre` (its corners, any turn), lies inside the
-    colour frame: a box partly above or beside the frame shows no whole marker."""
-    half = 0.5 * np.array(obj.size)
-    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
-    uv, depth = camera.project(np.asarray(centre, float) + corners)
-    return bool((depth > 0).all() and (uv >= -margin_px).all()
-                and (uv[:, 0] <= camera.width - 1 + margin_px).all()
-                and (uv[:, 1] <= camera.height - 1 + margin_px).all())
+def in_view(camera, obj: ObjectDescription, centre, yaw: float | None = None) -> bool:
+    """Whether the whole box, centred at `centre` and turned by `yaw` about the up axis (any
+    turn when None), lies inside the colour frame: a box partly above or beside the frame
+    shows no whole marker."""
+    return box_in_frame(camera, obj.size, centre, None if yaw is None else yaw_rotation(float(yaw)))
 
 
 def _stats(errors) -> dict:
@@ -59,10 +56,13 @@ def _stats(errors) -> dict:
 
 
 def measure_takes(n_takes: int, seed: int = 0, stride: int = 1, obj: ObjectDescription | None = None,
-                  progress=None) -> dict:
-    """Marker goals of `n_takes` simulated takes against the object's true resting places."""
+                  progress=None, colour: bool = True) -> dict:
+    """Marker goals of `n_takes` simulated takes against the object's true resting places.
+    `colour`: the takes of a simulated colour session (`capture --source sim --colour`),
+    whose goals the colour camera sees, as the documented set-up asks; False: the goals of
+    a session without colour, some of them outside the colour frame."""
     obj = obj or ObjectDescription()
-    sim = SimSource(seed=seed, obj=obj)
+    sim = SimSource(seed=seed, obj=obj, colour=colour)
     detector = Detector()
     marker_err, found, depths, rows = [], 0, [], []
     found_in_view, in_view_takes = 0, 0
@@ -71,7 +71,8 @@ def measure_takes(n_takes: int, seed: int = 0, stride: int = 1, obj: ObjectDescr
         dets, times = simulated_detections(truth, obj, seed * 1000 + k, stride, detector)
         g = marker_goals(dets, times, KINECT_V2_COLOUR, obj, where=f"simulated take {k}")
         row = {"take": k, "found": g.found, "reasons": g.reasons}
-        view = [in_view(KINECT_V2_COLOUR, obj, truth[f"object_{name}"]) for name in ("pick", "place")]
+        view = [in_view(KINECT_V2_COLOUR, obj, truth[f"object_{name}"], truth["object_yaw"][i])
+                for i, name in enumerate(("pick", "place"))]
         row["in_view"] = view
         if all(view):
             in_view_takes += 1
@@ -87,7 +88,7 @@ def measure_takes(n_takes: int, seed: int = 0, stride: int = 1, obj: ObjectDescr
         rows.append(row)
         if progress:
             progress(1)
-    return {"takes": n_takes, "seed": seed, "stride": stride,
+    return {"takes": n_takes, "seed": seed, "stride": stride, "colour_session": colour,
             "goals_found_fraction": round(found / n_takes, 4),
             "takes_with_both_resting_places_in_view": in_view_takes,
             "goals_found_fraction_in_view": round(found_in_view / max(in_view_takes, 1), 4),
