@@ -151,6 +151,8 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
         plans = [TakePlan(start + i) for i in range(n_takes or 10)]
     elif n_takes is not None:
         plans = plans[:n_takes]
+    if record_colour and protocol_file is not None:
+        _warn_unseen_goals(plans, source, session, protocol_file)
 
     stop = StopSignal()
     interrupts = {"n": 0}
@@ -232,6 +234,25 @@ def _parse_size(value):
     if not (16 <= w <= 7680 and 16 <= h <= 4320):
         raise click.BadParameter("width and height must be 16-7680 and 16-4320 pixels", param_hint="--colour-size")
     return w, h
+
+
+def _warn_unseen_goals(plans, source, session, protocol_file) -> None:
+    """A warning line per planned goal where the held box would not lie wholly in the colour
+    camera's frame: markers cannot measure it, and the take keeps its hand goals."""
+    from ..capture.protocol import colour_view_warnings
+    from ..errors import ReachError
+    from ..markers.object import session_object
+
+    camera = source.colour_camera() if hasattr(source, "colour_camera") else None
+    if camera is None:
+        return
+    try:
+        obj = session_object(session)
+    except ReachError as exc:
+        _err(f"warning: planned goals not checked against the colour camera's view: {exc}")
+        return
+    for line in colour_view_warnings(plans, camera, obj, protocol_file):
+        _err(f"warning: {line}")
 
 
 def _colour_wanted(session_dir: Path, kind: str, colour, video_consent) -> bool:

@@ -152,3 +152,23 @@ def test_planned_goals_outside_the_colour_frame_are_warned_about_by_take():
     assert all("hand goals" in s and "\n" not in s for s in lines)
     # Without a path the lines start at the take; a camera model works as its metadata does.
     assert colour_view_warnings(plans[1:2], CAM)[0].startswith("take 2: ")
+
+
+def test_capture_with_colour_warns_of_planned_goals_the_camera_cannot_see(tmp_path):
+    from cli_helpers import reach
+
+    from reach.capture.protocol import write_protocol
+
+    protocol = tmp_path / "goals.csv"
+    write_protocol(protocol, [TakePlan(1, (0.0, 0.2, 2.0), (0.0, FLOOR_Y + 0.05, 1.65), "right"),
+                              TakePlan(2, (0.2, 0.1, 2.0), (-0.3, 0.3, 2.1), "right")])
+    common = ("--source", "sim", "--protocol", protocol, "--yes", "--speed", "max", "--duration", "0.2",
+              "--subject", "P01", "--operator", "lab")
+    proc = reach("capture", tmp_path / "s", *common, "--colour", "--video-consent", "V1")
+    warned = [s for s in proc.stderr.splitlines() if s.startswith("warning:")]
+    assert len(warned) == 1, proc.stderr
+    assert f"{protocol}: take 1: the place goal" in warned[0] and "hand goals" in warned[0]
+    assert "Recorded 2 take(s)" in proc.stderr  # a warning, not a refusal
+    # Without colour there is nothing for markers to measure, so nothing to warn about.
+    plain = reach("capture", tmp_path / "t", *common, "--no-colour")
+    assert "warning:" not in plain.stderr
