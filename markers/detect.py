@@ -15,6 +15,13 @@ A further cornerSubPix pass (window half-size 2-4 px) on wider markers was tried
 on still boxes at 1.5/2.5/3.5 m (8 placements each) it cut the 3.5 m 95th percentile from 4.66
 to 1.57 cm with seed 0, but with seed 1 it did no better (median/p95 1.36/2.18 cm against
 0.97/2.34 at 3.5 m): the gain was the placements', not the method's.
+AprilTag's corners are also in another pixel convention from the rest of OpenCV: it puts a
+pixel's centre at (0.5, 0.5), OpenCV (the camera matrix, solvePnP) at (0, 0), so every refined
+corner comes out half a pixel right of and below where the camera model has it (measured on
+this project's simulated camera: +0.54, +0.49 px mean over 56 markers at 1.5-3.5 m; none with
+CORNER_REFINE_NONE, SUBPIX or CONTOUR). Detections subtract APRILTAG_CENTRE_PX from x and y and
+say so (`centre_corrected`); stored detections without that key are corrected as they are
+read (check_detection).
 The result is a plain dict (JSON-able) so the colour writer can store it beside each frame.
 """
 
@@ -29,6 +36,7 @@ from .object import DICTIONARY
 REFINE = "apriltag"
 SMALL_MARKER_PX = 35.0
 SMALL_MARKER_BIAS_PX = 0.04
+APRILTAG_CENTRE_PX = 0.5  # AprilTag's pixel centre (0.5, 0.5) against OpenCV's (0, 0)
 
 
 class DetectionError(ReachError):
@@ -75,13 +83,13 @@ class Detector:
         out_ids, out_corners = [], []
         if ids is not None:
             for mid, c in sorted(zip(ids.ravel().tolist(), corners), key=lambda t: t[0]):
-                c = c.reshape(4, 2).astype(float)
+                c = c.reshape(4, 2).astype(float) - APRILTAG_CENTRE_PX
                 if self.correct:
                     c = correct_bias(c)
                 out_ids.append(int(mid))
                 out_corners.append([[round(float(x), 3), round(float(y), 3)] for x, y in c])
         return {"ids": out_ids, "corners": out_corners, "dictionary": DICTIONARY,
-                "refine": REFINE, "bias_corrected": self.correct,
+                "refine": REFINE, "bias_corrected": self.correct, "centre_corrected": True,
                 "width": int(grey.shape[1]), "height": int(grey.shape[0])}
 
 
@@ -90,8 +98,8 @@ _shared: Detector | None = None
 
 def detect_markers(image_bgr: np.ndarray) -> dict:
     """The colour writer's detector: {"ids", "corners" ([[x, y] x 4] per marker, ArUco's
-    corner order, full-resolution pixels), "dictionary", "refine", "bias_corrected",
-    "width", "height"}."""
+    corner order, full-resolution pixels, OpenCV's pixel centres), "dictionary", "refine",
+    "bias_corrected", "centre_corrected", "width", "height"}."""
     global _shared
     if _shared is None:
         _shared = Detector()
@@ -114,4 +122,6 @@ def check_detection(det, where: str) -> tuple[list[int], np.ndarray]:
         raise DetectionError(f"{where}: corners must be four [x, y] per marker id") from None
     if not np.isfinite(arr).all():
         raise DetectionError(f"{where}: corners must be finite numbers")
+    if det.get("refine") == "apriltag" and not det.get("centre_corrected"):
+        arr = arr - APRILTAG_CENTRE_PX  # stored before the correction was made at detection
     return ids, arr

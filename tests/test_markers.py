@@ -117,3 +117,39 @@ def test_take_renderer_draws_the_box_at_its_true_pick_and_repeats():
     d = Detector()(frame)
     pose = box_pose(d["ids"], d["corners"], KINECT_V2_COLOUR, ObjectDescription())
     assert np.linalg.norm(pose.centre - truth["object_pick"]) < 0.02
+
+
+def _pinhole(points) -> np.ndarray:
+    """Skeleton camera-space points in Kinect v2 colour pixels, written out: the lens 5.2 cm
+    to the sensor's right, x and y flipped, fx = fy = 960 / tan(42 deg), pixel centres at
+    integers (OpenCV's convention: the image centre is 959.5, 539.5)."""
+    f = 960 / np.tan(np.radians(42.0))
+    p = np.asarray(points, float)
+    x, y, z = -(p[:, 0] + 0.052), -p[:, 1], p[:, 2]
+    return np.stack([f * x / z + 959.5, f * y / z + 539.5], -1)
+
+
+def test_detected_corners_are_in_the_camera_models_pixel_convention():
+    # AprilTag refinement reports corners with pixel centres at (0.5, 0.5): uncorrected, the
+    # mean offset against the true corners is about +0.5 px in x and in y.
+    obj, cam = ObjectDescription(), KINECT_V2_COLOUR
+    rng = np.random.default_rng(2)
+    offsets = []
+    for centre, yaw in (([0.2, -0.1, 2.0], 0.1), ([-0.3, 0.1, 2.6], -0.4)):
+        R = yaw_rotation(yaw)
+        d = Detector()(render_colour(cam, AWAY, (np.array(centre), R, None), obj, rng, 0, Lighting()))
+        assert d["centre_corrected"] and d["ids"]
+        for mid, corners in zip(d["ids"], d["corners"]):
+            offsets.append(np.asarray(corners) - _pinhole(centre + obj.marker_corners(mid) @ R.T))
+    mean = np.concatenate(offsets).mean(axis=0)
+    assert np.all(np.abs(mean) < 0.2), mean
+
+
+def test_stored_apriltag_detections_without_the_centre_correction_are_corrected_on_reading():
+    corners = [[[10.5, 20.5], [40.5, 20.5], [40.5, 50.5], [10.5, 50.5]]]
+    old = {"ids": [0], "corners": corners, "dictionary": "DICT_4X4_50", "refine": "apriltag"}
+    _, got = check_detection(old, "frame 0")
+    assert np.allclose(got[0], np.array(corners[0]) - 0.5)
+    for kept in ({**old, "centre_corrected": True}, {k: v for k, v in old.items() if k != "refine"}):
+        _, got = check_detection(kept, "frame 0")
+        assert np.array_equal(got[0], corners[0])
