@@ -23,18 +23,27 @@ to put where none can be trusted, and the observation keeps the say where it is 
    gaps interpolated) stands in.
 3. One zero-lag Butterworth pass over the whole assembled track removes the jitter and blends
    the parts, so nothing jumps where the segment begins or ends.
+4. The body is rigid: the model's motion is bone directions on the take's own bone lengths
+   (fit.py retargets it so), while the sensor's skeleton breathes, each joint sliding slowly
+   along its bone (kinect.md's bone-length variation), which no low-pass removes. So the
+   take's bone lengths (observe.py: the median over its valid frames) are imposed on the
+   smoothed track: RIGID_PASSES passes over the bones from the root outwards, each setting
+   one bone to its length by moving both ends equally along it (position-based projection:
+   the least change of the two joints that restores the length).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..capture.skeleton import PARENTS, TOPOLOGICAL_ORDER
 from .filters import ButterworthParams, butterworth, fill_missing
 from .observe import Observation
 
 OUTLIER_M = 0.08  # a residual this far from its running median is a gross error (a flip, a swap)
 WINDOW = 13       # frames of that running median (0.43 s): a glitch of up to 6 frames is outvoted
 TRUST_M = 0.02    # the fit's shape fills a joint's gaps when its residual wiggles less than this (RMS)
+RIGID_PASSES = 10  # passes of the bone-length projection (every length within 0.5 mm after 10, measured)
 
 
 def assemble(obs: Observation, fitted: np.ndarray, smoothing: ButterworthParams = ButterworthParams(),
@@ -64,7 +73,26 @@ def assemble(obs: Observation, fitted: np.ndarray, smoothing: ButterworthParams 
     track[rows] = np.where(inlier[..., None], seg_raw, fill)
     filled[rows] = ~inlier
     everywhere = np.ones(track.shape[:2], bool)
-    return butterworth(track, everywhere, obs.times, smoothing), filled
+    return rigid(butterworth(track, everywhere, obs.times, smoothing), obs.lengths), filled
+
+
+def rigid(track: np.ndarray, lengths: np.ndarray, passes: int = RIGID_PASSES) -> np.ndarray:
+    """The track (F, 25, 3) with every bone (joint, parent) projected to lengths[joint]: per
+    pass, bones from the root outwards, both ends moved by half the length error along the
+    bone. A bone of zero length in the track (both ends at one point) is left as it is."""
+    x = np.array(track, np.float64, copy=True)
+    for _ in range(passes):
+        for j in TOPOLOGICAL_ORDER:
+            p = PARENTS[j]
+            if p < 0:
+                continue
+            v = x[:, j] - x[:, p]
+            norm = np.linalg.norm(v, axis=-1, keepdims=True)
+            ok = norm > 1e-9
+            step = np.where(ok, 0.5 * (norm - lengths[j]) * v / np.where(ok, norm, 1.0), 0.0)
+            x[:, j] -= step
+            x[:, p] += step
+    return x
 
 
 def running_median(x: np.ndarray, window: int) -> np.ndarray:
@@ -80,4 +108,4 @@ def running_median(x: np.ndarray, window: int) -> np.ndarray:
         return np.nanmedian(windows, axis=-1)
 
 
-__all__ = ["assemble", "running_median", "OUTLIER_M", "WINDOW", "TRUST_M"]
+__all__ = ["assemble", "rigid", "running_median", "OUTLIER_M", "WINDOW", "TRUST_M", "RIGID_PASSES"]
