@@ -29,7 +29,7 @@ from ..errors import InputFormatError, ReachError, SessionError, TakeDamagedErro
 from ..fileio import sha256_file
 from . import filters
 from .fit import FitParams, fit, params_dict
-from .inpaint import OUTLIER_M, RIGID_PASSES, TRUST_M, WINDOW, assemble
+from .inpaint import AssembleParams, assemble
 from .observe import Observation, observe
 from .truth import GAP_LENGTHS, Tally, gap_rows, load_truth
 
@@ -196,8 +196,7 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
         tracks, filled, fits = run_method(method, obs, model, filter_params, fit_params, progress=tick)
         used = params_dict(fit_params) if method == "model" else asdict(filter_params)
         if method == "model":
-            used = {"fit": used, "outlier_m": OUTLIER_M, "outlier_window": WINDOW, "trust_m": TRUST_M,
-                    "rigid_passes": RIGID_PASSES, "smoothing": asdict(filters.ButterworthParams())}
+            used = {"fit": used, "assemble": asdict(AssembleParams()), "smoothing": asdict(filters.ButterworthParams())}
         for o, track, fl, fr in zip(obs, tracks, filled, fits):
             tid = o.take.path.stem
             try:

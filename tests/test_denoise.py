@@ -195,3 +195,41 @@ def test_a_missing_run_and_bad_options_are_one_line_errors(session, tmp_path):
                  check=False)
     assert proc.returncode == 1 and "model has no parameter alpha" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def _observed(labelled, tid="0001"):
+    from reach.denoise.observe import observe
+    from reach.denoise.truth import load_truth
+    src = Session.open(labelled)
+    obs = observe(src.read_take(tid), LabelStore(labelled).load()[tid], 32)
+    return obs, load_truth(src.truth_path(tid))
+
+
+def test_a_flipped_limb_is_replaced_where_the_fit_knows_the_motion(labelled):
+    from reach.capture.skeleton import JOINT
+    from reach.denoise.inpaint import assemble
+    obs, truth = _observed(labelled)
+    rows = obs.segment.rows
+    first = (rows.start + rows.stop) // 2
+    glitch, elbow = slice(first, first + 3), JOINT["ElbowLeft"]
+    obs.raw[glitch, elbow] = truth[glitch, elbow] + np.array([0.0, 0.25, 0.0])  # 25 cm up for 3 frames
+    obs.valid[glitch, elbow] = True
+    out, filled = assemble(obs, truth[rows])  # a fit that is the truth: it explains every move
+    assert filled[glitch, elbow].all()
+    assert np.linalg.norm(out[glitch, elbow] - truth[glitch, elbow], axis=-1).max() < 0.03
+    raw_error = np.linalg.norm(obs.raw - truth, axis=-1)
+    assert not (filled & obs.valid & (raw_error < 0.05)).any()  # no good sample is replaced
+
+
+def test_a_poor_fit_replaces_no_good_observation(labelled):
+    from reach.denoise.inpaint import assemble
+    obs, truth = _observed(labelled, "0002")
+    rows = obs.segment.rows
+    t = obs.times[rows][:, None, None]
+    poor = truth[rows] + 0.3 * np.sin(2 * np.pi * 3 * t) * np.array([1.0, 0.0, 0.0])  # 30 cm off, at 3 Hz
+    out, filled = assemble(obs, poor)
+    raw_error = np.linalg.norm(obs.raw - truth, axis=-1)
+    assert not (filled & obs.valid & (raw_error < 0.05)).any()
+    # The observation keeps the say: the result is near the truth, not near the poor fit.
+    good = obs.valid & (raw_error < 0.05)
+    assert np.linalg.norm(out - truth, axis=-1)[good].mean() < 0.02
