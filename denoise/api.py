@@ -13,6 +13,7 @@ was (the command's exit status, as build-dataset's).
 
 from __future__ import annotations
 
+import importlib
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -222,6 +223,7 @@ def measure_truth(source: Session, obs: list[Observation], model, fit_params: Fi
     obs, truths = [obs[i] for i in keep], [truths[i] for i in keep]
     tallies = {m: Tally() for m in ("raw",) + METHODS}
     timing = {}
+    importlib.import_module("scipy.signal")  # loaded before any clock starts: each rate is its method's work alone
     for method in METHODS:
         t0 = time.perf_counter()
         tracks, _, fits = run_method(method, obs, model, None, fit_params, progress=tick)

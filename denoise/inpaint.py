@@ -21,7 +21,7 @@ to put where none can be trusted, and the observation keeps the say where it is 
    (below: else it was no gross error, and the observation stays).
    Outliers and missing samples are filled per joint: where the fit explained that joint's
    motion on the take's inliers (the residual's RMS departure from its running median below
-   TRUST_M), by fit + the residual interpolated in time from the inliers around them (the
+   FILL_TRUST_M), by fit + the residual interpolated in time from the inliers around them (the
    model's shape, offset to meet the observation on either side of the gap); where it did
    not, by interpolating the inliers, as a filter would. A poor model so falls back to the
    filter instead of making things worse.
@@ -52,7 +52,7 @@ from .observe import Observation
 OUTLIER_M = 0.12  # a sample departing this far from the fit's and its own run is a gross error
 WINDOW = 13       # frames of the running medians (0.43 s): a glitch of up to 6 frames is outvoted
 TRUST_M = 0.02    # the fit explains a joint's motion where its residual departs less than this
-MODEL_GAP = 1     # the fit's shape fills gaps of at least this many frames (shorter: interpolated)
+FILL_TRUST_M = 0.05  # the fit's shape fills a joint's gaps where its residual wiggles less than this (RMS)
 RIGID_PASSES = 10  # passes of the bone-length projection (every length within 0.5 mm after 10, measured)
 
 
@@ -61,7 +61,7 @@ class AssembleParams:
     outlier_m: float = OUTLIER_M
     window: int = WINDOW
     trust_m: float = TRUST_M
-    model_gap: int = MODEL_GAP
+    fill_trust_m: float = FILL_TRUST_M
     rigid_passes: int = RIGID_PASSES
 
 
@@ -85,35 +85,19 @@ def assemble(obs: Observation, fitted: np.ndarray, smoothing: ButterworthParams 
     score = np.where(explained, departure, np.minimum(departure, jump))
     inlier = valid & ~(score > params.outlier_m)
     wiggle = np.sqrt(np.nanmean(np.where(inlier, departure, np.nan) ** 2, axis=0))  # (25,)
-    trusted = np.nan_to_num(wiggle, nan=np.inf) < params.trust_m
+    trusted = np.nan_to_num(wiggle, nan=np.inf) < params.fill_trust_m
     residual = np.where(inlier[..., None], residual, np.nan)
     residual = np.nan_to_num(fill_missing(residual, inlier, times))  # no inlier at all: the fit alone
     by_model = fitted + residual
     by_time = fill_missing(np.where(inlier[..., None], seg_raw, np.nan), inlier, times)
     by_time = np.where(np.isnan(by_time), by_model, by_time)
-    use_model = trusted[None, :] & (run_lengths(~inlier) >= params.model_gap)
-    fill = np.where(use_model[..., None], by_model, by_time)
+    fill = np.where(trusted[None, :, None], by_model, by_time)
     # An outlier as near its fill as the threshold was no gross error: the observation stays.
     inlier |= valid & (np.linalg.norm(np.nan_to_num(seg_raw) - fill, axis=-1) <= params.outlier_m)
     track[rows] = np.where(inlier[..., None], seg_raw, fill)
     filled[rows] = ~inlier
     everywhere = np.ones(track.shape[:2], bool)
     return rigid(butterworth(track, everywhere, obs.times, smoothing), obs.lengths, params.rigid_passes), filled
-
-
-def run_lengths(mask: np.ndarray) -> np.ndarray:
-    """(F, J) -> for each True sample the length of the run of consecutive True samples (over
-    axis 0) it belongs to; 0 where False."""
-    f = len(mask)
-    out = np.zeros(mask.shape, np.int64)
-    edges = np.diff(np.concatenate([np.zeros((1, *mask.shape[1:]), bool), mask,
-                                    np.zeros((1, *mask.shape[1:]), bool)]).astype(np.int8), axis=0)
-    for j in range(mask.shape[1]):
-        starts = np.flatnonzero(edges[:, j] == 1)
-        ends = np.flatnonzero(edges[:, j] == -1)
-        for a, b in zip(starts, ends):
-            out[a:min(b, f), j] = b - a
-    return out
 
 
 def rigid(track: np.ndarray, lengths: np.ndarray, passes: int = RIGID_PASSES) -> np.ndarray:
@@ -145,6 +129,6 @@ def running_median(x: np.ndarray, window: int) -> np.ndarray:
     return np.where(count > 0, 0.5 * (lo + hi), np.nan)
 
 
-__all__ = ["assemble", "AssembleParams", "run_lengths", "rigid", "running_median", "OUTLIER_M", "WINDOW",
-           "TRUST_M", "MODEL_GAP", "RIGID_PASSES"]
+__all__ = ["assemble", "AssembleParams", "rigid", "running_median", "OUTLIER_M", "WINDOW", "TRUST_M",
+           "FILL_TRUST_M", "RIGID_PASSES"]
 

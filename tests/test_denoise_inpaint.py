@@ -58,8 +58,3 @@ def test_one_stretched_leaf_bone_moves_both_ends_equally_in_the_first_pass():
     np.testing.assert_allclose(out[:, leaf], x[:, leaf] + 0.01 * unit, atol=1e-9)
     np.testing.assert_allclose(out[:, parent], x[:, parent] + 0.01 * unit, atol=1e-9)
 
-
-def test_run_lengths_give_each_sample_the_length_of_its_run():
-    from reach.denoise.inpaint import run_lengths
-    mask = np.array([[1, 0], [1, 0], [0, 1], [1, 1], [1, 1], [1, 0]], bool)
-    np.testing.assert_array_equal(run_lengths(mask), [[2, 0], [2, 0], [0, 3], [3, 3], [3, 3], [3, 0]])
