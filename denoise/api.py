@@ -13,6 +13,7 @@ was (the command's exit status, as build-dataset's).
 
 from __future__ import annotations
 
+import importlib
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,7 +30,7 @@ from ..errors import InputFormatError, ReachError, SessionError, TakeDamagedErro
 from ..fileio import sha256_file
 from . import filters
 from .fit import FitParams, fit, params_dict
-from .inpaint import OUTLIER_M, TRUST_M, WINDOW, assemble
+from .inpaint import AssembleParams, assemble
 from .observe import Observation, observe
 from .truth import GAP_LENGTHS, Tally, gap_rows, load_truth
 
@@ -196,8 +197,7 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
         tracks, filled, fits = run_method(method, obs, model, filter_params, fit_params, progress=tick)
         used = params_dict(fit_params) if method == "model" else asdict(filter_params)
         if method == "model":
-            used = {"fit": used, "outlier_m": OUTLIER_M, "outlier_window": WINDOW, "trust_m": TRUST_M,
-                    "smoothing": asdict(filters.ButterworthParams())}
+            used = {"fit": used, "assemble": asdict(AssembleParams()), "smoothing": asdict(filters.ButterworthParams())}
         for o, track, fl, fr in zip(obs, tracks, filled, fits):
             tid = o.take.path.stem
             try:
@@ -223,6 +223,7 @@ def measure_truth(source: Session, obs: list[Observation], model, fit_params: Fi
     obs, truths = [obs[i] for i in keep], [truths[i] for i in keep]
     tallies = {m: Tally() for m in ("raw",) + METHODS}
     timing = {}
+    importlib.import_module("scipy.signal")  # loaded before any clock starts: each rate is its method's work alone
     for method in METHODS:
         t0 = time.perf_counter()
         tracks, _, fits = run_method(method, obs, model, None, fit_params, progress=tick)
