@@ -348,6 +348,13 @@ def _smooth_above(y: np.ndarray, half: int = 4) -> np.ndarray:
     return np.convolve(np.pad(high, half, mode="edge"), k, mode="valid")
 
 
+def continuous_angle(a) -> np.ndarray:
+    """Angles (T,) as one continuous curve: the first in (-pi, pi], each later one within pi of
+    the one before (so a curve that passes +-pi goes on past it instead of jumping by 2 pi)."""
+    a = np.angle(np.exp(1j * np.asarray(a, float)))
+    return np.unwrap(a) if a.ndim and len(a) else a
+
+
 def forward_kinematics(d: BodyDims, p: Pose) -> np.ndarray:
     """Joints (T, 25, 3) of pose p, in the level world frame."""
     n = len(p)
@@ -369,7 +376,10 @@ def forward_kinematics(d: BodyDims, p: Pose) -> np.ndarray:
     gaze_yaw = np.arctan2(-g[:, 0], -g[:, 2])
     gaze_pitch = np.arctan2(-g[:, 1], np.hypot(g[:, 0], g[:, 2]))  # down positive
     trunk_yaw = p.yaw + p.twist
-    rel = np.clip(np.angle(np.exp(1j * (gaze_yaw - trunk_yaw))), -1.2, 1.2)
+    # The gaze angle relative to the trunk is unwrapped over time before the neck's limit
+    # clips it: wrapped, a gaze passing behind the actor flipped the head from one limit to the
+    # other in one frame (about 20 cm at the head), a jump no neck makes.
+    rel = np.clip(continuous_angle(gaze_yaw - trunk_yaw), -1.2, 1.2)
     head_yaw = trunk_yaw + rel
     pitch = np.clip(gaze_pitch, -0.7, 1.2)
     neck_dir = _bone_dir(0.75 * p.flex + 0.15 * pitch, forward(trunk_yaw + 0.3 * rel), 0.6 * p.lean, leftward(trunk_yaw))

@@ -406,3 +406,29 @@ def test_a_session_rebuilt_from_its_metadata_is_the_same_subject():
     again = session_source(source.take_metadata()["sim"]).simulate(plan).truth["positions"]
     assert recorded.shape == again.shape
     assert np.abs(recorded - again).max() < 5e-4
+
+
+def test_head_turns_smoothly_when_the_gaze_passes_behind_the_actor():
+    """A gaze point circling the actor once (2 s, 30 Hz): the neck's yaw limit holds the head
+    at one side while the point is behind, and the head never jumps. Before the relative angle
+    was unwrapped, the point crossing straight behind flipped the head from +1.2 to -1.2 rad in
+    one frame (4.2 cm at the Head joint in this pose, against 0.2 cm a frame now)."""
+    from reach.capture.sim_body import draw_body, forward_kinematics
+    from reach.capture.sim_walker import walker_pose
+
+    rng = np.random.default_rng(0)
+    d = draw_body(rng, 1.75)
+    t = np.arange(60) / 30.0
+    pose = walker_pose(rng, d, t, x_c=0.0, t_mid=1.0, direction=1.0, z=-2.5, speed=1.0)
+    # Stand still, feet planted: only the gaze moves.
+    for track in (pose.root_xz, pose.foot_l, pose.foot_r, pose.foot_yaw_l, pose.foot_yaw_r,
+                  pose.heel_l, pose.heel_r, pose.knee_drop, pose.twist):
+        track[:] = track[0]
+    root = np.array([pose.root_xz[0, 0], 0.0, pose.root_xz[0, 1]])
+    angle = np.linspace(0, 2 * np.pi, 60)
+    pose.gaze = root + 2.0 * np.column_stack([np.sin(angle), np.full(60, 0.3), np.cos(angle)])
+    head = forward_kinematics(d, pose)[:, JOINT["Head"]]
+    step = np.linalg.norm(np.diff(head, axis=0), axis=1)
+    # Turning at the gaze's 3.1 rad/s, the Head joint (a few cm in front of the neck's axis)
+    # moves well under 1 cm a frame; the flip between the limits moved it 4.2 cm.
+    assert step.max() < 0.01, step.max()
