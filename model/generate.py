@@ -128,11 +128,24 @@ class ReachModel:
                 out[s:s + batch_size] = self.generator.sample(zz, scaled, self._prepared).cpu().numpy()
         return out
 
-    def sample(self, pick, place, n: int = 8, seed: int = 0) -> np.ndarray:
-        """n motions (n, frames, 25, 3) in metres for one goal pair or n pairs ((n, 3) each)."""
+    def sample(self, pick, place, n: int = 8, seed: int = 0, candidates: int = 1) -> np.ndarray:
+        """n motions (n, frames, 25, 3) in metres for one goal pair or n pairs ((n, 3) each).
+
+        candidates > 1: goal-checked sampling. Motion i is the best of `candidates` draws (codes
+        i * candidates ... i * candidates + candidates - 1 of the seed) by the strict goal rule
+        (select_by_goals); it uses nothing but the goals asked for. candidates = 1 is the
+        plain generator, sample i being code i.
+        """
         if n < 1:
             raise GoalError("n must be at least 1")
-        return self.generate(self.latents(n, seed), self.goals(pick, place, n))
+        if candidates < 1:
+            raise GoalError("candidates must be at least 1")
+        goals = self.goals(pick, place, n)
+        if candidates == 1:
+            return self.generate(self.latents(n, seed), goals)
+        drawn = self.generate(self.latents(n * candidates, seed), np.repeat(goals, candidates, 0))
+        drawn = drawn.reshape(n, candidates, *drawn.shape[1:])
+        return drawn[np.arange(n), select_by_goals(drawn, goals[:, :3], goals[:, 3:])]
 
     def interpolate(self, pick, place, seed_a: int = 0, seed_b: int = 1, n: int = 8) -> np.ndarray:
         """n motions walking the latent space from seed_a's first code to seed_b's.
@@ -150,6 +163,25 @@ class ReachModel:
         else:
             z = (torch.sin((1 - t) * omega) * a + torch.sin(t * omega) * b) / torch.sin(omega)
         return self.generate(z.float(), self.goals(pick, place, n))
+
+
+def strict_goal_score(motions, pick, place) -> np.ndarray:
+    """(N,) metres: for the effector (left hand, right hand or their midpoint) that does best,
+    the larger of its pick error and its place error after that pick; a motion succeeds by the
+    strict rule (measures.strict_success) exactly when this is within the threshold."""
+    from .measures import effector_goal_errors
+    e_pick, e_place = effector_goal_errors(motions, pick, place)
+    return np.maximum(e_pick, e_place).min(axis=1)
+
+
+def select_by_goals(drawn, pick, place) -> np.ndarray:
+    """(n,) index of the candidate with the smallest strict_goal_score among drawn
+    (n, C, T, 25, 3), candidate c of motion i meant for pick[i] and place[i]; ties go to the
+    earlier candidate."""
+    n, c = drawn.shape[:2]
+    flat = drawn.reshape(n * c, *drawn.shape[2:])
+    score = strict_goal_score(flat, np.repeat(pick, c, 0), np.repeat(place, c, 0))
+    return score.reshape(n, c).argmin(axis=1)
 
 
 def check_goals(goals_m) -> np.ndarray:

@@ -39,6 +39,51 @@ def test_api_samples_are_seeded_and_independent_of_n(model):
     np.testing.assert_allclose(both[0], a[0], atol=1e-6)
 
 
+def _still(frames, left, right):
+    """A motion (frames, 25, 3) standing still except for two hand tracks (frames, 3)."""
+    from reach.capture.skeleton import JOINT
+    m = np.zeros((frames, 25, 3))
+    m[:, JOINT["HandLeft"]], m[:, JOINT["HandRight"]] = left, right
+    return m
+
+
+def test_goal_selection_prefers_one_hand_that_carries():
+    """Three candidates for pick (0.3, 0, -0.4) and place (-0.3, 0, -0.4): A picks with the
+    left hand and places with the right (strict score large, though both goals are touched);
+    B carries with the right hand but stops 6 cm short of the place; C carries with the left
+    hand to within 1 cm. The strict score is the larger error of the best effector."""
+    from reach.model.generate import select_by_goals, strict_goal_score
+    pick, place, far = np.array([0.3, 0, -0.4]), np.array([-0.3, 0, -0.4]), np.array([0.0, -0.8, 0.0])
+    t = np.linspace(0, 1, 20)[:, None]
+    a = _still(20, np.where(t < 0.5, pick, far), np.where(t < 0.5, far, place))
+    b = _still(20, np.tile(far, (20, 1)), pick + t * (place + [0.06, 0, 0] - pick))
+    c = _still(20, pick + t * (place + [0, 0.01, 0] - pick), np.tile(far, (20, 1)))
+    drawn = np.stack([a, b, c])[None]
+    score = strict_goal_score(drawn[0], np.tile(pick, (3, 1)), np.tile(place, (3, 1)))
+    # A's best effector is the hands' midpoint, halfway between a goal and `far`.
+    assert score[0] > 0.3
+    np.testing.assert_allclose(score[1:], [0.06, 0.01], atol=1e-9)
+    assert select_by_goals(drawn, pick[None], place[None]).tolist() == [2]
+
+
+def test_goal_checked_sampling_returns_the_best_of_its_own_draws(model):
+    from reach.model.generate import strict_goal_score
+    picks = np.array([[0.2, -0.2, -0.4], [0.0, 0.3, -0.3], [-0.1, 0.0, -0.45]])
+    places = np.array([[-0.2, 0.4, -0.45], [0.2, -0.1, -0.35], [0.25, 0.2, -0.4]])
+    chosen = model.sample(picks, places, n=3, seed=4, candidates=5)
+    assert chosen.shape == (3, model.frames, 25, 3)
+    drawn = model.sample(np.repeat(picks, 5, 0), np.repeat(places, 5, 0), n=15, seed=4).reshape(3, 5, model.frames, 25, 3)
+    for i in range(3):
+        scores = strict_goal_score(drawn[i], np.tile(picks[i], (5, 1)), np.tile(places[i], (5, 1)))
+        best = int(np.argmin(scores))
+        np.testing.assert_allclose(chosen[i], drawn[i, best], atol=1e-6)
+    # One candidate is the plain generator.
+    np.testing.assert_array_equal(model.sample(picks, places, n=3, seed=4, candidates=1),
+                                  model.sample(picks, places, n=3, seed=4))
+    with pytest.raises(Exception, match="candidates"):
+        model.sample(picks, places, n=3, seed=4, candidates=0)
+
+
 def test_interpolation_ends_at_the_two_seeds(model):
     pick, place = [0.2, -0.2, -0.4], [-0.2, 0.4, -0.45]
     walk = model.interpolate(pick, place, seed_a=3, seed_b=4, n=5)
