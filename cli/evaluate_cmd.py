@@ -51,6 +51,9 @@ def _headline(r: dict) -> list[str]:
 @click.option("--seeds", type=click.IntRange(min=1), default=1, show_default=True,
               help="Sampling seeds: with more than one, report.json's spread gives each figure's mean and "
                    "standard deviation over them.")
+@click.option("--candidates", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Goal-checked sampling (as reach sample --candidates): each generated motion is the "
+                   "best of this many draws by the strict goal rule; the baselines are never selected.")
 @click.option("--split", type=click.Choice(["test", "val"]), default="test", show_default=True,
               help="Held-out split to report on (a dataset without a test split is reported on val, and "
                    "the report says so).")
@@ -59,7 +62,7 @@ def _headline(r: dict) -> list[str]:
               help="Folder for report.json, report.md and the PNG plots (default: RUN/evaluation).")
 @click.option("--sessions", "search", multiple=True, type=click.Path(file_okay=False, path_type=Path),
               help=_SESSIONS_HELP)
-def evaluate(run, dataset, samples, seed, seeds, split, as_json, out, search):
+def evaluate(run, dataset, samples, seed, seeds, candidates, split, as_json, out, search):
     """Measure RUN's model against the held-out (test) takes of its dataset, beside three baselines
     that learn nothing, and say whether it learned.
 
@@ -77,8 +80,8 @@ def evaluate(run, dataset, samples, seed, seeds, split, as_json, out, search):
     measured = dataset if dataset is not None else run_dataset(run) if (run / CONFIG_FILE).exists() else None
     refuse_overlap([("--out", out)], [("the dataset", measured),
                                       *((f"the run's {name}", run / name) for name in RUN_FILES)])
-    result = evaluate_run(run, dataset, out, EvalConfig(samples=samples, seed=seed, seeds=seeds), progress=_err,
-                          search=search, split=split)
+    config = EvalConfig(samples=samples, seed=seed, seeds=seeds, candidates=candidates)
+    result = evaluate_run(run, dataset, out, config, progress=_err, search=search, split=split)
     if as_json:
         click.echo(json.dumps(result.report, indent=2))
     else:

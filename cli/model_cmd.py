@@ -186,13 +186,17 @@ def _xyz(ctx, param, value):
 @click.option("--n", type=click.IntRange(min=1), default=None,
               help="Samples per goal pair (default 8 for one pair, 1 per pair with --goals; steps with --interpolate).")
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--candidates", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Goal-checked sampling: draw this many motions for each sample and keep the one whose "
+                   "hand comes closest to both goals by the strict rule (one hand carries from pick to "
+                   "place). Uses only the goals asked for; 1 is the plain generator.")
 @click.option("--interpolate", is_flag=True, help="Walk the latent space from --seed to --seed-b in --n steps.")
 @click.option("--seed-b", type=int, default=None, help="The other end of --interpolate (default seed + 1).")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Output file; the format follows the extension: .npz .csv .parquet .bvh .mp4 .gif .webm .png")
 @click.option("--device", type=click.Choice(DEVICES), default="cpu", show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary alone on stdout.")
-def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, device, as_json):
+def sample(run, pick, place, goals_file, n, seed, candidates, interpolate, seed_b, out, device, as_json):
     """Generate motions from RUN (a run folder or its model.pt) for goal pairs and export them.
 
     Goals are in metres in the dataset's body frame (root at the origin at frame 0, Y up,
@@ -221,6 +225,8 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
         raise click.UsageError("give --pick and --place (or --goals FILE.csv)")
     if interpolate and goals_file is not None:
         raise click.UsageError("--interpolate walks between two seeds for one goal pair: use --pick and --place")
+    if interpolate and candidates > 1:
+        raise click.UsageError("--interpolate walks between two latent codes: --candidates does not apply")
     folder = run if run.is_dir() else run.parent
     inputs = [("--goals", goals_file), ("the model", run if not run.is_dir() else run / MODEL_FILE),
               *((f"the run's {name}", folder / name) for name in RUN_FILES)]
@@ -243,13 +249,13 @@ def sample(run, pick, place, goals_file, n, seed, interpolate, seed_b, out, devi
         positions = model.interpolate(goals[0, :3], goals[0, 3:], seed, seed_b, max(per_pair, 2))
         goals = np.repeat(goals[:1], len(positions), 0)
     else:
-        positions = model.generate(model.latents(len(goals), seed), goals)
+        positions = model.sample(goals[:, :3], goals[:, 3:], n=len(goals), seed=seed, candidates=candidates)
     if out.suffix.lower() in (".mp4", ".gif", ".webm", ".png") and len(positions) > MAX_PICTURED:
         _err(f"warning: drawing the first {MAX_PICTURED} of {len(positions)} samples")
     goal_index = np.zeros(len(goals), np.int64) if interpolate else np.arange(len(goals)) // per_pair
     files = export(out, positions, goals[:, :3], goals[:, 3:], model.fps,
                    offsets=rest_offsets(model.bone_lengths, model.reference_rotations),
-                   extra={"seed": np.int64(seed), "goal_index": goal_index})
+                   extra={"seed": np.int64(seed), "goal_index": goal_index, "candidates": np.int64(candidates)})
     summary = {"files": [str(f) for f in files], "samples": int(len(positions)), "frames": model.frames,
                "fps": model.fps}
     if as_json:

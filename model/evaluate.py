@@ -51,6 +51,8 @@ class EvalConfig:
     strip_goals: int = 4         # goal pairs in the samples-beside-real strip
     seeds: int = 1               # sampling seeds; every figure's mean and spread when > 1
     fresh_k: int = 4             # fresh takes per held-out take (simulated data)
+    candidates: int = 1          # goal-checked sampling: each motion the best of C draws
+                                 # (generate.select_by_goals); baselines are never selected
 
     def validate(self) -> "EvalConfig":
         if self.samples is not None and self.samples < 2:
@@ -61,6 +63,8 @@ class EvalConfig:
             raise ReachError("evaluate: --seeds must be at least 1")
         if self.fresh_k < 2:
             raise ReachError("evaluate: the fresh set needs at least 2 takes per held-out take")
+        if self.candidates < 1:
+            raise ReachError("evaluate: --candidates must be at least 1")
         return self
 
 
@@ -127,13 +131,14 @@ def measure_set(motions: np.ndarray, fixed: np.ndarray, ctx: _Context, seed: int
     return out
 
 
-def _sample_set(model, ctx: _Context, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """`model`'s n motions at the held-out goals and K at each diversity pair."""
+def _sample_set(model, ctx: _Context, n: int, seed: int, c: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """`model`'s n motions at the held-out goals and K at each diversity pair, each the best
+    of c draws by the goals when c > 1."""
     held, k = ctx.data.held_out, ctx.config.diversity_k
     index = np.arange(n) % len(held)
-    motions = _sample(model, held.pick[index], held.place[index], seed)
+    motions = _sample(model, held.pick[index], held.place[index], seed, c)
     rep = np.repeat(ctx.pairs, k)
-    fixed = _sample(model, held.pick[rep], held.place[rep], seed + 1)
+    fixed = _sample(model, held.pick[rep], held.place[rep], seed + 1, c)
     return motions, fixed.reshape(len(ctx.pairs), k, *fixed.shape[1:])
 
 
@@ -172,7 +177,7 @@ def evaluate(model, data: EvalData, config: EvalConfig = EvalConfig(), fresh=Non
                              f"({n_held}, {config.fresh_k}, T, 25, 3)")
         ctx.f_fresh = space.transform(fresh_set.reshape(-1, *fresh_set.shape[2:]))
 
-    generated, fixed = _sample_set(model, ctx, n, seeds["samples"])
+    generated, fixed = _sample_set(model, ctx, n, seeds["samples"], config.candidates)
     gen = measure_set(generated, fixed, ctx, seeds["bootstrap"])
     errors = measures.goal_errors(generated, held.pick[np.arange(n) % n_held], held.place[np.arange(n) % n_held])
     real_errors = measures.goal_errors(held.positions, held.pick, held.place)
@@ -285,7 +290,7 @@ def _spread(model, ctx: _Context, n: int, config: EvalConfig, first: dict) -> di
     runs = [first]
     for i in range(1, config.seeds):
         seed = config.seed + 1000 * i
-        motions, fixed = _sample_set(model, ctx, n, seed)
+        motions, fixed = _sample_set(model, ctx, n, seed, config.candidates)
         runs.append(_public(measure_set(motions, fixed, ctx, seed + 2)))
     out = {}
     for name, get in FIGURES.items():
@@ -319,8 +324,9 @@ def _comparison(model: dict, baselines_: dict, fresh: dict | None) -> dict:
     return out
 
 
-def _sample(model, pick: np.ndarray, place: np.ndarray, seed: int) -> np.ndarray:
-    out = np.asarray(model.sample(pick, place, n=len(pick), seed=seed), np.float64)
+def _sample(model, pick: np.ndarray, place: np.ndarray, seed: int, candidates: int = 1) -> np.ndarray:
+    extra = {"candidates": candidates} if candidates > 1 else {}
+    out = np.asarray(model.sample(pick, place, n=len(pick), seed=seed, **extra), np.float64)
     if out.shape[0] != len(pick) or out.shape[2:] != (25, 3):
         raise ReachError(f"the model returned samples shaped {out.shape}, expected ({len(pick)}, T, 25, 3)")
     if not np.isfinite(out).all():
