@@ -348,6 +348,25 @@ def _smooth_above(y: np.ndarray, half: int = 4) -> np.ndarray:
     return np.convolve(np.pad(high, half, mode="edge"), k, mode="valid")
 
 
+# The head's yaw (forward_kinematics): poses are sampled at the sensor's frames.
+GAZE_FORWARD_M = 0.05
+# rad/s: above the fastest turn the timeline plans (the whole 2.4 rad between the neck's limits
+# in its shortest gaze shift, 0.25 s, peaks at 1.875 x 2.4 / 0.25 = 18 rad/s on a minimum-jerk
+# profile), so only a gaze point swinging round close to the eyes is slowed.
+HEAD_YAW_RATE = 20.0
+SENSOR_FPS = 30.0
+
+
+def rate_limited(a, max_step: float) -> np.ndarray:
+    """a (T,) followed with steps of at most max_step: each value moves towards the input by
+    no more than max_step from the one before (the first is the input's)."""
+    a = np.asarray(a, float)
+    out = a.copy()
+    for i in range(1, len(a)):
+        out[i] = out[i - 1] + min(max(a[i] - out[i - 1], -max_step), max_step)
+    return out
+
+
 def continuous_angle(a) -> np.ndarray:
     """Angles (T,) as one continuous curve: the first in (-pi, pi], each later one within pi of
     the one before (so a curve that passes +-pi goes on past it instead of jumping by 2 pi)."""
@@ -373,13 +392,19 @@ def forward_kinematics(d: BodyDims, p: Pose) -> np.ndarray:
     # towards the gaze point, within the neck's range.
     eye = t.spine_shoulder + (d.neck + d.head) * UP
     g = p.gaze - eye
-    gaze_yaw = np.arctan2(-g[:, 0], -g[:, 2])
     gaze_pitch = np.arctan2(-g[:, 1], np.hypot(g[:, 0], g[:, 2]))  # down positive
     trunk_yaw = p.yaw + p.twist
-    # The gaze angle relative to the trunk is unwrapped over time before the neck's limit
-    # clips it: wrapped, a gaze passing behind the actor flipped the head from one limit to the
-    # other in one frame (about 20 cm at the head), a jump no neck makes.
-    rel = np.clip(continuous_angle(gaze_yaw - trunk_yaw), -1.2, 1.2)
+    # The head's yaw relative to the trunk, three ways kept from jumping (each once flipped the
+    # head 20-24 cm in one frame, a jump no neck makes):
+    # - the direction is taken GAZE_FORWARD_M ahead of the gaze point along the trunk's
+    #   forward, so a point almost straight below the eyes (looking down at the hands) turns
+    #   the head little instead of swinging it with every centimetre the point moves;
+    # - the angle is unwrapped over time before the neck's limit clips it, so a gaze passing
+    #   behind the actor holds the head at one limit instead of flipping it to the other;
+    # - it turns at most HEAD_YAW_RATE a frame.
+    h = g[:, [0, 2]] + GAZE_FORWARD_M * forward(trunk_yaw)[:, [0, 2]]
+    gaze_yaw = np.arctan2(-h[:, 0], -h[:, 1])
+    rel = rate_limited(np.clip(continuous_angle(gaze_yaw - trunk_yaw), -1.2, 1.2), HEAD_YAW_RATE / SENSOR_FPS)
     head_yaw = trunk_yaw + rel
     pitch = np.clip(gaze_pitch, -0.7, 1.2)
     neck_dir = _bone_dir(0.75 * p.flex + 0.15 * pitch, forward(trunk_yaw + 0.3 * rel), 0.6 * p.lean, leftward(trunk_yaw))

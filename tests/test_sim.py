@@ -432,3 +432,16 @@ def test_head_turns_smoothly_when_the_gaze_passes_behind_the_actor():
     # Turning at the gaze's 3.1 rad/s, the Head joint (a few cm in front of the neck's axis)
     # moves well under 1 cm a frame; the flip between the limits moved it 4.2 cm.
     assert step.max() < 0.01, step.max()
+
+    # A gaze point sliding sideways 35 cm below the eyes, straight under them at mid-take
+    # (looking down at the hands): its horizontal direction swings half a turn within a few
+    # frames there, which turned the head by about 2.5 rad in one frame (16 cm at the Head
+    # joint in this pose, 18-24 cm in simulated takes). Now the head barely turns.
+    joints = forward_kinematics(d, pose)
+    eye = joints[:, JOINT["SpineShoulder"]] + (d.neck + d.head) * np.array([0, 1.0, 0])
+    left = joints[0, JOINT["ShoulderLeft"]] - joints[0, JOINT["ShoulderRight"]]
+    left = np.array([left[0], 0.0, left[2]]) / np.hypot(left[0], left[2])
+    pose.gaze = eye + np.linspace(-0.3, 0.3, 60)[:, None] * left + [0, -0.35, 0]
+    head = forward_kinematics(d, pose)[:, JOINT["Head"]]
+    step = np.linalg.norm(np.diff(head, axis=0), axis=1)
+    assert step.max() < 0.02, step.max()
