@@ -25,7 +25,9 @@ def _headline(r: dict) -> list[str]:
     return [
         f"learned: {'yes' if learned['verdict'] else 'no'} ({learned['rule']}; "
         + ", ".join(f"{k} {'pass' if v else 'fail'}" for k, v in learned["checks"].items()) + ")",
-        f"data: {r['data']['kind']}, split: {r['split']}" + (f" ({r['split_note']})" if r.get("split_note") else ""),
+        f"data: {r['data']['kind']}, split: {r['split']}" + (f" ({r['split_note']})" if r.get("split_note") else "")
+        + (f"; each sample the best of {r['config']['candidates']} draws by the goals (--candidates)"
+           if r.get("config", {}).get("candidates", 1) > 1 else ""),
         f"strict success at 10 cm (one effector): pick {r['success_10cm_strict']['pick']:.0%}, "
         f"place {r['success_10cm_strict']['place']:.0%}, both {r['success_10cm_strict']['both']:.0%}",
         f"goal error (median): pick {fmt(r['goal_error_cm']['pick'])} cm, place {fmt(r['goal_error_cm']['place'])} cm",

@@ -65,7 +65,10 @@ def report_markdown(r: dict, images: list[str]) -> str:
         f"Run `{r.get('run', '?')}`, dataset `{r.get('dataset', '?')}`: {sizes['generated']} generated "
         f"motions at the goals of {sizes['held_out']} held-out takes; diversity from "
         f"{sizes['diversity_k']} samples at each of {sizes['diversity_goal_pairs']} goal pairs; "
-        f"seeds {r['seeds']}.", "",
+        f"seeds {r['seeds']}."
+        + (f" Goal-checked sampling: each generated motion is the best of {r['config']['candidates']} draws by "
+           "the strict goal rule (the baselines and fresh data are not selected)."
+           if r.get("config", {}).get("candidates", 1) > 1 else ""), "",
         "| Measure | Generated | Held-out real takes | Noise-free truth |",
         "|---|---|---|---|",
     ]

@@ -382,6 +382,22 @@ def test_evaluate_command_on_a_trained_run(tiny_run):
         {**report, "run": again["run"], "dataset": again["dataset"]}, sort_keys=True)
 
 
+def test_goal_checked_evaluation_selects_the_model_and_never_the_baselines(tiny_run):
+    from cli_helpers import reach
+
+    run = tiny_run / "RUN"
+    plain = json.loads(reach("evaluate", run, "--json", "--out", tiny_run / "E1", "--seed", "4").stdout)
+    checked = json.loads(reach("evaluate", run, "--json", "--out", tiny_run / "E3", "--seed", "4",
+                               "--candidates", "3").stdout)
+    assert plain["config"]["candidates"] == 1 and checked["config"]["candidates"] == 3
+    # The baselines and fresh data are measured exactly as without selection.
+    assert checked["baselines"] == plain["baselines"] and checked["fresh"] == plain["fresh"]
+    # The model's samples are other draws: some figure of them differs.
+    assert checked["goal_error_cm"] != plain["goal_error_cm"]
+    proc = reach("evaluate", run, "--candidates", "0", check=False)
+    assert proc.returncode == 2 and "--candidates" in proc.stderr
+
+
 def test_evaluate_command_errors_are_one_line(tiny_run, tmp_path):
     from cli_helpers import reach
 

@@ -84,6 +84,19 @@ def test_goal_checked_sampling_returns_the_best_of_its_own_draws(model):
         model.sample(picks, places, n=3, seed=4, candidates=0)
 
 
+def test_sample_command_candidates(tiny_run, tmp_path, model):  # noqa: F811
+    out = tmp_path / "c.npz"
+    reach("sample", tiny_run, "--pick", PICK, "--place", PLACE, "--n", "4", "--seed", "2",
+          "--candidates", "3", "--out", out)
+    z = np.load(out)
+    expected = model.sample([0.2, -0.2, -0.4], [-0.2, 0.4, -0.45], n=4, seed=2, candidates=3)
+    np.testing.assert_allclose(z["positions"], expected, atol=1e-6)
+    assert int(z["candidates"]) == 3
+    proc = reach("sample", tiny_run, "--pick", PICK, "--place", PLACE, "--interpolate", "--candidates", "2",
+                 "--out", tmp_path / "i.npz", check=False)
+    assert proc.returncode == 2 and "--candidates" in proc.stderr and not (tmp_path / "i.npz").exists()
+
+
 def test_interpolation_ends_at_the_two_seeds(model):
     pick, place = [0.2, -0.2, -0.4], [-0.2, 0.4, -0.45]
     walk = model.interpolate(pick, place, seed_a=3, seed_b=4, n=5)
