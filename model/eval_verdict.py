@@ -5,7 +5,7 @@ is against fresh data, the true floor:
 
 - strict_success: strict success at both goals >= 0.95 x fresh data's own at the same goals;
 - frechet: Frechet to the held-out takes <= 1.5 x fresh-vs-held-out at matched goals
-  (frechet.floor_matched). Not also "below every baseline's": measured on the demo's data
+  (frechet.floor_matched). Not also "below every baseline's": measured 2026-12-16 on the demo's data
   (seeds 0, 1, 2; 60 test takes each) the nearest-goal lookup scored 142, 110 and 204 against
   fresh data's own 127 (interval 72-187), 88 (36-164) and 173 (62-347), so that clause would
   fail fresh data itself. The lookup is caught by the other checks (no diversity at fixed
