@@ -195,6 +195,9 @@ def _draw_box(img, camera, obj: ObjectDescription, centre, rotation, light: Ligh
         _paste(img, tex, uv, shade * light.gain * np.array(light.cast))
 
 
+PIXEL_SAMPLES = 4  # per pixel side, where the box's marked faces are drawn (_paste)
+
+
 def _paste(img, tex, quad, gain) -> None:
     x0, y0 = np.floor(quad.min(0)).astype(int)
     x1, y1 = np.ceil(quad.max(0)).astype(int) + 1
@@ -206,9 +209,17 @@ def _paste(img, tex, quad, gain) -> None:
     src = np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float32) - 0.5
     H = cv2.getPerspectiveTransform(src, (quad - [x0, y0]).astype(np.float32))
     size = (x1 - x0, y1 - y0)
-    warped = cv2.warpPerspective(tex, H, size, flags=cv2.INTER_LINEAR)
-    mask = cv2.warpPerspective(np.full((h, w), 255, np.uint8), H, size, flags=cv2.INTER_LINEAR)
-    a = (mask.astype(np.float32) / 255)[..., None]
+    # A sensor's pixel averages the light over its area: the texture is warped at PIXEL_SAMPLES
+    # x PIXEL_SAMPLES points per pixel and each block averaged (sampling it at one point per
+    # pixel left edges under half a pixel wide, and where an edge fell within a pixel was lost).
+    # Hi-res pixel j of block k sits at k + (j - (n - 1) / 2) / n in the frame's pixels.
+    n = PIXEL_SAMPLES
+    up = np.array([[n, 0, (n - 1) / 2], [0, n, (n - 1) / 2], [0, 0, 1]], np.float64)
+    fine = (size[0] * n, size[1] * n)
+    warped = cv2.resize(cv2.warpPerspective(tex, up @ H, fine, flags=cv2.INTER_LINEAR), size,
+                        interpolation=cv2.INTER_AREA)
+    mask = cv2.warpPerspective(np.full((h, w), 255, np.uint8), up @ H, fine, flags=cv2.INTER_LINEAR)
+    a = (cv2.resize(mask.astype(np.float32) / 255, size, interpolation=cv2.INTER_AREA))[..., None]
     roi = img[y0:y1, x0:x1].astype(np.float32)
     img[y0:y1, x0:x1] = np.clip(roi * (1 - a) + warped.astype(np.float32) * gain * a, 0, 255).astype(np.uint8)
 

@@ -30,10 +30,11 @@ corners are off by 0.06-0.09 px rms and the edge-fitted ones by 0.015 (tests/tes
 corners where the sides cannot be measured keep AprilTag's (and its small-marker correction).
 On the simulated camera's still boxes (simcheck.measure_static, 8 placements of 4 frames per
 distance) the 3.5 m 95th percentile fell from 3.46 / 2.10 / 1.47 cm to 1.53 / 1.69 / 0.64 with
-seeds 0 / 1 / 2. The simulator's frames point-sample the marker (edges under half a pixel
-wide), which leaves up to a quarter pixel of a vertical side's place unknowable; rendered with
-area-averaged pixels, as a sensor's are, the same boxes measured 0.04-0.05 cm median at 3.5 m
-with the fitted edges and 1.21-1.43 with AprilTag's corners alone (README, accuracy).
+seeds 0 / 1 / 2 while the simulator point-sampled the marker (edges under half a pixel wide,
+up to a quarter pixel of a vertical side's place unknowable). It now area-averages each pixel
+(capture/sim_camera._paste), as a sensor does; the same boxes then measure 0.04-0.06 cm median
+and 0.11-0.19 cm p95 at 3.5 m with the fitted edges, and 1.21-1.43 cm median with AprilTag's
+corners alone (README, accuracy).
 The result is a plain dict (JSON-able) so the colour writer can store it beside each frame.
 """
 
