@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..geometry import unit
+from .sim_timeline import FPS
 from .skeleton import JOINT, N_JOINTS
 
 # Segment ratios of body height H from Winter, D. A. (2009), "Biomechanics and Motor Control
@@ -348,13 +349,12 @@ def _smooth_above(y: np.ndarray, half: int = 4) -> np.ndarray:
     return np.convolve(np.pad(high, half, mode="edge"), k, mode="valid")
 
 
-# The head's yaw (forward_kinematics): poses are sampled at the sensor's frames.
+# The head's yaw (forward_kinematics): poses are sampled at the sensor's frames (FPS).
 GAZE_FORWARD_M = 0.05
 # rad/s: above the fastest turn the timeline plans (the whole 2.4 rad between the neck's limits
 # in its shortest gaze shift, 0.25 s, peaks at 1.875 x 2.4 / 0.25 = 18 rad/s on a minimum-jerk
 # profile), so only a gaze point swinging round close to the eyes is slowed.
 HEAD_YAW_RATE = 20.0
-SENSOR_FPS = 30.0
 
 
 def rate_limited(a, max_step: float) -> np.ndarray:
@@ -401,10 +401,10 @@ def forward_kinematics(d: BodyDims, p: Pose) -> np.ndarray:
     #   the head little instead of swinging it with every centimetre the point moves;
     # - the angle is unwrapped over time before the neck's limit clips it, so a gaze passing
     #   behind the actor holds the head at one limit instead of flipping it to the other;
-    # - it turns at most HEAD_YAW_RATE a frame.
+    # - it turns at most HEAD_YAW_RATE.
     h = g[:, [0, 2]] + GAZE_FORWARD_M * forward(trunk_yaw)[:, [0, 2]]
     gaze_yaw = np.arctan2(-h[:, 0], -h[:, 1])
-    rel = rate_limited(np.clip(continuous_angle(gaze_yaw - trunk_yaw), -1.2, 1.2), HEAD_YAW_RATE / SENSOR_FPS)
+    rel = rate_limited(np.clip(continuous_angle(gaze_yaw - trunk_yaw), -1.2, 1.2), HEAD_YAW_RATE / FPS)
     head_yaw = trunk_yaw + rel
     pitch = np.clip(gaze_pitch, -0.7, 1.2)
     neck_dir = _bone_dir(0.75 * p.flex + 0.15 * pitch, forward(trunk_yaw + 0.3 * rel), 0.6 * p.lean, leftward(trunk_yaw))

@@ -22,7 +22,7 @@ this project's simulated camera: +0.54, +0.49 px mean over 56 markers at 1.5-3.5
 CORNER_REFINE_NONE, SUBPIX or CONTOUR). Detections subtract APRILTAG_CENTRE_PX from x and y and
 say so (`centre_corrected`); stored detections without that key are corrected as they are
 read (check_detection).
-Last, each marker's four sides are measured again from the image itself (`refine_edges`): a
+Last, each marker's four sides are measured again from the image itself (`edge_corners`): a
 straight line fitted to the side's edge, black border against white margin, located on many
 profiles across it, and the corners taken where adjacent lines meet. On a synthetic marker
 rendered at known sub-pixel corners (area-sampled, blur 0.7 px, noise 3 grey levels) AprilTag's
@@ -173,15 +173,10 @@ def edge_corners(grey: np.ndarray, corners: np.ndarray, max_move_px: float = 1.5
     return out
 
 
-def refine_edges(grey: np.ndarray, corners: np.ndarray, max_move_px: float = 1.5) -> np.ndarray:
-    """`edge_corners`, or the given corners unchanged where the sides cannot be measured."""
-    out = edge_corners(grey, corners, max_move_px)
-    return np.asarray(corners, float).reshape(4, 2) if out is None else out
-
-
 class Detector:
     """A reusable detector (building one per frame costs more than detecting). `edges`:
-    corners measured again from the marker's sides (refine_edges)."""
+    corners measured again from the marker's sides (edge_corners), AprilTag's kept
+    (with correct_bias) where a side cannot be measured."""
 
     def __init__(self, correct: bool = True, edges: bool = True):
         self._detector = make_detector()
@@ -215,7 +210,7 @@ _shared: Detector | None = None
 def detect_markers(image_bgr: np.ndarray) -> dict:
     """The colour writer's detector: {"ids", "corners" ([[x, y] x 4] per marker, ArUco's
     corner order, full-resolution pixels, OpenCV's pixel centres), "dictionary", "refine",
-    "bias_corrected", "centre_corrected", "width", "height"}."""
+    "bias_corrected", "centre_corrected", "edges", "width", "height"}."""
     global _shared
     if _shared is None:
         _shared = Detector()

@@ -165,19 +165,12 @@ class ReachModel:
         return self.generate(z.float(), self.goals(pick, place, n))
 
 
-def strict_goal_score(motions, pick, place) -> np.ndarray:
-    """(N,) metres: for the effector (left hand, right hand or their midpoint) that does best,
-    the larger of its pick error and its place error after that pick; a motion succeeds by the
-    strict rule (measures.strict_success) exactly when this is within the threshold."""
-    from .measures import effector_goal_errors
-    e_pick, e_place = effector_goal_errors(motions, pick, place)
-    return np.maximum(e_pick, e_place).min(axis=1)
-
-
 def select_by_goals(drawn, pick, place) -> np.ndarray:
-    """(n,) index of the candidate with the smallest strict_goal_score among drawn
+    """(n,) index of the candidate with the smallest measures.strict_goal_score among drawn
     (n, C, T, 25, 3), candidate c of motion i meant for pick[i] and place[i]; ties go to the
     earlier candidate."""
+    from .measures import strict_goal_score
+
     n, c = drawn.shape[:2]
     flat = drawn.reshape(n * c, *drawn.shape[2:])
     score = strict_goal_score(flat, np.repeat(pick, c, 0), np.repeat(place, c, 0))

@@ -119,6 +119,15 @@ def effector_goal_errors(motions, pick, place) -> tuple[np.ndarray, np.ndarray]:
     return d_pick.min(axis=1), np.where(allowed, d_place, np.inf).min(axis=1)
 
 
+def strict_goal_score(motions, pick, place) -> np.ndarray:
+    """(N,) metres: for the effector (left hand, right hand or their midpoint) that does best,
+    the larger of its pick error and its place error after that pick. A motion succeeds at both
+    goals by the strict rule (strict_success) exactly when this is within the threshold;
+    goal-checked sampling (generate.select_by_goals) keeps the draw where it is smallest."""
+    e_pick, e_place = effector_goal_errors(motions, pick, place)
+    return np.maximum(e_pick, e_place).min(axis=1)
+
+
 def strict_success(motions, pick, place, threshold_m: float = SUCCESS_M) -> dict:
     """success_10cm_strict: fractions of samples in which one and the same effector (left
     hand, right hand or the hands' midpoint) comes within the threshold of the pick goal

@@ -1,4 +1,4 @@
-"""Edge-fitted marker corners (markers/detect.py, refine_edges) against markers rendered at
+"""Edge-fitted marker corners (markers/detect.py, edge_corners) against markers rendered at
 known sub-pixel corners: the marker drawn 8x finer by a homography and averaged down to the
 frame's pixels (each pixel the mean light over its area, as a sensor's pixel collects it),
 then blurred and noised like a camera's frame."""
@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from reach.markers.detect import Detector, edge_corners, refine_edges
+from reach.markers.detect import Detector, edge_corners
 
 SUPER = 8
 
@@ -85,12 +85,12 @@ def test_a_marker_seen_at_a_slant_is_refined_clear_of_its_neighbouring_sides():
     assert np.abs(got - true).max() < 0.15, got - true
 
 
-def test_sides_that_cannot_be_measured_keep_the_given_corners():
+def test_sides_that_cannot_be_measured_are_not_refitted():
+    """edge_corners says so (None), and the Detector then keeps AprilTag's corners."""
     rng = np.random.default_rng(7)
     true = next(_markers(rng, 45, 1))
     flat = _render(true, rng, black=120.0, white=130.0)  # no contrast between border and margin
     start = true + 0.3
     assert edge_corners(flat, start) is None
-    assert np.array_equal(refine_edges(flat, start), start)
     tiny = true.mean(axis=0) + (true - true.mean(axis=0)) * 0.1  # 4-5 px: too small to fit
     assert edge_corners(_render(tiny, rng), tiny) is None

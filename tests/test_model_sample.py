@@ -52,7 +52,8 @@ def test_goal_selection_prefers_one_hand_that_carries():
     left hand and places with the right (strict score large, though both goals are touched);
     B carries with the right hand but stops 6 cm short of the place; C carries with the left
     hand to within 1 cm. The strict score is the larger error of the best effector."""
-    from reach.model.generate import select_by_goals, strict_goal_score
+    from reach.model.generate import select_by_goals
+    from reach.model.measures import strict_goal_score
     pick, place, far = np.array([0.3, 0, -0.4]), np.array([-0.3, 0, -0.4]), np.array([0.0, -0.8, 0.0])
     t = np.linspace(0, 1, 20)[:, None]
     a = _still(20, np.where(t < 0.5, pick, far), np.where(t < 0.5, far, place))
@@ -67,7 +68,7 @@ def test_goal_selection_prefers_one_hand_that_carries():
 
 
 def test_goal_checked_sampling_returns_the_best_of_its_own_draws(model):
-    from reach.model.generate import strict_goal_score
+    from reach.model.measures import strict_goal_score
     picks = np.array([[0.2, -0.2, -0.4], [0.0, 0.3, -0.3], [-0.1, 0.0, -0.45]])
     places = np.array([[-0.2, 0.4, -0.45], [0.2, -0.1, -0.35], [0.25, 0.2, -0.4]])
     chosen = model.sample(picks, places, n=3, seed=4, candidates=5)
