@@ -3,8 +3,8 @@ measure (issue 11, item 2).
 
 For each held-out take, K new takes are simulated by the session's own simulator settings and
 subject (the take file's metadata `sim`: seed, height, noise, SimParams as `sim.params`) at
-the take's planned goals with its hands, under plan indices the session never used (new seeds,
-never trained on). Each goes through the build's labelling-free path: the sensor frames are
+the take's planned goals, with the hands its protocol planned if any (fresh_plan), under plan
+indices the session never used (new seeds, never trained on). Each goes through the build's labelling-free path: the sensor frames are
 written to a take file and read back, cleaned, trimmed to the simulator's truth segment with
 its truth pick and place frames as the label (no labeller involved), resampled, levelled to the
 body frame (dataset.build.prepare_take) and retargeted to the dataset's shape as the build does.
@@ -83,9 +83,20 @@ def _fresh_set(data: EvalData, sessions: dict, held: Split, k: int, seed: int) -
     return np.stack(out)
 
 
+def fresh_plan(meta: dict, index: int):
+    """The plan of a fresh take like the recorded take with metadata `meta`: its planned goals
+    and the hands its protocol planned, if any. Where the protocol left the hands open the
+    simulator chooses them afresh, as it did for the recorded take (by the goal's side, the
+    subject's handedness and chance); the hands the take was seen to use are not passed on: the
+    model is given the goals alone, and so must be its floor."""
+    from ..capture.frames import TakePlan
+
+    planned = meta["planned"]
+    return TakePlan(index, tuple(planned["pick"]), tuple(planned["place"]), meta.get("hands_planned"))
+
+
 def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int, seed: int, i: int) -> list:
     """K fresh takes like `take_name` of session `name`, each through the build's path."""
-    from ..capture.frames import TakePlan
     from ..capture.session import Session
     from ..capture.takefile import TakeWriter, read_metadata, read_take
     from ..dataset.build import BuildOptions, prepare_take
@@ -99,15 +110,13 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
     sim, planned = meta.get("sim"), meta.get("planned")
     if not sim or "params" not in sim or not planned:
         raise ReachError(f"fresh data: take {name}/{take_name} records no simulator settings (sim.params)")
-    with np.load(session.truth_path(take_name)) as z:
-        hands = str(z["hands"])
     source = session_source(sim)
     build = BuildOptions(frames=data.frames, clean=CleanConfig(**data.manifest.get("options", {}).get("clean", {})))
     prepared = []
     with tempfile.TemporaryDirectory(prefix="reach-fresh-") as tmp:
         for j in range(k):
             index = FRESH_INDEX_BASE * (1 + seed % 1000) + i * k + j
-            simulated = source.simulate(TakePlan(index, tuple(planned["pick"]), tuple(planned["place"]), hands))
+            simulated = source.simulate(fresh_plan(meta, index))
             path = Path(tmp) / f"fresh{j}.take"
             writer = TakeWriter(path, {**meta, "plan_index": index})
             for frame in simulated.frames:
@@ -115,9 +124,10 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
             writer.close("complete", sync=False)
             truth = simulated.truth
             label = Label(take=take_name, status="auto", pick_frame=int(truth["pick_frame"]),
-                          place_frame=int(truth["place_frame"]), segment=tuple(truth["segment"]), hands=hands)
+                          place_frame=int(truth["place_frame"]), segment=tuple(truth["segment"]),
+                          hands=str(truth["hands"]))
             prepared.append(prepare_take(read_take(path), label, name, build))
     return prepared
 
 
-__all__ = ["fresh_source", "session_source", "FRESH_INDEX_BASE"]
+__all__ = ["fresh_source", "session_source", "fresh_plan", "FRESH_INDEX_BASE"]

@@ -445,3 +445,23 @@ def test_head_turns_smoothly_when_the_gaze_passes_behind_the_actor():
     head = forward_kinematics(d, pose)[:, JOINT["Head"]]
     step = np.linalg.norm(np.diff(head, axis=0), axis=1)
     assert step.max() < 0.02, step.max()
+
+
+def test_fresh_takes_keep_the_plan_but_choose_their_own_hands():
+    """Fresh takes for the evaluation carry what the protocol planned, not what the recorded take
+    was seen to do: the model is given the goals alone. With the hands left open, the actor
+    chooses them afresh for each fresh take (the recorded take's were one draw); planned hands
+    are kept."""
+    from reach.model.eval_fresh import fresh_plan, session_source
+
+    source = SimSource(seed=31)
+    meta = {"planned": {"pick": [0.55, -0.2, 2.0], "place": [-0.5, 0.3, 2.1]}, "hands_planned": None,
+            "sim": source.take_metadata()["sim"]}
+    again = session_source(meta["sim"])
+    plans = [fresh_plan(meta, 1_000_000 + j) for j in range(24)]
+    assert {p.hands for p in plans} == {None}
+    assert plans[0].pick == (0.55, -0.2, 2.0) and plans[0].place == (-0.5, 0.3, 2.1)
+    chosen = {again.simulate(p).truth["hands"] for p in plans}
+    assert len(chosen) >= 2, chosen  # 'both' a quarter of the time, else a side's hand
+    planned = fresh_plan({**meta, "hands_planned": "left"}, 7)
+    assert planned.hands == "left" and again.simulate(planned).truth["hands"] == "left"
