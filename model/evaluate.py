@@ -121,8 +121,12 @@ def measure_set(motions: np.ndarray, fixed: np.ndarray, ctx: _Context, seed: int
     out["apd"] = float(np.mean([measures.apd(s) for s in fixed]))
     size = len(ctx.f_held)
     features = ctx.space.transform(motions)
-    low, high = measures.bootstrap_frechet(features[:size], ctx.f_held, c.bootstrap, seed)
-    out["frechet"] = {"value": measures.frechet_distance(features[:size], ctx.f_held), "low": low, "high": high}
+    # Every whole draw of `size` motions (one per held-out take) against the held-out takes, and
+    # the mean: as the matched floor averages its fresh draws, so that both are one estimator.
+    draws = features[:len(features) // size * size].reshape(-1, size, features.shape[1])
+    low, high = measures.bootstrap_frechet(draws, ctx.f_held, c.bootstrap, seed)
+    out["frechet"] = {"value": measures.mean_frechet(draws, ctx.f_held), "low": low, "high": high,
+                      "draws": int(len(draws))}
     if ctx.f_fresh is not None and against_fresh:
         low, high = measures.bootstrap_frechet(features, ctx.f_fresh, c.bootstrap, seed, paired=False)
         out["frechet_fresh"] = {"value": measures.frechet_distance(features, ctx.f_fresh), "low": low, "high": high}
@@ -355,8 +359,9 @@ DEFINITIONS = {
     "apd": "mean pairwise L2 distance over all joints and frames of K samples at fixed goals, m; "
            "real: the K takes with the nearest goal pairs",
     "frechet": "Frechet distance between generated and held-out real motions in a PCA (16 axes, "
-               "fitted on the training split) of per-dimension whitened positions, equal sizes, "
-               "95 % bootstrap interval; floor: training against held-out real takes, same sizes",
+               "fitted on the training split) of per-dimension whitened positions, equal sizes: the mean "
+               "over every whole draw of one motion per held-out take (frechet.draws), 95 % bootstrap "
+               "interval of that mean; floor: training against held-out real takes, same sizes",
     "precision_recall": "k-NN manifolds (Kynkaanniemi et al. 2019, k = 3) in the same feature space",
     "frechet.floor_matched": "fresh simulated takes at the held-out takes' own goals against the held-out "
                              "takes, equal sizes, mean over the K fresh draws; null on real data",

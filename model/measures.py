@@ -338,27 +338,38 @@ def frechet_distance(a, b, eps: float = 1e-6) -> float:
     return max(float(mu @ mu + np.trace(sa) + np.trace(sb) - 2 * cross), 0.0)
 
 
+def mean_frechet(groups, b) -> float:
+    """The mean Frechet distance of each set in `groups` (G, n, d), or of one set (n, d), to b:
+    G draws at the same goals, each the size of b, measured as one draw is and averaged."""
+    groups = np.asarray(groups, np.float64)
+    if groups.ndim == 2:
+        groups = groups[None]
+    return float(np.mean([frechet_distance(g, b) for g in groups]))
+
+
 def bootstrap_frechet(a, b, n_boot: int = 200, seed: int = 0, level: float = 0.95,
                       paired: bool = True):
     """(low, high) bootstrap interval of the Frechet distance of feature sets a and b.
 
-    Paired (the default, for equal sizes): one resample of row indices serves both sets, which
-    keeps each generated motion with the held-out take whose goals it was sampled at. Drawing
-    with replacement repeats motions, and repeats alone inflate the distance (its covariance
-    estimates get noisier), so the percentile interval is shifted back by the resamples' mean
-    excess over the estimate: the interval is centred on the estimate with the bootstrap's
-    spread. Clipped at 0.
+    `a` may also be G draws (G, n, d) at b's rows' goals: the statistic is then mean_frechet.
+    Paired (the default, for equal sizes): one resample of row indices serves both sets (and
+    every draw), which keeps each generated motion with the held-out take whose goals it was
+    sampled at. Drawing with replacement repeats motions, and repeats alone inflate the
+    distance (its covariance estimates get noisier), so the percentile interval is shifted
+    back by the resamples' mean excess over the estimate: the interval is centred on the
+    estimate with the bootstrap's spread. Clipped at 0.
     """
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    if paired and len(a) != len(b):
+    groups = a if a.ndim == 3 else a[None]
+    if paired and groups.shape[1] != len(b):
         raise ValueError("a paired bootstrap needs equal sizes")
     rng = np.random.default_rng(seed)
     values = []
     for _ in range(n_boot):
-        ia = rng.integers(0, len(a), len(a))
+        ia = rng.integers(0, groups.shape[1], groups.shape[1])
         ib = ia if paired else rng.integers(0, len(b), len(b))
-        values.append(frechet_distance(a[ia], b[ib]))
-    estimate = frechet_distance(a, b)
+        values.append(mean_frechet(groups[:, ia], b[ib]))
+    estimate = mean_frechet(groups, b)
     bias = float(np.mean(values)) - estimate
     tail = (1 - level) / 2 * 100
     low, high = np.percentile(values, [tail, 100 - tail]) - bias
@@ -397,5 +408,5 @@ __all__ = [
     "hand_points", "place_frames_allowed", "bone_length_error",
     "root_drift", "estimate_floor", "skating_frames", "foot_skating_ratio", "jitter",
     "jitter_per_clip", "high_frequency_energy", "apd", "nearest_goal_groups", "FeatureSpace",
-    "frechet_distance", "bootstrap_frechet", "knn_radii", "precision_recall",
+    "frechet_distance", "mean_frechet", "bootstrap_frechet", "knn_radii", "precision_recall",
 ]

@@ -361,7 +361,9 @@ def test_evaluate_command_on_a_trained_run(tiny_run):
     numbers += [report["success_10cm"][k] for k in ("pick", "place", "both")]
     numbers += [report["bone_length_error"], report["foot_skating_ratio"], report["precision"], report["recall"]]
     numbers += list(report["jitter"].values()) + list(report["apd"].values())
-    numbers += [v for k, v in report["frechet"].items() if k not in ("floor_matched", "vs_fresh")]
+    numbers += [v for k, v in report["frechet"].items() if k not in ("floor_matched", "vs_fresh", "draws")]
+    sizes = report["extra"]["sizes"]  # every whole draw of one motion per held-out take is measured
+    assert report["frechet"]["draws"] == sizes["generated"] // sizes["distribution_sets"] >= 1
     assert all(isinstance(v, float) and np.isfinite(v) for v in numbers)
     # Simulated data: fresh takes re-simulated at the test takes' goals give the matched floor,
     # and the verdict is against them; the baselines are measured like the model.

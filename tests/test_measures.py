@@ -223,6 +223,27 @@ def test_bootstrap_interval_brackets_the_distance():
     assert (low, high) == measures.bootstrap_frechet(a, b, n_boot=100, seed=0)
 
 
+def test_frechet_of_several_draws_is_their_mean_and_tighter_than_one():
+    """Four draws at the same rows: the statistic is the mean of their distances (for Gaussians
+    of unit covariance shifted by 1 in each of 4 dimensions, about 4 each), and its interval is
+    narrower than a single draw's since the draws' own noise averages out."""
+    rng = np.random.default_rng(5)
+    b = rng.normal(size=(60, 4))
+    draws = rng.normal(size=(4, 60, 4)) + 1.0
+    singles = [measures.frechet_distance(d, b) for d in draws]
+    assert measures.mean_frechet(draws, b) == pytest.approx(np.mean(singles), rel=1e-12)
+    assert measures.mean_frechet(draws[0], b) == pytest.approx(singles[0], rel=1e-12)
+    assert 2.5 < measures.mean_frechet(draws, b) < 6.0
+    low4, high4 = measures.bootstrap_frechet(draws, b, n_boot=200, seed=1)
+    low1, high1 = measures.bootstrap_frechet(draws[0], b, n_boot=200, seed=1)
+    assert low4 < measures.mean_frechet(draws, b) < high4
+    assert high4 - low4 < high1 - low1
+    # Identical draws measure as one draw does, interval and all.
+    same = np.repeat(draws[:1], 3, axis=0)
+    assert measures.bootstrap_frechet(same, b, n_boot=50, seed=2) == pytest.approx(
+        measures.bootstrap_frechet(draws[0], b, n_boot=50, seed=2), rel=1e-9)
+
+
 def test_feature_space_has_at_most_16_fixed_features():
     rng = np.random.default_rng(4)
     train = still(8, 40) + rng.normal(0, 0.05, (40, 8, 25, 3))
