@@ -75,6 +75,9 @@ def _minutes(ctx, param, value):
               help=f"Adam learning rate, in (0, {FLOAT_BOUNDS['lr'][1]:g}].")
 @click.option("--goal-weight", type=float, default=None, callback=_setting("goal_weight"),
               help=f"Weight of the auxiliary goal-reaching loss, 0 (off) to {FLOAT_BOUNDS['goal_weight'][1]:g}.")
+@click.option("--ema-decay", type=float, default=None, callback=_setting("ema_decay"),
+              help="Decay of the moving average of the generator's weights that model.pt holds "
+                   "(fast preset 0.995; 0: off, the last step's weights, as the paper preset).")
 @click.option("--seed", type=int, default=None)
 @click.option("--device", type=click.Choice(DEVICES), default=None, help="auto: CUDA when there is one.")
 @click.option("--checkpoint-every", type=click.IntRange(min=1), default=None)
@@ -88,7 +91,7 @@ def _minutes(ctx, param, value):
               help="TOML file of settings (top level or a [train] table); command-line options win.")
 @click.option("--resume", is_flag=True, help="Continue RUN from its checkpoint with its saved configuration.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary alone on stdout.")
-def train(dataset, out, preset, latent, ablation, iterations, batch_size, n_critic, lr, goal_weight, seed, device,
+def train(dataset, out, preset, latent, ablation, iterations, batch_size, n_critic, lr, goal_weight, ema_decay, seed, device,
           checkpoint_every, threads, eval_every, minutes, config_file, resume, as_json):
     """Train the goal-conditioned WGAN on DATASET (a folder from `reach build-dataset`).
 
@@ -110,7 +113,7 @@ def train(dataset, out, preset, latent, ablation, iterations, batch_size, n_crit
         refuse_overlap([(f"run file {name}", out / name) for name in RUN_FILES], [("--config", config_file)])
 
     overrides = dict(preset=preset, ablation=ablation, iterations=iterations, batch_size=batch_size,
-                     n_critic=n_critic, lr=lr, goal_weight=goal_weight, seed=seed, device=device,
+                     n_critic=n_critic, lr=lr, goal_weight=goal_weight, ema_decay=ema_decay, seed=seed, device=device,
                      checkpoint_every=checkpoint_every, eval_every=eval_every, threads=threads,
                      time_limit_s=None if minutes is None else minutes * 60.0)
     config = None

@@ -52,6 +52,9 @@ each is a field here, and setting it to its paper value turns it off:
   weights and figures were tuned and measured on this layout).
 - a larger learning rate and fewer critic steps per generator step: the critic is small and
   the penalty keeps it Lipschitz, so it keeps up at 2 steps.
+- ema_decay > 0: model.pt holds a moving average of the generator's weights over roughly the
+  last 1 / (1 - decay) steps, not the last step's weights, which wander with the adversarial
+  game (Yazici et al. 2019).
 """
 
 from __future__ import annotations
@@ -83,6 +86,7 @@ FLOAT_BOUNDS = {
     "smooth_weight": (0.0, 1000.0, False),
     "foot_weight": (0.0, 1000.0, False),
     "lr_decay": (0.0, 1.0, True),
+    "ema_decay": (0.0, 0.9999, False),
     "time_limit_s": (0.0, 30 * 86400.0, False),  # a month
 }
 
@@ -116,6 +120,11 @@ class TrainConfig:
     goals_every_level: bool = True  # generator convolutions read the goals too (paper: dense layer only)
     level_convs: int = 1            # convolutions per generator level (Table 2: 2, upsampling then stride 1)
     lr_decay: float = 0.1           # final lr as a fraction of lr (linear decay); 1 = constant
+    # Exponential moving average of the generator's weights (Yazici et al. 2019): model.pt and
+    # the training metrics use the average, updated after every generator step with this decay
+    # (0: off, the last step's weights as the paper has them). 0.995 chosen on validation
+    # (benchmarks/TRAINING_SPEED.md).
+    ema_decay: float = 0.995
     seed: int = 0
     device: str = "auto"
     checkpoint_every: int = 200
@@ -165,7 +174,7 @@ class TrainConfig:
 # (LATENTS["paper"] is the text's N(1, 100^2)).
 PAPER = dict(preset="paper", level_convs=2, goals_every_level=False, n_critic=5, lr=1e-4, betas=(0.0, 0.9),
              lr_decay=1.0, batch_size=64, gp_lambda=10.0, goal_weight=0.0, moment_weight=0.0, smooth_weight=0.0,
-             foot_weight=0.0, latent_distribution="normal", latent_mean=0.0, latent_std=1.0)
+             foot_weight=0.0, ema_decay=0.0, latent_distribution="normal", latent_mean=0.0, latent_std=1.0)
 FAST = dict(preset="fast")
 
 # The latent draws `reach train --latent` names: the settings each one sets.
@@ -258,7 +267,8 @@ def resolve(file_settings: dict | None = None, overrides: dict | None = None) ->
 
 
 # Settings added after runs were first saved, with the value that reproduces those runs.
-_ABSENT_IN_OLDER_RUNS = {"smooth_weight": 0.0, "foot_weight": 0.0, "latent_mean": 0.0, "level_convs": 1}
+_ABSENT_IN_OLDER_RUNS = {"smooth_weight": 0.0, "foot_weight": 0.0, "latent_mean": 0.0, "level_convs": 1,
+                         "ema_decay": 0.0}
 
 
 def from_dict(d: dict, source: str = "config") -> TrainConfig:

@@ -18,6 +18,7 @@ last good state and no model.pt is written from the diverged weights.
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import json
 import math
@@ -115,6 +116,34 @@ def _adam(params, config: TrainConfig) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=config.lr, betas=tuple(config.betas))
 
 
+class WeightAverage:
+    """An exponential moving average of a network's weights (Yazici et al. 2019, "The Unusual
+    Effectiveness of Averaging in GAN Training"): after each update t,
+    avg <- d_t avg + (1 - d_t) w, with d_t = min(decay, (1 + t) / (10 + t)) so that the
+    first steps' weights, near the initialisation, are soon forgotten. Buffers are copied."""
+
+    def __init__(self, module: torch.nn.Module, decay: float):
+        self.decay, self.updates = float(decay), 0
+        self.module = copy.deepcopy(module)
+        for p in self.module.parameters():
+            p.requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, module: torch.nn.Module) -> None:
+        self.updates += 1
+        d = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        torch._foreach_lerp_(list(self.module.parameters()), list(module.parameters()), 1.0 - d)
+        for mine, theirs in zip(self.module.buffers(), module.buffers()):
+            mine.copy_(theirs)
+
+    def state_dict(self) -> dict:
+        return {"weights": self.module.state_dict(), "updates": self.updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.module.load_state_dict(state["weights"])
+        self.updates = int(state["updates"])
+
+
 class Stepper:
     """One training iteration: n_critic critic steps, then one generator step.
 
@@ -133,6 +162,7 @@ class Stepper:
         self.opt_d = _adam(critic.parameters(), config)
         self.space = generator.space
         self._sampling = None  # the generator's prepare_sampling(), until its next step
+        self.average = WeightAverage(generator, config.ema_decay) if config.ema_decay > 0 else None
 
     def batch(self):
         idx = torch.randint(self.motion.shape[0], (self.batch_size,), generator=self.draws).to(self.device)
@@ -186,6 +216,8 @@ class Stepper:
             loss.backward()
             self.opt_g.step()
             self._sampling = None
+            if self.average is not None:
+                self.average.update(self.generator)
         finally:
             for p in critic_params:
                 p.requires_grad_(True)
@@ -308,6 +340,8 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
         critic.load_state_dict(saved["critic"])
         opt_g.load_state_dict(saved["opt_g"])
         opt_d.load_state_dict(saved["opt_d"])
+        if stepper.average is not None:
+            stepper.average.load_state_dict(saved["generator_average"])
         states = saved["rng"]
         if len(states) == ranks.world:
             ckpt.set_rng_state(states[ranks.rank], draws)
@@ -324,6 +358,8 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
                                               "world_size": ranks.world})
         (out / METRICS_FILE).unlink(missing_ok=True)
 
+    # What model.pt and the metrics hold: the weight average where the run keeps one.
+    shipped = stepper.average.module if stepper.average is not None else generator
     eval_draws = torch.Generator().manual_seed(config.seed + EVAL_SEED_OFFSET)
     z_eval = sample_latent(config.eval_samples, config, eval_draws).to(device)
     goal_source = val_set if val_set is not None else train_set
@@ -332,6 +368,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
     def evaluate(iteration: int, losses: dict) -> dict:
         generator.eval()
         critic.eval()
+        shipped.eval()
         with torch.inference_mode():
             record = {"iteration": iteration, "time_s": round(time.perf_counter() - started, 3)}
             record.update({k: round(v, 6) for k, v in losses.items()})
@@ -342,7 +379,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
                 record["critic_gap"] = record["critic_train"] - record["critic_val"]
             goals = goal_source.goals[eval_index.to(device)]
             goals_m = goal_source.goals_m[eval_index.to(device)].cpu().numpy()
-            positions = generator(z_eval, goals).cpu().numpy()
+            positions = shipped(z_eval, goals).cpu().numpy()
             record.update(training_goal_metrics(positions, goals_m[:, :3], goals_m[:, 3:]))
             record["goal_split"] = "val" if val_set is not None else "train"
         generator.train()
@@ -357,7 +394,8 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
 
     def write_checkpoint(iteration: int) -> None:
         nonlocal last_checkpoint
-        bad = ckpt.first_non_finite({"generator": generator.state_dict(), "critic": critic.state_dict()})
+        bad = ckpt.first_non_finite({"generator": generator.state_dict(), "critic": critic.state_dict(),
+                                     "generator_average": shipped.state_dict()})
         if distributed.any_rank(bad is not None, ranks, device):
             raise diverged(iteration, bad or "a weight on another rank")
         states = distributed.gather(ckpt.rng_state(draws), ranks)
@@ -368,6 +406,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
             "format": ckpt.CHECKPOINT_FORMAT, "version": ckpt.VERSION, "iteration": iteration,
             "config": config.to_dict(), "generator": generator.state_dict(), "critic": critic.state_dict(),
             "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(), "rng": states,
+            **({"generator_average": stepper.average.state_dict()} if stepper.average is not None else {}),
             "world_size": ranks.world,
             "dataset": {"path": str(dataset), "takes_sha256": data.sha256},
         })
@@ -430,7 +469,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
     if not interrupted and main:
         if saved is not None and start >= config.iterations:
             log(f"the run had already finished {config.iterations} iterations; model.pt rewritten")
-        ckpt.save(out / MODEL_FILE, ckpt.model_payload(generator.state_dict(), config.to_dict(), data, iteration))
+        ckpt.save(out / MODEL_FILE, ckpt.model_payload(shipped.state_dict(), config.to_dict(), data, iteration))
     return TrainResult(out, iteration, interrupted, time.perf_counter() - started, last_metrics, main)
 
 
