@@ -181,7 +181,10 @@ def headline(report: dict) -> dict:
         "success_both_10cm": s["both"], "success_pick_10cm": s["pick"], "success_place_10cm": s["place"],
         "goal_error_pick_cm": g["pick"], "goal_error_place_cm": g["place"],
         "frechet": f["value"], "frechet_floor": f["floor"],
+        # What the verdict compares with (null on real data): fresh takes at the same goals.
+        "frechet_fresh": f.get("floor_matched"),
         "apd_generated": a["generated"], "apd_real": a["real"],
+        "apd_fresh": (report.get("fresh") or {}).get("apd"),
         "bone_length_error": report["bone_length_error"], "data": report.get("data"),
     }
 

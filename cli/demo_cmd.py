@@ -52,9 +52,18 @@ def demo(out, takes, minutes, seed, as_json):
         f"  lenient goal success at 10 cm: both {h['success_both_10cm']:.0%} (pick {h['success_pick_10cm']:.0%}, "
         f"place {h['success_place_10cm']:.0%}); median error pick {h['goal_error_pick_cm']:.1f} cm, "
         f"place {h['goal_error_place_cm']:.1f} cm",
-        f"  Frechet distance {h['frechet']:.3g} (floor {h['frechet_floor']:.3g}); diversity APD "
-        f"{h['apd_generated']:.3g} m vs data {h['apd_real']:.3g} m",
+        _distribution_line(h),
     ]
     click.echo("\n".join(lines), err=True)
     if as_json:
         click.echo(json.dumps(summary))
+
+
+def _distribution_line(h: dict) -> str:
+    """Frechet distance and diversity beside what the verdict compares them with: fresh takes at
+    the same goals where there are some (simulated data), else the training takes."""
+    if h.get("frechet_fresh") is not None:
+        return (f"  Frechet distance {h['frechet']:.3g} (fresh takes at the same goals {h['frechet_fresh']:.3g}); "
+                f"diversity APD {h['apd_generated']:.3g} m (fresh {h['apd_fresh']:.3g} m)")
+    return (f"  Frechet distance {h['frechet']:.3g} (training takes {h['frechet_floor']:.3g}); diversity APD "
+            f"{h['apd_generated']:.3g} m (nearest-goal takes {h['apd_real']:.3g} m)")

@@ -23,6 +23,10 @@ def test_demo_runs_every_stage_and_resumes(tmp_path):
     assert len(summary["samples"]) == 6 and all((out / "samples" / name).exists()
                                                 for name in ("pair1.png", "pair3.gif"))
     assert "goal success at 10 cm" in proc.stderr
+    # The distribution line quotes what the verdict compares with: fresh takes at the same goals.
+    h = summary["headline"]
+    assert h["frechet_fresh"] == report["frechet"]["floor_matched"] and h["apd_fresh"] == report["fresh"]["apd"]
+    assert f"(fresh takes at the same goals {h['frechet_fresh']:.3g})" in proc.stderr
     # A second run finds every stage done and only re-measures.
     again = json.loads(reach("demo", "--takes", 40, "--out", out, "--json").stdout)
     assert again["stages"]["capture"]["recorded_now"] == 0
