@@ -5,10 +5,10 @@ is against fresh data, the true floor:
 
 - strict_success: strict success at both goals >= 0.95 x fresh data's own at the same goals;
 - frechet: Frechet to the held-out takes <= 1.5 x fresh-vs-held-out at matched goals
-  (frechet.floor_matched). Not also "below every baseline's": measured 2026-12-16 on the demo's data
-  (seeds 0, 1, 2; 60 test takes each) the nearest-goal lookup scored 142, 110 and 204 against
-  fresh data's own 127 (interval 72-187), 88 (36-164) and 173 (62-347), so that clause would
-  fail fresh data itself. The lookup is caught by the other checks (no diversity at fixed
+  (frechet.floor_matched). Not also "below every baseline's": measured 2026-12-22 on the demo's data
+  (seeds 0, 1, 2; 60 test takes each; fresh takes choosing their own hands) the nearest-goal
+  lookup scored 142, 110 and 204 against fresh data's own 140 (interval 97-190), 124 (73-187)
+  and 163 (101-260), so that clause would fail fresh data itself. The lookup is caught by the other checks (no diversity at fixed
   goals, 2-7 % strict success), as every baseline is by at least one;
 - apd: diversity at fixed goals >= 0.8 x fresh APD at the same goals;
 - foot_skating: skating ratio <= max(1.5 x fresh, fresh + 0.02) (retrieve-and-shift's feet
