@@ -50,7 +50,8 @@ class EvalConfig:
     success_m: float = measures.SUCCESS_M
     strip_goals: int = 4         # goal pairs in the samples-beside-real strip
     seeds: int = 1               # sampling seeds; every figure's mean and spread when > 1
-    fresh_k: int = 4             # fresh takes per held-out take (simulated data)
+    fresh_k: int = 10            # fresh takes per held-out take (simulated data): as many as
+                                 # diversity_k, so that fresh APD at a pair has as many takes as the model's
     candidates: int = 1          # goal-checked sampling: each motion the best of C draws
                                  # (generate.select_by_goals); baselines are never selected
 

@@ -144,6 +144,17 @@ def _hand_point(p, hands):
     return p[JOINT["HandLeft" if hands == "left" else "HandRight"]]
 
 
+def draw_hands(rng: np.random.Generator, pick) -> str:
+    """One take's hands by make_takes's rule: left 35 %, right 45 %, both 20 %, a hand far from
+    its side's goals swapped for the other one."""
+    hands = str(rng.choice(["left", "right", "both"], p=[0.35, 0.45, 0.2]))
+    if hands == "left" and pick[0] < -0.2:
+        return "right"
+    if hands == "right" and pick[0] > 0.2:
+        return "left"
+    return hands
+
+
 def make_takes(n: int, frames: int = 32, seed: int = 0, noise_m: float = 0.004):
     """n synthetic takes: raw positions (n, frames, 25, 3), planned goals (n, 6), hands, frames."""
     rng = np.random.default_rng(seed)

@@ -12,9 +12,12 @@ from reach.dataset.representation import retarget
 from reach.dataset.segment import resample
 from reach.model import evaluate, measures
 
-from model_fixtures import make_takes, simulate_take, write_dataset
+from model_fixtures import draw_hands, make_takes, simulate_take, write_dataset
 
-N_TAKES, N_TEST, FRAMES, SEED = 72, 16, 32, 5
+# 30 test takes, 8 samples and 8 fresh takes at each, 8 at each of 8 diversity pairs: with fresh
+# takes choosing their own hands, fewer leave the verdict on the fresh-sample model to chance
+# (with 16 test takes and 4 of each it failed 2 of 6 evaluation seeds; these pass 6 of 6).
+N_TAKES, N_TEST, FRAMES, SEED = 120, 30, 32, 5
 
 
 def with_test_split(folder, n_test):
@@ -31,8 +34,9 @@ def with_test_split(folder, n_test):
 
 
 class FreshSimulator:
-    """Fresh takes of the fixture's simulator at a held-out take's planned goals, hands alike,
-    new seeds, retargeted to the dataset's shape as write_dataset does: the true floor."""
+    """Fresh takes of the fixture's simulator at a held-out take's planned goals, new seeds,
+    retargeted to the dataset's shape as write_dataset does: the true floor. Each chooses its
+    own hands by the fixture's rule, as eval_fresh's do: the goals leave them open."""
 
     def __init__(self, data):
         _, self.planned, self.hands, _, _ = make_takes(N_TAKES, FRAMES, SEED)
@@ -44,7 +48,8 @@ class FreshSimulator:
         rng = np.random.default_rng([seed, i, 7])
         out = []
         for _ in range(k):
-            p, _, _ = simulate_take(rng, FRAMES, self.planned[i, :3], self.planned[i, 3:], str(self.hands[i]))
+            hands = draw_hands(rng, self.planned[i, :3])
+            p, _, _ = simulate_take(rng, FRAMES, self.planned[i, :3], self.planned[i, 3:], hands)
             p = p + rng.normal(0, 0.004, p.shape)
             out.append(retarget(p - p[:1, :1], self.lengths, self.rotations))
         return np.stack(out)
@@ -91,8 +96,8 @@ def data(tmp_path_factory):
     return evaluate.read_dataset(with_test_split(folder, N_TEST))
 
 
-CONFIG = evaluate.EvalConfig(bootstrap=60, floor_draws=3, diversity_goals=4, diversity_k=4, n_features=6,
-                             fresh_k=4, samples=2 * N_TEST)
+CONFIG = evaluate.EvalConfig(bootstrap=60, floor_draws=3, diversity_goals=8, diversity_k=8, n_features=6,
+                             fresh_k=8, samples=8 * N_TEST)
 
 
 def test_constructed_models_get_the_verdict_fresh_data_alone_passes(data):
