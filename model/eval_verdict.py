@@ -7,8 +7,8 @@ is against fresh data, the true floor:
 - frechet: Frechet to the held-out takes <= 1.5 x fresh-vs-held-out at matched goals
   (frechet.floor_matched). Not also "below every baseline's": measured 2026-12-22 on the demo's data
   (seeds 0, 1, 2; 60 test takes each; fresh takes choosing their own hands) the nearest-goal
-  lookup scored 142, 110 and 204 against fresh data's own 140 (interval 97-190), 124 (73-187)
-  and 163 (101-260), so that clause would fail fresh data itself. The lookup is caught by the other checks (no diversity at fixed
+  lookup scored 142, 110 and 204 against fresh data's own 135 (interval 80-185), 105 (53-174)
+  and 180 (104-276), so that clause would fail fresh data itself. The lookup is caught by the other checks (no diversity at fixed
   goals, 2-7 % strict success), as every baseline is by at least one;
 - apd: diversity at fixed goals >= 0.8 x fresh APD at the same goals;
 - foot_skating: skating ratio <= max(1.5 x fresh, fresh + 0.02) (retrieve-and-shift's feet
