@@ -7,8 +7,9 @@ the take's planned goals, with the hands its protocol planned if any (fresh_plan
 indices the session never used (new seeds, never trained on). Each goes through the build's
 labelling-free path: the sensor frames are written to a take file and read back, cleaned,
 trimmed to the simulator's truth segment with its truth pick and place frames as the label (no
-labeller involved), resampled, levelled to the body frame (dataset.build.prepare_take) and retargeted to the dataset's shape as the build does.
-A mirrored held-out take gets mirrored fresh takes.
+labeller involved), resampled, levelled to the body frame (dataset.build.prepare_take) and
+retargeted to the dataset's shape as the build does. A mirrored held-out take gets mirrored
+fresh takes.
 """
 
 from __future__ import annotations
