@@ -17,16 +17,18 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from reach.capture.session import Session
+from reach.capture.sim.actor import SimSource
+from reach.capture.takefile import TakeWriter, read_take
+from reach.core.frames import TakePlan
+from reach.dataset.build import BuildOptions, build_dataset
+from reach.label.propose import label_session
+from reach.label.store import LabelStore
+
 
 def make_sim_session(root, n_takes: int, seed: int = 0):
     """A session of `n_takes` simulated takes written through TakeWriter, labelled by
     `reach label auto`'s library path (the benchmark's input)."""
-    from ..capture.frames import TakePlan
-    from ..capture.session import Session
-    from ..capture.sim import SimSource
-    from ..capture.takefile import TakeWriter
-    from ..dataset.autolabel import label_session
-    from ..dataset.labels import LabelStore
 
     session = Session.create_or_open(root, subject="bench", operator="bench", sensor_kind="sim")
     sim = SimSource(seed)
@@ -57,7 +59,6 @@ def peak_rss_mb() -> tuple[float, str]:
 
 def _build_in_fresh_process(session_root: str, out: str) -> dict:
     """Run in the spawned interpreter: the build's imports happen here, untimed."""
-    from ..dataset.build import BuildOptions, build_dataset
 
     t0 = time.perf_counter()
     result = build_dataset([session_root], out, BuildOptions())
@@ -74,7 +75,6 @@ def bench_build(workdir, n_takes: int = 600, seed: int = 0) -> dict:
     start and imports; its peak memory includes them. Returns {"build_600_s",
     "build_600_peak_mb", ...} (the names keep 600 as the target is stated for 600 takes).
     """
-    from ..capture.takefile import read_take
 
     workdir = Path(workdir)
     session = make_sim_session(workdir / "bench_session", n_takes, seed)

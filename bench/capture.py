@@ -9,12 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.frames import Body, BodyFrame, ColourImage, TakePlan
-from ..capture.protocol import make_protocol
-from ..capture.recorder import record_take
-from ..capture.replay import ReplaySource
-from ..capture.session import Session
-from ..capture.sim import SimSource
+from reach.capture.colour import nominal_kinect2_camera
+from reach.capture.protocol import make_protocol
+from reach.capture.recorder import record_take
+from reach.capture.replay import ReplaySource
+from reach.capture.session import Session
+from reach.capture.sim.actor import SimSource
+from reach.core.frames import Body, BodyFrame, ColourImage, TakePlan
 
 
 class _MemorySource:
@@ -37,7 +38,6 @@ class _MemorySource:
         return {}
 
     def colour_camera(self):
-        from ..capture.colour import nominal_kinect2_camera
         return nominal_kinect2_camera()
 
 

@@ -21,10 +21,10 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
-from ..model.config import TrainConfig, resolve
-from ..model.generate import SAMPLE_BATCH
-from ..model.networks import build
-from ..model.train import Stepper, sample_latent
+from reach.model.config import TrainConfig, resolve
+from reach.model.generate import SAMPLE_BATCH
+from reach.model.networks import build
+from reach.model.train import Stepper, sample_latent
 
 
 def _space_arrays(seed: int = 0) -> dict:

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.importer import import_files, parse_file
-from ..capture.ntu import NtuRecording, format_ntu_skeleton
-from ..capture.session import Session
-from . import ntu_baseline
+from reach.bench import ntu_baseline
+from reach.capture.importer import import_files, parse_file
+from reach.capture.ntu import NtuRecording, format_ntu_skeleton
+from reach.capture.session import Session
 
 # A standing person seen from the front, metres relative to SpineBase (x to the sensor's
 # left, mirror-like as the sensor reports it: the person's left side has the smaller x).

@@ -18,7 +18,7 @@ N_JOINTS = 25
 
 
 def read_skeleton(path) -> dict:
-    with open(path, "r") as f:
+    with open(path) as f:
         lines = f.readlines()
     n_frames = int(lines[0][:-1])
     out = {"n_bodies": []}

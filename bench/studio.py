@@ -23,6 +23,12 @@ import sys
 import time
 from pathlib import Path
 
+from reach.bench.build import make_sim_session
+from reach.bench.ntu import synthetic_ntu_recording
+from reach.capture.importer import import_files
+from reach.capture.ntu import format_ntu_skeleton
+from reach.capture.session import Session
+
 CHROMIUM = os.environ.get("REACH_CHROMIUM", "/usr/bin/chromium")
 BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -44,11 +50,6 @@ def make_session(root: Path, n_takes: int = 600, long_frames: int = 300, seed: i
     returns that take's studio key."""
     import numpy as np
 
-    from ..capture.importer import import_files
-    from ..capture.ntu import format_ntu_skeleton
-    from ..capture.session import Session
-    from .build import make_sim_session
-    from .ntu import synthetic_ntu_recording
 
     make_sim_session(root, n_takes - 1, seed=seed)
     rec, extra = synthetic_ntu_recording(np.random.default_rng(seed), long_frames, 1)

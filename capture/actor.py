@@ -13,7 +13,7 @@ view for the whole take. The rule:
 3. Remaining ties go to the body tracked in more frames, then to the smaller tracking id,
    so the choice never depends on the order of rows in the file.
 
-This was dataset/clean.py's rule; quality.py used to take the most-tracked body alone, so
+This was capture/clean.py's rule; quality.py used to take the most-tracked body alone, so
 `reach info --quality` could describe a different person from the one the dataset was built
 from. The dataset's rule is kept because it is what training and evaluation see.
 """
@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .protocol import STAND_SPOT
-from .skeleton import JOINT
-from .takefile import Take
+from reach.capture.protocol import STAND_SPOT
+from reach.capture.takefile import Take
+from reach.core.skeleton import JOINT
 
 NEARLY_AS_LONG = 0.8
 DEPTH_WEIGHT_PER_M = 0.1

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
+from reach.core.errors import TakeDamagedError
 
 _DTYPES = {pa.int8(): np.int8, pa.int16(): np.int16, pa.int32(): np.int32, pa.int64(): np.int64,
            pa.float32(): np.float32, pa.float64(): np.float64}
@@ -47,7 +48,6 @@ def read_whole_batches(data: bytes, path, what: str):
     that a stream cut off mid-batch (a crash while recording) still gives every whole batch
     before the cut (`cut` is then True). A stream with no readable header is
     TakeDamagedError naming `path` and `what` ("take", "colour stream")."""
-    from ..errors import TakeDamagedError
 
     try:
         reader = pa.ipc.open_stream(pa.BufferReader(data))

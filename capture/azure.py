@@ -23,9 +23,10 @@ import time
 
 import numpy as np
 
-from ..errors import ReachError
-from .frames import Body, BodyFrame, ColourImage, TakePlan
-from .skeleton import INFERRED, N_JOINTS, NOT_TRACKED, TRACKED
+from reach.capture.colour import ColourError, check_camera
+from reach.core.errors import ReachError
+from reach.core.frames import Body, BodyFrame, ColourImage, TakePlan
+from reach.core.skeleton import INFERRED, N_JOINTS, NOT_TRACKED, TRACKED
 
 AZURE_TO_V2 = (0, 1, 3, 26, 5, 6, 7, 8, 12, 13, 14, 15, 18, 19, 20, 21,
                22, 23, 24, 25, 2, 9, 10, 16, 17)
@@ -51,7 +52,6 @@ def camera_from_calibration(calibration, tilt_deg: float = DEFAULT_TILT_DEG) -> 
     """The colour camera model from a k4a calibration (pykinect_azure's Calibration: its
     `_handle` is k4a_calibration_t), and notes on what it could not carry. Colour camera
     coordinates -> depth camera (extrinsics[COLOR][DEPTH], mm) -> v2 camera space (m)."""
-    from .colour import ColourError, check_camera
 
     try:
         cal = calibration._handle

@@ -29,19 +29,21 @@ import math
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pyarrow as pa
 
-from .. import __version__
-from ..errors import InputFormatError, ReachError, TakeDamagedError
-from ..fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
-from . import arrowbuf
-from .frames import TICKS_PER_SECOND, ColourImage
-from .takefile import _HashingFile  # the skeleton stream's: hashes what is written, no re-read
+from reach import __version__
+from reach.capture import arrowbuf
+from reach.capture.session import SESSION_FILE, now_iso
+from reach.capture.takefile import _HashingFile  # the skeleton stream's: hashes what is written, no re-read
+from reach.core.errors import InputFormatError, ReachError, TakeDamagedError
+from reach.core.fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
+from reach.core.frames import TICKS_PER_SECOND, ColourImage
+from reach.core.locking import LockTimeout, exclusive, lock_path, locked
 
 FORMAT_VERSION = 1
 META_KEY = b"reach.colour"
@@ -544,12 +546,9 @@ def strip_colour(session) -> dict:
     same take. Anything else is kept and reported. labels.csv, and the marker goals measured
     into it, are never touched. A take being recorded is skipped. What was removed is
     recorded in session.json (`colour_stripped`)."""
+    import contextlib
     import re
 
-    import contextlib
-
-    from ..locking import LockTimeout, exclusive, lock_path, locked
-    from .session import SESSION_FILE, now_iso
 
     removed, kept = [], []
     takes_dir = session.takes_dir

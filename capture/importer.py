@@ -13,17 +13,20 @@ import os
 import shutil
 import tempfile
 from collections import deque
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor, wait
 from pathlib import Path
-from typing import Callable, Iterator, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from ..errors import ReachError
-from ..fileio import read_input_bytes
-from ..locking import LockTimeout, exclusive, lock_path, locked
-from .session import IDS_LOCK, Session, now_iso
-from .takefile import TakeWriter
+from reach.capture.kinectreader import parse_kinectreader_csv
+from reach.capture.ntu import ntu_file_code, parse_ntu_skeleton
+from reach.capture.session import IDS_LOCK, Session, now_iso
+from reach.capture.takefile import TakeWriter
+from reach.core.errors import ReachError
+from reach.core.fileio import check_inside, read_input_bytes
+from reach.core.locking import LockTimeout, exclusive, lock_path, locked
 
 FORMATS = ("ntu", "kinectreader")
 WRITE_THREADS = 2
@@ -32,7 +35,7 @@ STAGING_PREFIX = ".import-"
 
 class Recording(Protocol):
     n_frames: int
-    timestamps: "np.ndarray"
+    timestamps: np.ndarray
 
     def frames(self) -> Iterator: ...
 
@@ -51,10 +54,8 @@ def parse_file(path, fmt: str) -> tuple[Recording, str]:
 
 def _parser(fmt: str) -> Callable:
     if fmt == "ntu":
-        from .ntu import parse_ntu_skeleton
         return parse_ntu_skeleton
     if fmt == "kinectreader":
-        from .kinectreader import parse_kinectreader_csv
         return parse_kinectreader_csv
     raise ReachError(f"unknown import format {fmt!r}: use one of {', '.join(FORMATS)}")
 
@@ -72,7 +73,6 @@ def take_metadata(session: Session, path: Path, fmt: str, sha256: str) -> dict:
         "wall_time_known": False,
     }
     if fmt == "ntu":
-        from .ntu import ntu_file_code
         meta["timestamps"] = "nominal 30 Hz (the format has none)"
         meta["ntu"] = ntu_file_code(path.name)
     else:
@@ -145,7 +145,6 @@ def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dic
     Most of a take's cost is waiting for the disk, so while the main thread opens the next
     stream, a few threads fill and close the takes already open.
     """
-    from ..fileio import check_inside
 
     session.takes_dir.mkdir(parents=True, exist_ok=True)
     check_inside(session.takes_dir, session.root)  # never through a linked takes/ folder

@@ -21,9 +21,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..errors import ReachError
-from .frames import Body, BodyFrame, ColourImage, TakePlan
-from .skeleton import N_JOINTS
+from reach.capture.colour import CV_TO_KINECT, ColourError, check_camera
+from reach.core.errors import ReachError
+from reach.core.frames import Body, BodyFrame, ColourImage, TakePlan
+from reach.core.skeleton import N_JOINTS
 
 FRAME_TICKS = 333_333  # 30 Hz in 100-ns ticks
 COLOUR_SIZE = (1920, 1080)
@@ -58,7 +59,6 @@ def camera_from_mapper(map_point, width: int = COLOUR_SIZE[0], height: int = COL
     no pinhole camera reproduces to half a pixel is refused (it is not a camera's mapping)."""
     import cv2
 
-    from .colour import CV_TO_KINECT, ColourError, check_camera
 
     xs, ys, zs = np.linspace(-1.6, 1.6, 9), np.linspace(-1.0, 1.0, 7), np.linspace(0.8, 4.5, 6)
     grid = np.array([(x * z / 2.5, y * z / 2.5, z) for z in zs for y in ys for x in xs], np.float64)

@@ -10,18 +10,18 @@ body can have are kept (plausibility.py flags them where takes are read).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from ..errors import InputFormatError
-from ..fileio import read_input_bytes
-from .frames import Body, BodyFrame
-from .ntu import UTF8_BOM, check_text, float32_message, parse_integer, parse_number
-from .plausibility import too_large_for_float32
-from .skeleton import JOINT_NAMES, N_JOINTS, NOT_TRACKED
+from reach.capture.ntu import UTF8_BOM, check_text, float32_message, parse_integer, parse_number
+from reach.capture.plausibility import too_large_for_float32
+from reach.core.errors import InputFormatError
+from reach.core.fileio import read_input_bytes
+from reach.core.frames import Body, BodyFrame
+from reach.core.skeleton import JOINT_NAMES, N_JOINTS, NOT_TRACKED
 
 TRACKING_ID = 1
 FIELDS_PER_LINE = 1 + 4 * N_JOINTS

@@ -23,18 +23,18 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from . import arrowbuf
-from ..errors import InputFormatError
-from ..fileio import read_input_bytes
-from .frames import Body, BodyFrame
-from .plausibility import too_large_for_float32
-from .skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
+from reach.capture import arrowbuf
+from reach.capture.plausibility import too_large_for_float32
+from reach.core.errors import InputFormatError
+from reach.core.fileio import read_input_bytes
+from reach.core.frames import Body, BodyFrame
+from reach.core.skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
 
 # 30 Hz nominal; NTU files carry no timestamps.
 TICKS_PER_FRAME = 333_333

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .skeleton import NOT_TRACKED
+from reach.core.skeleton import NOT_TRACKED
 
 # Where a Kinect v2 can see a body: about 0.5-4.5 m deep (8 m at most), some 70 degrees across.
 # Outside these bounds a position is an artefact, not a far-away person.

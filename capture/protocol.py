@@ -12,10 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import GoalError, InputFormatError, ReachError
-from ..fileio import atomic_path, open_regular
-from .frames import TakePlan
-from .skeleton import HANDS
+from reach.core.box import ObjectDescription, held_box_in_frame
+from reach.core.camera import CameraModel
+from reach.core.errors import GoalError, InputFormatError, ReachError
+from reach.core.fileio import atomic_path, open_regular
+from reach.core.frames import TakePlan
+from reach.core.skeleton import HANDS
 
 SENSOR_HEIGHT_M = 0.8
 FLOOR_Y = -SENSOR_HEIGHT_M
@@ -140,8 +142,6 @@ def colour_view_warnings(plans: list[TakePlan], camera, obj=None, path=None) -> 
     with the take's hands (with either grip, one hand or both, when the plan leaves the hands
     open): markers cannot measure such a goal, and the take keeps its hand goals. Not an
     error: the take is recorded as planned."""
-    from ..markers.camera import CameraModel
-    from ..markers.object import ObjectDescription, held_box_in_frame
 
     if isinstance(camera, dict):
         camera = CameraModel.from_metadata(camera, "colour camera")

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .actor import select_actor
-from .frames import TICKS_PER_SECOND
-from .plausibility import implausible_joints
-from .skeleton import BONES, INFERRED, JOINT_GROUPS, JOINT_NAMES, N_JOINTS, NOT_TRACKED
-from .takefile import Take
+from reach.capture.actor import select_actor
+from reach.capture.plausibility import implausible_joints
+from reach.capture.takefile import Take
+from reach.core.frames import TICKS_PER_SECOND
+from reach.core.skeleton import BONES, INFERRED, JOINT_GROUPS, JOINT_NAMES, N_JOINTS, NOT_TRACKED
 
 EDGE_FRAMES = 5
 WINDOW = 5

@@ -7,15 +7,18 @@ import os
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from .. import __version__
-from .frames import TICKS_PER_SECOND, BodyFrame, TakePlan
-from .session import Session, now_iso
+from reach import __version__
+from reach.capture.colour import DEFAULT_SIZE, ColourError, ColourWriter, check_camera
+from reach.capture.session import Session, now_iso
+from reach.core.errors import ReachError
+from reach.core.frames import TICKS_PER_SECOND, BodyFrame, TakePlan
+from reach.core.locking import exclusive, lock_path
 
 
 @dataclass
@@ -120,7 +123,6 @@ def record_take(
     with _recording(path):
         colour_writer = None
         if camera is not None:
-            from .colour import DEFAULT_SIZE, ColourWriter
 
             size = colour_size or getattr(source, "colour_size", None) or DEFAULT_SIZE
             try:
@@ -136,8 +138,6 @@ def record_take(
 def _colour_camera(session, source) -> dict | None:
     """The source's colour camera model, checked, once colour is allowed: the session has
     video consent and the source delivers colour. Either missing is a one-line refusal."""
-    from ..errors import ReachError
-    from .colour import check_camera
 
     if session.video_consent() is None:
         raise ReachError(f"{session.root}: colour video shows the subject and needs their consent: "
@@ -152,7 +152,6 @@ def _colour_camera(session, source) -> dict | None:
 
 @contextlib.contextmanager
 def _recording(path):
-    from ..locking import exclusive, lock_path
 
     with exclusive(path, "already being recorded"):
         try:
@@ -163,7 +162,7 @@ def _recording(path):
 
 
 def _record(session, source, plan, writer, take_id, path, simulated, speed, duration_s, signal, on_frame,
-            frames, colour_writer=None) -> "TakeResult":
+            frames, colour_writer=None) -> TakeResult:
     def abandon():
         writer.abandon()
         if colour_writer is not None:
@@ -215,7 +214,6 @@ def _record(session, source, plan, writer, take_id, path, simulated, speed, dura
         extra.update(source.take_summary())
     colour_sidecar = None
     if colour_writer is not None:
-        from .colour import ColourError
 
         try:
             colour_sidecar = colour_writer.close("complete")

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SessionError
-from .colour import colour_path, read_colour
-from .frames import ColourImage, TakePlan
-from .session import TAKE_RE, Session
-from .takefile import Take, read_take
+from reach.capture.colour import colour_path, read_colour
+from reach.capture.session import TAKE_RE, Session
+from reach.capture.takefile import Take, read_take
+from reach.core.errors import SessionError
+from reach.core.frames import ColourImage, TakePlan
 
 
 def resolve_takes(spec) -> list[Path]:

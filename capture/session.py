@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-from .. import __version__
-from ..errors import InputFormatError, SessionError, TakeDamagedError
-from ..fileio import atomic_write_json, read_json_object
-from ..locking import lock_path, locked
-from .takefile import Take, TakeWriter, read_metadata, read_take
+from reach import __version__
+from reach.capture.takefile import Take, TakeWriter, read_metadata, read_take
+from reach.core.errors import InputFormatError, SessionError, TakeDamagedError
+from reach.core.fileio import atomic_write_json, check_inside, read_json_object
+from reach.core.locking import lock_path, locked
 
 SESSION_FILE = "session.json"
 # ASCII digits only: str.isdigit() and \d also accept other scripts' digits and superscripts.
@@ -58,7 +58,7 @@ class Session:
 
     # --- creation -----------------------------------------------------------------------
     @classmethod
-    def create_or_open(cls, root, **fields) -> "Session":
+    def create_or_open(cls, root, **fields) -> Session:
         """Open an existing session (fields are ignored) or create a new one with them.
 
         Creation happens under the session file's lock, so two commands creating the same
@@ -105,7 +105,7 @@ class Session:
         return out
 
     @classmethod
-    def open(cls, root) -> "Session":
+    def open(cls, root) -> Session:
         s = cls(root)
         if not (s.root / SESSION_FILE).exists():
             raise SessionError(f"{s.root}: not a reach session (no {SESSION_FILE})")
@@ -198,7 +198,6 @@ class Session:
         """Claim the next free take id and open its writer: the take file is created
         exclusively, under the id lock, and an id another process took first is skipped
         (retried with the next one), never shared. `metadata` gets the claimed take_id."""
-        from ..fileio import check_inside
 
         # takes/ linked to another place would put the session's takes outside it.
         check_inside(self.takes_dir, self.root)

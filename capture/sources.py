@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from ..errors import ReachError
+from reach.capture.azure import AzureSource
+from reach.capture.kinect2 import Kinect2Source
+from reach.capture.replay import ReplaySource
+from reach.capture.sim.actor import SimSource
+from reach.core.errors import ReachError
 
 KINDS = ("sim", "replay", "kinect2", "azure")
 LIVE_KINDS = ("kinect2", "azure")
@@ -14,17 +18,13 @@ def make_source(kind: str, seed: int = 0, from_spec=None, colour: bool = False):
     a replay plays (a take file, a session, or SESSION/TAKE); `colour` whether colour frames
     are wanted (the simulator draws them only then; live sensors open their colour reader)."""
     if kind == "sim":
-        from .sim import SimSource
         return SimSource(seed=seed, colour=colour)
     if kind == "replay":
         if not from_spec:
             raise ReachError("a replay source needs the takes to replay (--from TAKE_OR_SESSION)")
-        from .replay import ReplaySource
         return ReplaySource(from_spec, colour=colour)
     if kind == "kinect2":
-        from .kinect2 import Kinect2Source
         return Kinect2Source(colour=colour)
     if kind == "azure":
-        from .azure import AzureSource
         return AzureSource(colour=colour)
     raise ReachError(f"unknown source {kind!r}: use one of {', '.join(KINDS)}")

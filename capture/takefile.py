@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from .. import __version__
-from . import arrowbuf
-from ..errors import InputFormatError, TakeDamagedError
-from ..fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
-from .frames import TICKS_PER_SECOND, Body, BodyFrame
-from .skeleton import N_JOINTS, NOT_TRACKED
+from reach import __version__
+from reach.capture import arrowbuf
+from reach.core.errors import InputFormatError, TakeDamagedError
+from reach.core.fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
+from reach.core.frames import TICKS_PER_SECOND, Body, BodyFrame
+from reach.core.skeleton import N_JOINTS, NOT_TRACKED
 
 FORMAT_VERSION = 1
 META_KEY = b"reach.take"

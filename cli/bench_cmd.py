@@ -7,8 +7,8 @@ import time
 
 import click
 
-from ..bench import DEFAULT_SECTIONS, SECTIONS, TARGETS, meets_target, run_section
-from ..fileio import to_json
+from reach.bench import DEFAULT_SECTIONS, SECTIONS, TARGETS, meets_target, run_section
+from reach.core.fileio import to_json
 
 
 def _verdict(key: str, value: float) -> str:

@@ -10,8 +10,20 @@ from pathlib import Path
 
 import click
 
-from ..capture.sources import KINDS as SOURCE_KINDS
-from ..fileio import to_json
+from reach.capture.colour import colour_quality
+from reach.capture.importer import import_parsed, parse_files
+from reach.capture.protocol import WORKSPACE, colour_view_warnings, make_protocol, read_protocol, write_protocol
+from reach.capture.quality import public, session_quality, take_quality
+from reach.capture.recorder import StopSignal, record_take
+from reach.capture.session import SESSION_FILE, Session
+from reach.capture.sources import KINDS as SOURCE_KINDS
+from reach.capture.sources import LIVE_KINDS, make_source
+from reach.capture.takefile import read_take, sidecar_path
+from reach.cli.progress import Progress
+from reach.core.box import session_object
+from reach.core.errors import ReachError
+from reach.core.fileio import to_json
+from reach.core.frames import TakePlan
 
 
 def _err(msg: str) -> None:
@@ -44,7 +56,6 @@ def protocol():
 @click.option("--seed", default=0, show_default=True, type=int)
 def make_cmd(out, n, grid, seed):
     """Write a protocol of N planned goal pairs sampling the 2x3-D pick/place space."""
-    from ..capture.protocol import WORKSPACE, make_protocol, write_protocol
 
     plans = make_protocol(n, seed=seed, grid=_parse_grid(grid))
     write_protocol(out, plans)
@@ -110,12 +121,6 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
     sensor, a replay of takes with colour), the takes are recorded without colour and a line
     says so.
     """
-    from ..capture.frames import TakePlan
-    from ..capture.protocol import read_protocol
-    from ..capture.recorder import StopSignal, record_take
-    from ..capture.session import Session
-    from ..capture.sources import LIVE_KINDS, make_source
-    from .progress import Progress
 
     # Every option is checked before anything touches the disk: a refused option mix
     # leaves no new session behind.
@@ -136,7 +141,7 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
     # off the skeleton path), so that goals from markers keep the accuracy they need.
     detector = None
     if record_colour:
-        from ..markers.detect import detect_markers as detector
+        from reach.markers.detect import detect_markers as detector
     if kind == "replay":
         _refuse_replay_into_itself(source.paths, session_dir)
         plans = source.plans()
@@ -239,9 +244,6 @@ def _parse_size(value):
 def _warn_unseen_goals(plans, source, session, protocol_file) -> None:
     """A warning line per planned goal where the held box would not lie wholly in the colour
     camera's frame: markers cannot measure it, and the take keeps its hand goals."""
-    from ..capture.protocol import colour_view_warnings
-    from ..errors import ReachError
-    from ..markers.object import session_object
 
     camera = source.colour_camera() if hasattr(source, "colour_camera") else None
     if camera is None:
@@ -258,8 +260,6 @@ def _warn_unseen_goals(plans, source, session, protocol_file) -> None:
 def _colour_wanted(session_dir: Path, kind: str, colour, video_consent) -> bool:
     """Whether this capture records colour. Asked for (--colour) without video consent: a
     refusal. On by default (live sensors, replay) without it: skeleton only, said on stderr."""
-    from ..capture.session import SESSION_FILE, Session
-    from ..capture.sources import LIVE_KINDS
 
     if colour is False:
         return False
@@ -315,8 +315,6 @@ def import_cmd(session_dir, files, fmt, subject, as_json):
 
     Every file is checked first: if any is malformed, nothing is imported.
     """
-    from ..capture.importer import import_parsed, parse_files
-    from ..capture.session import Session
 
     # Every file is read and checked before the session is created: a refused import leaves
     # no new, empty session behind.
@@ -362,7 +360,6 @@ def info(session_dir, as_json, quality, verify):
     Every take is read whole and hashed as it is listed, so a damaged or changed take
     shows as damaged with its reason; --verify turns any such take into exit status 3.
     """
-    from ..capture.session import Session
 
     session = Session.open(session_dir)
     entries = session.entries(verify=True)
@@ -404,7 +401,6 @@ def _verify_failures(entries) -> list:
     that do have a sidecar which could not be read, since a broken sidecar would otherwise hide
     bit rot (nothing to check the bytes against). A take with no sidecar at all (a capture cut
     short) is recovered, not failed, and is counted as unchecked."""
-    from ..capture.takefile import sidecar_path
 
     failed = []
     for e in entries:
@@ -433,9 +429,6 @@ def _verify_exit(verify, entries, failed):
 
 
 def _info_quality(session, entries, as_json):
-    from ..capture.colour import colour_quality
-    from ..capture.quality import public, session_quality, take_quality
-    from ..capture.takefile import read_take
 
     per_take = []
     for e in entries:

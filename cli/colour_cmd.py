@@ -6,7 +6,9 @@ from pathlib import Path
 
 import click
 
-from ..fileio import to_json
+from reach.capture.colour import strip_colour
+from reach.capture.session import Session
+from reach.core.fileio import to_json
 
 
 @click.command("strip-colour")
@@ -20,7 +22,6 @@ def strip_colour_cmd(session_dir, yes, as_json):
     is kept and named. Skeleton takes, labels.csv and the marker goals already measured into it
     stay; session.json records what was removed and when.
     """
-    from ..capture.session import Session
 
     session = Session.open(session_dir)
     found = sorted(session.takes_dir.glob("*.colour.arrows")) if session.takes_dir.is_dir() else []
@@ -32,7 +33,6 @@ def strip_colour_cmd(session_dir, yes, as_json):
     if not yes:
         click.confirm(f"Remove {len(found)} colour stream(s) from {session_dir}? The video cannot be "
                       "recovered", abort=True, err=True)
-    from ..capture.colour import strip_colour
 
     result = strip_colour(session)
     for k in result["kept"]:

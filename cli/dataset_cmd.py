@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import click
 
-from .progress import LazyProgress
+from reach.capture.session import Session
+from reach.cli.progress import LazyProgress
+from reach.core.fileio import to_json
+from reach.dataset.build import BuildOptions, check_session_numbers
+from reach.dataset.build import build_dataset as build
 
 
 @click.command("build-dataset")
@@ -33,9 +37,6 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, test_fraction, seed,
     nothing usable remains or --strict is given and any take was left out (nothing written).
     A build killed part-way is mended by the next one, which says what it restored or removed.
     """
-    from ..capture.session import Session
-    from ..dataset.build import BuildOptions, build_dataset as build, check_session_numbers
-    from ..fileio import to_json
 
     options = BuildOptions(frames=frames, val_fraction=val_fraction, test_fraction=test_fraction,
                            seed=seed, strict=strict, mirror=mirror)

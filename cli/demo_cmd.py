@@ -7,6 +7,9 @@ from pathlib import Path
 
 import click
 
+from reach.cli.stage_progress import StageProgress
+from reach.demo import DemoOptions, run_demo
+
 
 @click.command()
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=Path("reach-demo"),
@@ -25,8 +28,6 @@ def demo(out, takes, minutes, seed, as_json):
     A demo stopped part-way continues where it was when run again with the same --out.
     Every figure is measured on data from reach's own simulated actor, not on people.
     """
-    from ..pipeline import DemoOptions, run_demo
-    from .stage_progress import StageProgress
 
     def progress_factory(stage):
         if stage == "capture":

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import click
 
-from .progress import LazyProgress
+from reach.cli.progress import LazyProgress
+from reach.core.errors import ReachError
+from reach.core.fileio import to_json
+from reach.denoise.api import denoise as run_denoise
 
 
 def _frames(text):
@@ -63,9 +66,6 @@ def denoise(ctx, run, session, takes, out, method, params, mask, check_truth, th
     Exit 0 when every take was denoised, 3 when some were skipped (listed on stderr), 1 when
     none was.
     """
-    from ..denoise.api import denoise as run_denoise
-    from ..errors import ReachError
-    from ..fileio import to_json
 
     if out is None and not check_truth:
         raise ReachError("--out is required (a new session for the denoised takes), unless --check-truth")

@@ -1,4 +1,4 @@
-"""Commands that measure models: evaluate, ablate. The work is in reach.model.evaluate/ablate."""
+"""Commands that measure models: evaluate, ablate. The work is in reach.model.evaluation.evaluate/ablate."""
 
 from __future__ import annotations
 
@@ -7,6 +7,13 @@ import sys
 from pathlib import Path
 
 import click
+
+from reach.cli.stage_progress import StageProgress
+from reach.core.outputs import refuse_overlap
+from reach.model.checkpoint import CONFIG_FILE, RUN_FILES
+from reach.model.evaluation.ablate import run_ablation
+from reach.model.evaluation.evaluate import EvalConfig, evaluate_run, run_dataset
+from reach.viz.charts import fmt
 
 _SESSIONS_HELP = ("A folder holding the dataset's input sessions (or a session itself); needed "
                   "only when they lie neither beside the dataset nor in the current folder. Repeatable.")
@@ -17,7 +24,6 @@ def _err(message: str) -> None:
 
 
 def _headline(r: dict) -> list[str]:
-    from ..model.charts import fmt
 
     f = r["frechet"]
     jit = r["jitter"]
@@ -73,9 +79,6 @@ def evaluate(run, dataset, samples, seed, seeds, candidates, split, as_json, out
     (against the real takes, and their noise-free truth on simulated data), diversity,
     Frechet distance with its floor, and precision/recall. Deterministic for a seed.
     """
-    from ..model.checkpoint import CONFIG_FILE, RUN_FILES
-    from ..model.evaluate import EvalConfig, evaluate_run, run_dataset
-    from ..overlap import refuse_overlap
 
     out = out or run / "evaluation"
     # The report folder must be neither the dataset (nor inside it) nor one of the run's files.
@@ -116,8 +119,6 @@ def ablate(dataset, out, iterations, seed, seeds, base_preset, names, search):
     the same budget and seeds, evaluate each on the test split, and say measure by measure
     whether the paper's by-eye observations hold. On the fast preset the jerk and foot-sliding
     losses are off for every variant, since they target the judged measures."""
-    from ..model.ablate import run_ablation
-    from .stage_progress import StageProgress
 
     # One bar per variant's training; the study's own lines go beneath it.
     with StageProgress() as bars:

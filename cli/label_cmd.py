@@ -6,14 +6,22 @@ from pathlib import Path
 
 import click
 
-from ..capture.skeleton import HANDS
-from ..errors import ReachError
-from ..fileio import to_json
-from .progress import Progress
+from reach.capture.protocol import check_goal
+from reach.capture.session import Session, normalise_take_id, now_iso
+from reach.cli.progress import Progress
+from reach.core.box import session_object
+from reach.core.checks import position
+from reach.core.errors import ReachError, TakeDamagedError
+from reach.core.fileio import to_json
+from reach.core.skeleton import HANDS
+from reach.label.marker_goals import NoColour, open_colour, session_has_colour, session_marker_source
+from reach.label.propose import label_session, session_marker_truth_errors, session_truth_errors
+from reach.label.review import check_not_input, label_rows, relabel, review_queue, session_inputs
+from reach.label.store import LabelStore, StaleLabel, check_frames, labeller_name, with_changes
+from reach.viz.preview import check_format, draw_take
 
 
 def _session(path):
-    from ..capture.session import Session
     return Session.open(path)
 
 
@@ -24,8 +32,6 @@ def _vec3(text: str, name: str):
         vals = []
     if len(vals) != 3:
         raise click.BadParameter(f"expected X,Y,Z in metres, got {text!r}", param_hint=name)
-    from ..capture.protocol import check_goal
-    from ..checks import position
     position(vals, f"{name} {text}")
     check_goal(vals, name, text)
     return tuple(vals)
@@ -94,19 +100,14 @@ def auto(ctx, session, check_truth, redo, goals, as_json):
     Exit 0 when every take could be read, 3 when some were damaged: they are left
     unlabelled, with the reason in `reach label list`.
     """
-    from ..dataset.autolabel import label_session, session_marker_truth_errors, session_truth_errors
-    from ..dataset.labels import LabelStore
 
     s = _session(session)
     store = LabelStore(s.root)
     n = len(s.take_paths())
     source, notes = None, []
     if goals is None:
-        from ..markers.source import session_has_colour
         goals = "both" if session_has_colour(s) else "hands"
     if goals != "hands":
-        from ..markers.object import session_object
-        from ..markers.source import session_marker_source
         source = session_marker_source(s, session_object(s), notes)
     with Progress(n, "Labelling", "takes") as bar:
         summary = label_session(s, store, redo=redo, progress=bar.update, goals=goals,
@@ -188,9 +189,6 @@ def set_cmd(session, take, pick_frame, place_frame, pick_xyz, place_xyz, segment
     came nearest them. The change is refused, not merged, when someone else changed the label
     since it was read here (or since --expect-version).
     """
-    from ..capture.session import normalise_take_id, now_iso
-    from ..dataset.labels import LabelStore, StaleLabel, check_frames, labeller_name, with_changes
-    from ..dataset.review import relabel
 
     s = _session(session)
     tid = normalise_take_id(take)
@@ -241,8 +239,6 @@ def set_cmd(session, take, pick_frame, place_frame, pick_xyz, place_xyz, segment
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list on stdout.")
 def list_cmd(session, status, as_json):
     """List every take's label (with its version, which `label set --expect-version` takes)."""
-    from ..dataset.labels import LabelStore
-    from ..dataset.review import label_rows
 
     s = _session(session)
     store = LabelStore(s.root)
@@ -281,11 +277,6 @@ def review(session, all_, previews, by):
     frames; confirms), s (skip), q (quit). Confirmed and rejected takes are done, so a later
     review resumes where this one stopped.
     """
-    from ..errors import TakeDamagedError
-    from ..capture.session import now_iso
-    from ..dataset.labels import LabelStore, StaleLabel, labeller_name, with_changes
-    from ..dataset.preview import draw_take
-    from ..dataset.review import check_not_input, relabel, review_queue, session_inputs
 
     s = _session(session)
     store = LabelStore(s.root)
@@ -360,10 +351,6 @@ def show(session, take, out):
     """Draw a take as the paper's figures do: front and side views, goals and labelled frames;
     a picture of a take with colour gains the colour frames at the pick and place below, with
     the skeleton, the detected box and the goals drawn over them."""
-    from ..capture.session import normalise_take_id
-    from ..dataset.labels import LabelStore
-    from ..dataset.preview import check_format, draw_take
-    from ..dataset.review import check_not_input, session_inputs
 
     s = _session(session)
     tid = normalise_take_id(take)
@@ -375,8 +362,6 @@ def show(session, take, out):
     take_ = s.read_take(tid)
     colour, obj = None, None
     if Path(out).suffix.lower() in (".png", ".jpg", ".jpeg"):
-        from ..markers.object import session_object
-        from ..markers.source import NoColour, open_colour
         try:
             colour, obj = open_colour(tid, take_.path), session_object(s)
         except NoColour:

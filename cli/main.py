@@ -8,7 +8,8 @@ import sys
 
 import click
 
-from .. import __version__
+from reach import __version__
+from reach.core.errors import ReachError
 
 # name -> (module, attribute, one-line help). Help is here so `reach --help` imports nothing.
 COMMANDS = {
@@ -71,7 +72,6 @@ def cli(ctx, debug):
 
 
 def main(argv=None):
-    from ..errors import ReachError
 
     # OpenMP threads spin a long while before they sleep; whenever another process holds one
     # of the cores that makes torch several times slower (training step measured here: 0.34 s

@@ -7,7 +7,17 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..errors import ReachError
+from reach.capture.session import Session, normalise_take_id
+from reach.cli.progress import Progress
+from reach.core.box import ObjectDescription, session_object
+from reach.core.errors import ReachError
+from reach.core.fileio import atomic_write_bytes
+from reach.label.marker_goals import open_colour
+from reach.label.review import check_not_input, session_inputs
+from reach.label.store import LabelStore
+from reach.viz.overlay import VIDEO_CODECS, take_overlay_frames, write_video
+from reach.viz.preview import take_positions
+from reach.viz.sheet import sheet_pdf, sheet_png
 
 
 @click.group("markers")
@@ -30,17 +40,12 @@ def sheet(out, session_dir, dpi):
     grey line and stick each marker centred on the face the sheet names, its top edge the
     way the sheet says.
     """
-    from ..fileio import atomic_write_bytes
-    from ..markers.object import ObjectDescription, session_object
-    from ..markers.sheet import sheet_pdf, sheet_png
 
     ext = out.suffix.lower()
     if ext not in (".png", ".pdf"):
         raise ReachError(f"{out}: a marker sheet is .png or .pdf, not {ext or 'no extension'!r}")
     obj = ObjectDescription()
     if session_dir is not None:
-        from ..capture.session import Session
-        from ..dataset.review import check_not_input
 
         s = Session.open(session_dir)
         check_not_input(out, [s.root / "session.json"], "--out file")
@@ -59,14 +64,6 @@ def sheet(out, session_dir, dpi):
 def export_video(session, take, out):
     """Write a take's colour video with the skeleton, the detected box and the goals drawn
     over it (pick magenta, place cyan; discs the hand goals, squares the markers')."""
-    from ..capture.session import Session, normalise_take_id
-    from ..dataset.labels import LabelStore
-    from ..dataset.preview import take_positions
-    from ..dataset.review import check_not_input, session_inputs
-    from ..markers.object import session_object
-    from ..markers.overlay import VIDEO_CODECS, take_overlay_frames, write_video
-    from ..markers.source import open_colour
-    from .progress import Progress
 
     if out.suffix.lower() not in VIDEO_CODECS:
         raise ReachError(f"{out}: a video is {' or '.join(VIDEO_CODECS)}, not {out.suffix or 'no extension'!r}")

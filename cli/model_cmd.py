@@ -6,10 +6,18 @@ from pathlib import Path
 
 import click
 
-from ..checks import ValueRangeError, finite_number, position
-from ..fileio import to_json
-from ..model.config import ABLATIONS, DEVICES, FLOAT_BOUNDS, LATENTS, PRESETS, check_setting
-from .progress import Progress
+from reach.cli.progress import Progress
+from reach.core.checks import ValueRangeError, finite_number, position
+from reach.core.fileio import to_json
+from reach.core.outputs import refuse_overlap
+from reach.model.bvh import rest_offsets
+from reach.model.checkpoint import MODEL_FILE, RUN_FILES
+from reach.model.config import ABLATIONS, DEVICES, FLOAT_BOUNDS, LATENTS, PRESETS, check_setting, load_toml, resolve
+from reach.model.distributed import resolve_device
+from reach.model.export import FORMATS, MAX_PICTURED, bvh_paths, export
+from reach.model.generate import load_model
+from reach.model.goals_file import read_goals_csv
+from reach.model.train import train as run_training
 
 
 def _err(message: str) -> None:
@@ -104,10 +112,6 @@ def train(dataset, out, preset, latent, ablation, iterations, batch_size, n_crit
     dataset's files are checked against the sha256 its manifest lists. A loss that goes
     non-finite stops training (exit 1) and keeps the last good checkpoint.
     """
-    from ..model.checkpoint import RUN_FILES
-    from ..model.config import load_toml, resolve
-    from ..overlap import refuse_overlap
-    from ..model.train import train as run_training
 
     if config_file is not None:
         refuse_overlap([(f"run file {name}", out / name) for name in RUN_FILES], [("--config", config_file)])
@@ -211,13 +215,6 @@ def sample(run, pick, place, goals_file, n, seed, candidates, interpolate, seed_
     """
     import numpy as np
 
-    from ..model.bvh import rest_offsets
-    from ..model.checkpoint import MODEL_FILE, RUN_FILES
-    from ..model.distributed import resolve_device
-    from ..model.export import FORMATS, MAX_PICTURED, bvh_paths, export
-    from ..model.generate import load_model
-    from ..model.goals_file import read_goals_csv
-    from ..overlap import refuse_overlap
 
     if out.suffix.lower() not in FORMATS:
         raise click.BadParameter(f"unknown format {out.suffix or '(none)'!r}; use one of {', '.join(FORMATS)}",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from .progress import Progress
+from reach.cli.progress import Progress
 
 
 class StageProgress:

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import click
 
+from reach.label.store import labeller_name
+from reach.studio.server import serve
+
 
 @click.command()
 @click.argument("sessions", metavar="SESSION...", nargs=-1, required=True,
@@ -28,8 +31,6 @@ def studio(sessions, model_path, dataset_path, host, port, by, no_browser, as_js
     pick and place frame to the current frame, c confirm, r reject (with a reason), n note,
     u undo, f/s/t front/side/top view. Ctrl-C stops the server.
     """
-    from ..dataset.labels import labeller_name
-    from ..studio.server import serve
 
     serve(sessions, model_path=model_path, dataset_path=dataset_path, host=host, port=port,
           by=labeller_name(by), open_browser=not no_browser, as_json=as_json)

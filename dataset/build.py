@@ -26,26 +26,28 @@ import math
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from .. import __version__
-from ..geometry import rotation_between, unit_and_length
-from ..checks import ValueRangeError, finite_number, position
-from ..errors import InputFormatError, ReachError, SessionError, TakeDamagedError
-from ..fileio import atomic_write_json, atomic_write_text, read_json_object, sha256_file
-from ..locking import locked
-from ..capture.session import Session
-from ..capture.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, mirror_index
-from ..capture.skeleton import hand_point
-from ..capture.takefile import read_take
-from .clean import CleanConfig, UnusableTake, clean_track
-from .labels import Label, LabelStore
-from .representation import a_to_r, r_to_a, reference_rotations
-from .segment import segment_and_resample
+from reach import __version__
+from reach.capture.clean import CleanConfig, UnusableTake, clean_track
+from reach.capture.session import Session
+from reach.capture.takefile import read_take
+from reach.core.checks import ValueRangeError, finite_number, position
+from reach.core.errors import InputFormatError, ReachError, SessionError, TakeDamagedError
+from reach.core.fileio import atomic_write_json, atomic_write_text, read_json_object, sha256_file
+from reach.core.geometry import rotation_between, unit_and_length
+from reach.core.locking import locked
+from reach.core.outputs import refuse_overlap
+from reach.core.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, hand_point, mirror_index
+from reach.dataset.card import dataset_card
+from reach.dataset.representation import a_to_r, r_to_a, reference_rotations
+from reach.dataset.segment import segment_and_resample
+from reach.label.propose import AutoConfig, choose_hands
+from reach.label.store import Label, LabelStore
 
 SCHEMA_VERSION = 1
 SOURCE_FPS = 30
@@ -181,7 +183,6 @@ def prepare_take(take, label: Label, session: str, options: BuildOptions) -> Pre
     if label.hands:
         hands = label.hands
     else:
-        from .autolabel import AutoConfig, choose_hands
         hands, _ = choose_hands(track, take.times_s, AutoConfig(clean=options.clean))
     pick_raw = to_body(label.pick) if label.pick else hand_point(
         (track.positions[pf] @ rot.T) - origin, hands)
@@ -543,7 +544,6 @@ def check_session_numbers(session_root) -> None:
 def check_out_is_not_input(out: Path, session_roots) -> None:
     """Refuse an --out that is, lies inside or contains an input session (links resolved):
     replacing it would delete the input."""
-    from ..overlap import refuse_overlap
 
     refuse_overlap([("--out", Path(out))], [("the input session", Path(r)) for r in session_roots],
                    replaced=True)
@@ -686,7 +686,6 @@ def _crash_point(name: str) -> None:
 def _write(out: Path, table, manifest: dict, takes, note: Callable[[str], None]) -> None:
     import pyarrow.parquet as pq
 
-    from .card import dataset_card
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.building-", dir=out.parent))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from ..capture.skeleton import JOINT_NAMES, PARENTS
+from reach.core.skeleton import JOINT_NAMES, PARENTS
 
 
 def _table(header: list[str], rows: list[list]) -> str:

@@ -1,5 +1,5 @@
 """Reading a built dataset folder (takes.parquet + manifest.json, the dataset contract): the one
-reader that training (reach.model.data), `reach evaluate` (reach.model.eval_data) and anyone
+reader that training (reach.model.data), `reach evaluate` (reach.model.evaluation.data) and anyone
 loading a dataset by hand use.
 
 Every problem is an InputFormatError naming the file and the key, or the row and column: a
@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.skeleton import JOINT_NAMES, N_JOINTS, PARENTS
-from ..errors import InputFormatError
-from ..fileio import read_json_object
+from reach.core.errors import InputFormatError
+from reach.core.fileio import read_json_object
+from reach.core.skeleton import JOINT_NAMES, N_JOINTS, PARENTS
 
 MANIFEST_FILE = "manifest.json"
 TAKES_FILE = "takes.parquet"

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import is_torch as _is_torch, rotation_between, unit
-from ..capture.skeleton import N_JOINTS, PARENTS, TOPOLOGICAL_ORDER
+from reach.core.geometry import is_torch as _is_torch
+from reach.core.geometry import rotation_between, unit
+from reach.core.skeleton import N_JOINTS, PARENTS, TOPOLOGICAL_ORDER
 
 _PARENT_INDEX = np.array([max(p, 0) for p in PARENTS])
 

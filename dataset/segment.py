@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..capture.frames import TICKS_PER_SECOND
+from reach.core.frames import TICKS_PER_SECOND
 
 
 def seconds_from_start(timestamps) -> np.ndarray:

@@ -15,24 +15,25 @@ from __future__ import annotations
 
 import importlib
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from ..capture.session import Session, normalise_take_id
-from ..capture.skeleton import JOINT_NAMES, PARENTS
-from ..capture.takefile import read_take
-from ..dataset.clean import UnusableTake
-from ..dataset.labels import Label, LabelStore
-from ..errors import InputFormatError, ReachError, SessionError, TakeDamagedError
-from ..fileio import sha256_file
-from . import filters
-from .fit import FitParams, fit, params_dict
-from .inpaint import AssembleParams, assemble
-from .observe import Observation, observe
-from .truth import GAP_LENGTHS, Tally, gap_rows, load_truth
+from reach.capture.clean import UnusableTake
+from reach.capture.session import Session, normalise_take_id
+from reach.capture.takefile import read_take
+from reach.core.errors import InputFormatError, ReachError, SessionError, TakeDamagedError
+from reach.core.fileio import sha256_file
+from reach.core.skeleton import JOINT_NAMES, PARENTS
+from reach.denoise import filters
+from reach.denoise.fit import FitParams, fit, params_dict
+from reach.denoise.inpaint import AssembleParams, assemble
+from reach.denoise.observe import Observation, observe
+from reach.denoise.truth import GAP_LENGTHS, Tally, gap_rows, load_truth
+from reach.denoise.writer import open_output, write_take
+from reach.label.store import Label, LabelStore
 
 METHODS = ("model", "holt", "butterworth", "savgol")
 DEFAULT_FRAMES = 32      # the segment resolution when no model is loaded (filters alone)
@@ -50,12 +51,12 @@ class DenoiseResult:
 
 def load_checked_model(run):
     """The run's model, refused (one line) when it was trained on another skeleton."""
-    from ..model.generate import load_model
 
     path = Path(run)
     model_path = path / "model.pt" if path.is_dir() else path
     if not model_path.is_file():
         raise ReachError(f"{run}: no model file (expected a run folder holding model.pt, or the file)")
+    from reach.model.generate import load_model  # torch: only once a model is opened
     model = load_model(model_path)
     if tuple(model.joint_names) != JOINT_NAMES or tuple(model.parents) != PARENTS:
         raise InputFormatError(model_path, "skeleton", "the model was trained on another skeleton "
@@ -165,7 +166,6 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
     source = Session.open(session)
     output = None
     if out is not None:
-        from .writer import open_output
         output = open_output(out, source)
     filter_params = filters.make_params(method, params) if method != "model" else None
     if method == "model" and params:
@@ -201,7 +201,6 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
         for o, track, fl, fr in zip(obs, tracks, filled, fits):
             tid = o.take.path.stem
             try:
-                from .writer import write_take
                 write_take(output, o, track, fl, provenance(source, o, method, used, fr, model, run))
                 result.written.append(tid)
             except ReachError as exc:

@@ -30,7 +30,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..errors import ReachError
+from reach.core.checks import finite_number
+from reach.core.errors import ReachError
 
 GRID_FPS = 30.0  # the Kinect v2's nominal rate: the uniform grid butterworth and savgol run on
 PAD_S = 2.0  # butterworth's padding each side, seconds
@@ -186,7 +187,6 @@ def make_params(method: str, overrides: dict | None = None):
 
 
 def _check(method, p) -> None:
-    from ..checks import finite_number
     if method == "holt":
         for name in ("smoothing", "correction", "prediction"):
             finite_number(getattr(p, name), f"holt {name}", low=0, high=1)

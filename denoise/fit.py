@@ -22,9 +22,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..capture.skeleton import N_JOINTS
-from ..dataset.representation import ANCESTORS, bone_vectors
-from .observe import Observation
+from reach.core.skeleton import N_JOINTS
+from reach.dataset.representation import ANCESTORS, bone_vectors
+from reach.denoise.observe import Observation
 
 
 @dataclass(frozen=True)

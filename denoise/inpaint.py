@@ -17,7 +17,7 @@ to put where none can be trusted, and the observation keeps the say where it is 
      does not explain the jump (the raw test alone flags fast, turning motion; the residual
      test alone, every place a poor fit moves differently).
    A sample is an outlier when that departure exceeds OUTLIER_M (the dataset cleaning's jump
-   threshold, dataset/clean.py) and it is more than OUTLIER_M from what would replace it
+   threshold, capture/clean.py) and it is more than OUTLIER_M from what would replace it
    (below: else it was no gross error, and the observation stays).
    Outliers and missing samples are filled per joint: where the fit explained that joint's
    motion on the take's inliers (the residual's RMS departure from its running median below
@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..capture.skeleton import PARENTS, TOPOLOGICAL_ORDER
-from .filters import ButterworthParams, butterworth, fill_missing
-from .observe import Observation
+from reach.core.skeleton import PARENTS, TOPOLOGICAL_ORDER
+from reach.denoise.filters import ButterworthParams, butterworth, fill_missing
+from reach.denoise.observe import Observation
 
 OUTLIER_M = 0.12  # a sample departing this far from the fit's and its own run is a gross error
 WINDOW = 13       # frames of the running medians (0.43 s): a glitch of up to 6 frames is outvoted

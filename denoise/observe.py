@@ -12,14 +12,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..capture.actor import select_actor
-from ..capture.plausibility import implausible_joints
-from ..capture.skeleton import INFERRED, NOT_TRACKED, bone_lengths
-from ..capture.takefile import Take
-from ..dataset.build import floor_plane, levelling_rotation
-from ..dataset.clean import CleanConfig, UnusableTake, clean_track
-from ..dataset.labels import Label
-from ..dataset.segment import Segment, action_segment, segment_and_resample
+from reach.capture.actor import select_actor
+from reach.capture.clean import CleanConfig, UnusableTake, clean_track
+from reach.capture.plausibility import implausible_joints
+from reach.capture.takefile import Take
+from reach.core.skeleton import INFERRED, NOT_TRACKED, PARENTS, bone_lengths, hand_point
+from reach.dataset.build import floor_plane, levelling_rotation
+from reach.dataset.segment import Segment, action_segment, segment_and_resample
+from reach.denoise.filters import fill_missing
+from reach.label.propose import AutoConfig, choose_hands
+from reach.label.store import Label
 
 # Inferred joints carry a usable, noisier position (kinect.md): a third of a tracked one's say.
 INFERRED_WEIGHT = 0.3
@@ -93,8 +95,6 @@ def observe(take: Take, label: Label, frames: int, mask: tuple[int, int] | None 
     rot = levelling_rotation(plane[:3]) if plane is not None else np.eye(3)
     resampled, _ = segment_and_resample(times, cleaned, pf, qf, label.segment, frames)
     origin = (resampled[0, 0] @ rot.T).copy()
-    from ..capture.skeleton import hand_point
-    from ..dataset.autolabel import AutoConfig, choose_hands
     hands = label.hands
     if not hands:
         track = clean_track(take)
@@ -110,7 +110,6 @@ def observe(take: Take, label: Label, frames: int, mask: tuple[int, int] | None 
 def _cleaned(take, tid, raw, states, present, valid, times) -> np.ndarray:
     """The dataset's cleaning (swap and jump repair, gaps filled) of the (possibly masked)
     track; falls back to gap filling alone when cleaning refuses the take."""
-    from .filters import fill_missing
     try:
         masked = _with_track(take, tid, raw, states, present)
         return clean_track(masked, tracking_id=tid, config=CleanConfig(max_missing_fraction=0.95, max_jump_fraction=0.95,
@@ -131,7 +130,6 @@ def _with_track(take: Take, tid: int, raw, states, present) -> Take:
 def _take_lengths(raw, valid, cleaned) -> np.ndarray:
     """Median bone lengths over frames where both ends of a bone are valid (the cleaned
     track's where none are)."""
-    from ..capture.skeleton import PARENTS
     parents = np.array([max(p, 0) for p in PARENTS])
     lengths = bone_lengths(raw)
     both = valid & valid[:, parents]

@@ -4,7 +4,7 @@ every method has run; no fit or filter sees it.
 
 Per method, over the samples the sensor reported (tracked or inferred: the only ones raw has):
 - error_mean_cm, error_p95_cm: distance to truth, pooled over samples; error_mean_cm_by_group
-  over the joint groups of capture/skeleton.py (spine_head, arms, hands, legs, feet);
+  over the joint groups of core/skeleton.py (spine_head, arms, hands, legs, feet);
 - gross_error_fraction: frames with the body present where any such joint is > 10 cm off;
 - jitter: kinect.md's measure (RMS distance from a centred 5-frame moving average, first and
   last 5 frames left out; mm, the median over joints), with the truth's own beside it;
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..capture.skeleton import BONES, JOINT_GROUPS
+from reach.core.skeleton import BONES, JOINT_GROUPS
 
 GROSS_M = 0.10
 GAP_LENGTHS = (5, 10, 20)

@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.session import IDS_LOCK, Session
-from ..capture.skeleton import INFERRED
-from ..capture.takefile import TakeWriter, sidecar_path
-from ..dataset.build import check_out_is_not_input
-from ..dataset.labels import LabelStore
-from ..errors import ReachError
-from ..locking import locked
-from .observe import Observation
+from reach.capture.session import IDS_LOCK, Session
+from reach.capture.takefile import TakeWriter, sidecar_path
+from reach.core.errors import ReachError
+from reach.core.locking import locked
+from reach.core.skeleton import INFERRED
+from reach.dataset.build import check_out_is_not_input
+from reach.denoise.observe import Observation
+from reach.label.store import LabelStore
 
 LABELLER = "reach denoise"
 

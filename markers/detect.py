@@ -26,7 +26,7 @@ Last, each marker's four sides are measured again from the image itself (`edge_c
 straight line fitted to the side's edge, black border against white margin, located on many
 profiles across it, and the corners taken where adjacent lines meet. On a synthetic marker
 rendered at known sub-pixel corners (area-sampled, blur 0.7 px, noise 3 grey levels) AprilTag's
-corners are off by 0.06-0.09 px rms and the edge-fitted ones by 0.015 (tests/test_markers_edges.py);
+corners are off by 0.06-0.09 px rms and the edge-fitted ones by 0.015 (tests/markers/test_markers_edges.py);
 corners where the sides cannot be measured keep AprilTag's (and its small-marker correction).
 On the simulated camera's still boxes (simcheck.measure_static, 8 placements of 4 frames per
 distance) the 3.5 m 95th percentile fell from 3.46 / 2.10 / 1.47 cm to 1.53 / 1.69 / 0.64 with
@@ -40,11 +40,13 @@ The result is a plain dict (JSON-able) so the colour writer can store it beside 
 
 from __future__ import annotations
 
-import cv2
+from reach.core.lazy import lazy_module
+
+cv2 = lazy_module("cv2")
 import numpy as np
 
-from ..errors import ReachError
-from .object import DICTIONARY
+from reach.core.box import DICTIONARY
+from reach.core.errors import ReachError
 
 REFINE = "apriltag"
 SMALL_MARKER_PX = 35.0
@@ -60,7 +62,7 @@ class DetectionError(ReachError):
     """Stored detections that cannot be used (an unknown dictionary, malformed corners)."""
 
 
-def make_detector() -> "cv2.aruco.ArucoDetector":
+def make_detector() -> cv2.aruco.ArucoDetector:
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_APRILTAG
     dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)

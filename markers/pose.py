@@ -12,12 +12,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
+from reach.core.lazy import lazy_module
+
+cv2 = lazy_module("cv2")
 import numpy as np
 
-from .camera import CameraModel
-from .detect import check_detection
-from .object import ObjectDescription
+from reach.core.box import ObjectDescription
+from reach.core.camera import CameraModel
+from reach.markers.detect import check_detection
 
 REST_TOLERANCE_M = 0.04  # a measurement further than this from the resting place has moved
 REST_MIN_S = 0.3  # the box must be seen still this long to count as resting

@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFormatError
-from ..fileio import atomic_path
-from ..capture.skeleton import JOINT_NAMES, PARENTS
-from ..geometry import rotation_between as _between, unit as _unit
+from reach.core.errors import InputFormatError
+from reach.core.fileio import atomic_path
+from reach.core.geometry import rotation_between as _between
+from reach.core.geometry import unit as _unit
+from reach.core.skeleton import JOINT_NAMES, PARENTS
 
 MAIN_CHILD = {"SpineBase": "SpineMid", "SpineShoulder": "Neck", "WristLeft": "HandLeft", "WristRight": "HandRight"}
 UNITS_PER_METRE = 100.0

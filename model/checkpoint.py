@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .. import __version__
-from ..errors import InputFormatError, ReachError
-from ..fileio import atomic_write_bytes
-from ..capture.skeleton import JOINT_NAMES, PARENTS
+from reach import __version__
+from reach.core.errors import InputFormatError, ReachError
+from reach.core.fileio import atomic_write_bytes
+from reach.core.skeleton import JOINT_NAMES, PARENTS
 
 # What a run folder holds (model/train.py writes them; sample and evaluate read them).
 CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, MODEL_FILE = "config.json", "metrics.jsonl", "checkpoint.pt", "model.pt"

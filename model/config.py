@@ -63,8 +63,8 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..checks import finite_number
-from ..errors import InputFormatError, ReachError
+from reach.core.checks import finite_number
+from reach.core.errors import InputFormatError, ReachError
 
 ABLATIONS = ("none", "no-coord", "absolute-root", "absolute-positions")
 PRESETS = ("fast", "paper")
@@ -142,7 +142,7 @@ class TrainConfig:
         d["betas"] = list(self.betas)
         return d
 
-    def validate(self) -> "TrainConfig":
+    def validate(self) -> TrainConfig:
         for name in FLOAT_BOUNDS:
             check_setting(name, getattr(self, name), where="configuration")
         checks = [

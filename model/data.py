@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.skeleton import N_JOINTS
-from ..dataset.reader import MANIFEST_FILE, TAKES_FILE, manifest_array, read_manifest, read_takes, split_rows
-from ..errors import InputFormatError
-from ..fileio import sha256_file
+from reach.core.errors import InputFormatError
+from reach.core.fileio import sha256_file
+from reach.core.skeleton import N_JOINTS
+from reach.dataset.reader import MANIFEST_FILE, TAKES_FILE, manifest_array, read_manifest, read_takes, split_rows
 
 # What training may see: it fits on train and measures (and is tuned) on val. The test split is
 # for `reach evaluate`'s final figures alone, so no training code path asks for its rows.

@@ -10,12 +10,12 @@ here too: they come from JSON, where 1e999 reads as infinity.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
-from ..checks import finite_number
-from ..errors import InputFormatError
-from ..fileio import open_regular, read_json_object
+from reach.core.checks import finite_number
+from reach.core.errors import InputFormatError
+from reach.core.fileio import open_regular, read_json_object
 
 # A reach-and-place action segment longer than this is not one action; the fixtures' last
 # about 3 s. The model plays frames at frames / mean_duration_s.

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..errors import ReachError
+from reach.core.errors import ReachError
 
 
 @dataclass

@@ -16,10 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..checks import finite_array
-from ..errors import ReachError
-from ..fileio import atomic_path
-from ..capture.skeleton import JOINT_NAMES, PARENTS
+from reach.core.checks import finite_array
+from reach.core.errors import ReachError
+from reach.core.fileio import atomic_path
+from reach.core.skeleton import JOINT_NAMES, PARENTS
+from reach.model.bvh import write_bvh
+from reach.viz.render import render_animation, render_strip
 
 FORMATS = (".npz", ".csv", ".parquet", ".bvh", ".mp4", ".gif", ".webm", ".png")
 MAX_PICTURED = 16  # samples drawn side by side in a video or strip before it gets unreadable
@@ -82,12 +84,10 @@ def export(path, positions, pick, place, fps: float, offsets=None, extra: dict |
                 pq.write_table(table, tmp)
         return [path]
     if ext == ".bvh":
-        from .bvh import write_bvh
         paths = bvh_paths(path, n)
         for p, motion in zip(paths, positions):
             write_bvh(p, motion, 1.0 / fps, offsets)
         return paths
-    from ..dataset.render import render_animation, render_strip
     shown = min(n, MAX_PICTURED)
     motions = [positions[i] for i in range(shown)]
     goals = [(pick[i], place[i]) for i in range(shown)]

@@ -1,5 +1,5 @@
 """The fast CPU path of the networks: the same functions as reference.py's plain layers,
-arranged for speed on a few CPU cores. tests/test_model_fast.py checks every piece against the
+arranged for speed on a few CPU cores. tests/model/test_model_fast.py checks every piece against the
 reference with the same weights (outputs and gradients, float64).
 
 Tensors are channels-last throughout, (batch, frames, channels): a kernel-3 convolution in
@@ -30,8 +30,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..capture.skeleton import N_JOINTS
-from .reference import GENERATOR_WIDTHS, LEAK, MOTION_CHANNELS, UNIT_EPS, coord_code
+from reach.core.skeleton import N_JOINTS
+from reach.model.reference import GENERATOR_WIDTHS, LEAK, MOTION_CHANNELS, UNIT_EPS, coord_code
 
 # The relative representation's bone channels (joint j's axis k is channel 3 j + k) grouped by
 # axis: the 24 bones' x, then their y, then their z (the sampling path's layout).
@@ -119,7 +119,7 @@ class TimeConv(nn.Module):
     optionally after nearest x2 upsampling of x, on channels-last tensors (batch, frames, channels).
 
     The function is exactly reference.ReferenceConv's, nn.Conv1d applied to the explicit
-    concatenation (tests/test_model_fast.py checks it). Two computations, by what is cheaper
+    concatenation (tests/model/test_model_fast.py checks it). Two computations, by what is cheaper
     where:
     - With upsampling (the generator): one matrix product of the input with all three taps'
       weights side by side gives each tap's contribution, and shifted adds combine them. After

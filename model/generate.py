@@ -21,11 +21,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..checks import ValueRangeError, finite_number, position
-from ..errors import GoalError, InputFormatError
-from . import checkpoint as ckpt
-from .dataset_check import MAX_MEAN_DURATION_S
-from .networks import REPRESENTATIONS, Generator, MotionSpace
+from reach.core.checks import ValueRangeError, finite_number, position
+from reach.core.errors import GoalError, InputFormatError
+from reach.model import checkpoint as ckpt
+from reach.model.dataset_check import MAX_MEAN_DURATION_S
+from reach.model.measures import strict_goal_score
+from reach.model.networks import REPRESENTATIONS, Generator, MotionSpace
 
 SAMPLE_BATCH = 512  # motions per forward pass: its activations stay in cache (measured: 4096 runs slower)
 
@@ -169,7 +170,6 @@ def select_by_goals(drawn, pick, place) -> np.ndarray:
     """(n,) index of the candidate with the smallest measures.strict_goal_score among drawn
     (n, C, T, 25, 3), candidate c of motion i meant for pick[i] and place[i]; ties go to the
     earlier candidate."""
-    from .measures import strict_goal_score
 
     n, c = drawn.shape[:2]
     flat = drawn.reshape(n * c, *drawn.shape[2:])

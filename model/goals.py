@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .measures import SUCCESS_M, effector_goal_errors, goal_errors, goal_summary, hand_points, strict_success
+from reach.model.measures import SUCCESS_M, effector_goal_errors, goal_errors, goal_summary, hand_points, strict_success
 
 
 def hand_distances(positions: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.protocol import COLUMNS as PROTOCOL_COLUMNS
-from ..checks import MAX_POSITION_M, finite_number
-from ..errors import InputFormatError
-from ..fileio import read_input_bytes
+from reach.capture.protocol import COLUMNS as PROTOCOL_COLUMNS
+from reach.core.checks import MAX_POSITION_M, finite_number
+from reach.core.errors import InputFormatError
+from reach.core.fileio import read_input_bytes
 
 BODY_GOAL_COLUMNS = ("body_pick_x", "body_pick_y", "body_pick_z", "body_place_x", "body_place_y", "body_place_z")
 # Read for files written before the body_ names; the frame is the body frame all the same.

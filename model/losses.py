@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import torch
 
-from ..capture.skeleton import FEET
-from .measures import CONTACT_HEIGHT_M, FLOOR_PERCENTILE
+from reach.core.skeleton import FEET
+from reach.model.measures import CONTACT_HEIGHT_M, FLOOR_PERCENTILE
 
 
 def critic_loss(critic, real: torch.Tensor, fake: torch.Tensor, goals: torch.Tensor,
@@ -23,7 +23,7 @@ def critic_loss(critic, real: torch.Tensor, fake: torch.Tensor, goals: torch.Ten
     u_b = d(lambda penalty)/d(grad_b) held fixed (the slopes' own derivative is zero almost
     everywhere, as autograd also takes it). Those directional rows go through the critic in one
     batch with the real and fake motions, so each layer's weight gradient is one product over
-    3B rows. tests/test_model.py checks the gradient against autograd's double backward.
+    3B rows. tests/model/test_model.py checks the gradient against autograd's double backward.
 
     The penalty's gradient is taken with respect to the motion only (the goals are the
     condition), its norm per sample over all frames and channels; epsilon (B,) is U[0, 1] per

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..capture.skeleton import FEET, HANDS, PARENTS, hand_point
-from ..geometry import is_torch
+from reach.core.geometry import is_torch
+from reach.core.skeleton import FEET, HANDS, PARENTS, hand_point
 
 SUCCESS_M = 0.10          # goal success threshold (WANDR's wrist-goal threshold)
 CONTACT_HEIGHT_M = 0.05   # a foot closer to the floor than this is in contact
@@ -218,7 +218,7 @@ def jitter_per_clip(motions, fps) -> np.ndarray:
     """(N,) mean over joints and frames of |third difference of position| * fps^3, m/s^3.
 
     `fps` is the clips' frame rate (scalar or (N,)). The evaluation passes one rate for every
-    set (its stated rule, see reach.model.evaluate.MEASURE_RATE_RULE): a 32-frame clip
+    set (its stated rule, see reach.model.evaluation.evaluate.MEASURE_RATE_RULE): a 32-frame clip
     resampled from a 3.3 s action plays at about 10 Hz, not the sensor's 30.
     """
     m = _batch(motions)
@@ -294,7 +294,7 @@ class FeatureSpace:
     components: np.ndarray  # (n, D) orthonormal rows
 
     @classmethod
-    def fit(cls, train_motions, n_components: int = 16) -> "FeatureSpace":
+    def fit(cls, train_motions, n_components: int = 16) -> FeatureSpace:
         if not 1 <= n_components <= 16:
             raise ValueError("the feature space has 1 to 16 features")
         x = _batch(train_motions).reshape(len(train_motions), -1)

@@ -7,7 +7,7 @@ the no-autograd sampling path, the critic's directional pass for the gradient pe
 classes here fix the structure and the parameter names that model files store (dense.*,
 convs.N.weight / bias, stride1.N.* for Table 2's stride-1 rows when level_convs is 2, out.*,
 space.*), and to_reference builds the reference network with the same weights, which is what
-tests/test_model_fast.py and tests/test_model_table2.py compare against.
+tests/model/test_model_fast.py and tests/model/test_model_table2.py compare against.
 """
 
 from __future__ import annotations
@@ -17,13 +17,24 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..capture.skeleton import N_JOINTS
-from ..dataset.representation import denormalise, normalise, r_to_a, scale_goals, unscale_goals
-from ..geometry import unit
-from . import fast
-from .fast import BONES_BY_AXIS, TimeConv
-from .reference import (CRITIC_DENSE, CRITIC_LAYERS, GENERATOR_WIDTHS, GOAL_DIM, LEAK, MOTION_CHANNELS, UNIT_EPS,
-                        ReferenceConv, ReferenceCritic, ReferenceGenerator, coord_code)
+from reach.core.geometry import unit
+from reach.core.skeleton import N_JOINTS
+from reach.dataset.representation import denormalise, normalise, r_to_a, scale_goals, unscale_goals
+from reach.model import fast
+from reach.model.fast import BONES_BY_AXIS, TimeConv
+from reach.model.reference import (
+    CRITIC_DENSE,
+    CRITIC_LAYERS,
+    GENERATOR_WIDTHS,
+    GOAL_DIM,
+    LEAK,
+    MOTION_CHANNELS,
+    UNIT_EPS,
+    ReferenceConv,
+    ReferenceCritic,
+    ReferenceGenerator,
+    coord_code,
+)
 
 REPRESENTATIONS = {"none": "relative", "no-coord": "relative", "absolute-root": "absolute-root",
                    "absolute-positions": "absolute-positions"}

@@ -51,9 +51,9 @@ import math
 import torch
 from torch import nn
 
-from ..capture.skeleton import N_JOINTS
-from ..dataset.representation import denormalise, r_to_a
-from ..geometry import unit
+from reach.core.geometry import unit
+from reach.core.skeleton import N_JOINTS
+from reach.dataset.representation import denormalise, r_to_a
 
 LEAK = 0.2
 UNIT_EPS = 1e-9  # a bone shorter than this is not divided by its length (geometry.unit)

@@ -25,26 +25,26 @@ import math
 import random
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
 
-from ..errors import ReachError
-from ..fileio import append_line, atomic_path, atomic_write_json, to_json
-from ..locking import exclusive
-from . import checkpoint as ckpt
-from . import distributed
-from .checkpoint import CHECKPOINT_FILE, CONFIG_FILE, METRICS_FILE, MODEL_FILE, RUN_FILES
-from .config import TrainConfig, from_dict
-from .dataset_check import verify_dataset
-from .data import MotionData, load
-from .goals import soft_goal_loss, training_goal_metrics
-from .losses import critic_loss, foot_slide_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
-from .networks import build
-from ..overlap import refuse_overlap
+from reach.core.errors import ReachError
+from reach.core.fileio import append_line, atomic_path, atomic_write_json, to_json
+from reach.core.locking import exclusive
+from reach.core.outputs import refuse_overlap
+from reach.model import checkpoint as ckpt
+from reach.model import distributed
+from reach.model.checkpoint import CHECKPOINT_FILE, CONFIG_FILE, METRICS_FILE, MODEL_FILE, RUN_FILES
+from reach.model.config import TrainConfig, from_dict
+from reach.model.data import MotionData, load
+from reach.model.dataset_check import verify_dataset
+from reach.model.goals import soft_goal_loss, training_goal_metrics
+from reach.model.losses import critic_loss, foot_slide_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
+from reach.model.networks import build
 
 EVAL_SEED_OFFSET = 7919  # evaluation latents never share a stream with training draws
 

@@ -38,8 +38,11 @@ from starlette.requests import Request
 from starlette.responses import FileResponse, Response
 from starlette.routing import Route
 
-from ..errors import ReachError
-from .catalogue import Catalogue, UnknownTake
+from reach.core.errors import ReachError
+from reach.core.skeleton import FEET, HAND_LEFT, HAND_RIGHT, JOINT_NAMES, PARENTS
+from reach.studio import edits
+from reach.studio.catalogue import Catalogue, UnknownTake
+from reach.studio.generation import generate_message, parse_request
 
 MAX_BODY_BYTES = 64 * 1024
 COOKIE = "reach_studio_token"
@@ -87,7 +90,6 @@ def _json(obj, status: int = 200) -> Response:
 def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=None) -> Starlette:
     """The studio app over the open sessions. `model` is a loaded ReachModel (or None),
     `dataset` a studio.datasets.DatasetView (or None)."""
-    from . import edits
 
     secret = token.encode()
 
@@ -147,7 +149,6 @@ def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=No
 
     @api
     def info(request: Request, body: bytes):
-        from ..capture.skeleton import FEET, HAND_LEFT, HAND_RIGHT, JOINT_NAMES, PARENTS
 
         return _json({
             "joint_names": list(JOINT_NAMES), "parents": [int(p) for p in PARENTS],
@@ -207,7 +208,6 @@ def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=No
     def generate(request: Request, body: bytes):
         if model is None:
             return _json({"error": "no model open (reach studio --model RUN)"}, 404)
-        from .generation import generate_message, parse_request
 
         try:
             req = json.loads(body.decode("utf-8") or "null")

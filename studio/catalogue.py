@@ -27,9 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.session import Session, TAKE_RE
-from ..capture.skeleton import N_JOINTS, NOT_TRACKED
-from ..errors import ReachError, TakeDamagedError
+from reach.capture.clean import select_actor
+from reach.capture.quality import take_quality
+from reach.capture.session import TAKE_RE, Session
+from reach.capture.takefile import read_take, sidecar_path
+from reach.core.errors import ReachError, TakeDamagedError
+from reach.core.locking import LockTimeout, exclusive, lock_path
+from reach.core.skeleton import N_JOINTS, NOT_TRACKED
+from reach.dataset.build import floor_plane
+from reach.label.store import Label, LabelStore
 
 MAGIC = b"RCHF"
 ABSENT = 255
@@ -46,7 +52,6 @@ class OpenSession:
 
 
 def _quality_summary(take) -> dict:
-    from ..capture.quality import take_quality
 
     q = take_quality(take)
     jit = [v for v in q["jitter_mm"].values() if v is not None]
@@ -90,7 +95,6 @@ class Catalogue:
     # --- listing -------------------------------------------------------------------------
     def takes(self, with_quality: bool = True) -> list[dict]:
         """Every take of every open session with its label, take status and quality."""
-        from ..dataset.labels import Label, LabelStore
 
         out = []
         for skey, opened in self.sessions.items():
@@ -104,7 +108,6 @@ class Catalogue:
         return out
 
     def take(self, take_key: str) -> dict:
-        from ..dataset.labels import Label, LabelStore
 
         s, tid, path = self.resolve(take_key)
         skey = take_key.rpartition("/")[0]
@@ -114,8 +117,6 @@ class Catalogue:
     def _state(self, path: Path) -> dict:
         """take_state, cached until the take file, its sidecar or its recording lock changes
         (the page asks for the list every second or two)."""
-        from ..capture.takefile import sidecar_path
-        from ..locking import lock_path
 
         def stamp(p):
             try:
@@ -161,7 +162,6 @@ class Catalogue:
 
     def quality(self, path: Path) -> dict | None:
         """Tracking quality of a take, cached by file size and modification time."""
-        from ..capture.takefile import read_take
 
         try:
             st = path.stat()
@@ -182,9 +182,6 @@ class Catalogue:
     # --- frames --------------------------------------------------------------------------
     def frames(self, take_key: str, start: int = 0) -> bytes:
         s, tid, path = self.resolve(take_key)
-        from ..capture.takefile import read_take
-
-        from ..dataset.labels import LabelStore
 
         status = take_state(path)["status"]
         label = LabelStore(s.root).load().get(tid)
@@ -203,7 +200,6 @@ class Catalogue:
 def take_state(path: Path) -> dict:
     """status (complete, recovered, damaged, recording), frames and duration of a take file,
     from its sidecar where it has one (cheap), else by reading the stream."""
-    from ..capture.takefile import read_take, sidecar_path
 
     side = sidecar_path(path)
     if is_recording(path):
@@ -230,8 +226,7 @@ def take_state(path: Path) -> dict:
 
 def is_recording(path: Path) -> bool:
     """Whether a capture process is writing this take now: the recorder holds the take's lock
-    (reach.locking.exclusive) from the first frame to the sidecar."""
-    from ..locking import LockTimeout, exclusive, lock_path
+    (reach.core.locking.exclusive) from the first frame to the sidecar."""
 
     if not lock_path(path).exists():
         return False
@@ -243,7 +238,6 @@ def is_recording(path: Path) -> bool:
 
 
 def _actor_first(take) -> list[int]:
-    from ..dataset.clean import select_actor
 
     ids = take.body_ids()
     if not ids:
@@ -257,7 +251,6 @@ def _actor_first(take) -> list[int]:
 
 def encode_frames(take, start: int = 0, extra: dict | None = None) -> bytes:
     """The take's frames from `start` on, packed as the module docstring describes."""
-    from ..dataset.build import floor_plane
 
     n = take.n_frames
     start = max(0, min(int(start), n))

@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ReachError
-from .catalogue import encode_arrays
+from reach.core.errors import ReachError
+from reach.dataset.reader import read_manifest, read_takes
+from reach.studio.catalogue import encode_arrays
 
 
 class DatasetView:
     def __init__(self, root):
-        from ..dataset.reader import read_manifest, read_takes
 
         self.root = Path(root)
         self.manifest = read_manifest(self.root)

@@ -8,7 +8,11 @@ current label and nothing is overwritten.
 
 from __future__ import annotations
 
-from ..errors import ReachError
+from reach.capture.session import now_iso
+from reach.core.errors import ReachError
+from reach.label.review import relabel
+from reach.label.store import LabelStore, StaleLabel, check_frames, with_changes
+from reach.studio.catalogue import is_recording
 
 FIELDS = {"version", "status", "reason", "pick_frame", "place_frame", "notes", "hands"}
 STATUSES = ("unlabeled", "auto", "confirmed", "rejected")
@@ -48,10 +52,6 @@ def _frame(fields, key) -> int | None:
 def apply_edit(session, take_id: str, take_path, fields: dict, by: str):
     """Apply `fields` to the take's label if `fields["version"]` is current; returns the new
     label. Raises EditRefused (409 stale, 423 recording) or ReachError (400) for bad fields."""
-    from .catalogue import is_recording
-    from ..capture.session import now_iso
-    from ..dataset.labels import LabelStore, StaleLabel, check_frames, with_changes
-    from ..dataset.review import relabel
 
     unknown = sorted(set(fields) - FIELDS)
     if unknown:

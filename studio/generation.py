@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..checks import finite_number, position
-from ..errors import ReachError
-from .catalogue import encode_arrays
+from reach.core.checks import finite_number, position
+from reach.core.errors import ReachError
+from reach.studio.catalogue import encode_arrays
 
 MAX_SAMPLES = 16
 NEAREST_REAL = 2

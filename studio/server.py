@@ -9,6 +9,11 @@ import socket
 import sys
 from pathlib import Path
 
+from reach.core.fileio import read_json_object
+from reach.studio.app import create_app
+from reach.studio.catalogue import Catalogue
+from reach.studio.datasets import DatasetView
+
 
 def is_loopback(host: str) -> bool:
     if host == "localhost":
@@ -30,27 +35,23 @@ def bind(host: str, port: int) -> socket.socket:
 
 def build(sessions, model_path=None, dataset_path=None, by: str = "", token: str | None = None):
     """(app, token, catalogue): everything the server needs, before anything listens."""
-    from .app import create_app
-    from .catalogue import Catalogue
 
     catalogue = Catalogue(sessions)
     model = dataset = None
     if model_path is not None:
-        from ..model.generate import load_model
 
+        from reach.model.generate import load_model  # torch: only once a model is opened
         model = load_model(model_path)
         model.path = Path(model_path)
         if dataset_path is None:
             run = Path(model_path) if Path(model_path).is_dir() else Path(model_path).parent
             config = run / "config.json"
             if config.is_file():
-                from ..fileio import read_json_object
 
                 trained_on = read_json_object(config).get("dataset")
                 if trained_on and (Path(trained_on) / "manifest.json").is_file():
                     dataset_path = trained_on
     if dataset_path is not None:
-        from .datasets import DatasetView
 
         dataset = DatasetView(dataset_path)
     token = token or secrets.token_urlsafe(24)

@@ -22,9 +22,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from reach.capture.skeleton import JOINT, JOINT_NAMES, N_JOINTS, PARENTS, bone_lengths
+from reach.core.geometry import unit
+from reach.core.skeleton import JOINT, JOINT_NAMES, N_JOINTS, PARENTS, bone_lengths
 from reach.dataset.representation import a_to_r, reference_rotations, retarget
-from reach.geometry import unit
 
 REST = {
     "SpineBase": (0, 0, 0), "SpineMid": (0, 0.30, 0.01), "SpineShoulder": (0, 0.52, 0.0),

@@ -18,13 +18,13 @@ def ablation(run, session) -> dict:
     import torch
 
     from reach.capture.session import Session
-    from reach.dataset.labels import LabelStore
     from reach.denoise import filters
     from reach.denoise.api import load_checked_model
     from reach.denoise.fit import FitParams, fit
     from reach.denoise.inpaint import AssembleParams, assemble, rigid
     from reach.denoise.observe import observe
     from reach.denoise.truth import Tally, load_truth
+    from reach.label.store import LabelStore
 
     torch.set_num_threads(1)
     model = load_checked_model(run)

@@ -1,7 +1,7 @@
 """Gross-error frames near and away from the simulator's own jumps (benchmarks/DENOISE.md).
 
 The simulated actor's truth itself sometimes moves a joint faster than a body can (the head's
-yaw snaps from one side to the other within a frame; capture/sim_body.py clips the gaze angle
+yaw snaps from one side to the other within a frame; capture/sim/body.py clips the gaze angle
 relative to the trunk at +-1.2 rad, so a gaze point crossing behind or below the eyes flips it).
 The sensor follows the truth there, so raw has no gross error; any method that treats the jump
 as a glitch, or smooths across it, does. This splits each method's gross-error frames (any
@@ -48,9 +48,9 @@ def gross_frames(track, truth, valid, present, threshold: float = 0.10) -> np.nd
 def split(session, denoised: dict[str, str | Path]) -> dict:
     """Per method: gross frames in all, near a truth jump, away; and the truth jumps counted."""
     from reach.capture.session import Session
-    from reach.dataset.labels import LabelStore
     from reach.denoise.observe import observe
     from reach.denoise.truth import load_truth
+    from reach.label.store import LabelStore
 
     src = Session.open(session)
     labels = LabelStore(src.root).load()

@@ -1,0 +1,1 @@
+"""The simulated actor and sensor (`--source sim`)."""

@@ -1,0 +1,477 @@
+"""The label store: SESSION/labels.csv (the current label of every take) and
+SESSION/labels.log.jsonl (every change ever made, old and new row, so no label is lost).
+
+The CSV is the readable, diffable state; it is rewritten atomically on every change, after the
+change has been appended (and synced) to the log. A take without a row is unlabeled. Frame
+numbers index the take's recorded frames; goals are camera space, metres. Each label carries a
+`version`, bumped by every change, so an editor can say which version its change is based on
+and have a stale one refused (compare-and-set); files written before versions read as 0.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import threading
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from reach.capture.session import normalise_take_id, now_iso
+from reach.core.checks import MAX_POSITION_M, ValueRangeError, finite_number, position
+from reach.core.errors import InputFormatError, ReachError
+from reach.core.fileio import append_line, atomic_write_text, check_inside, open_regular, parse_json_strict, to_json
+from reach.core.locking import locked
+from reach.core.skeleton import HANDS
+
+LABELS_FILE = "labels.csv"
+LOG_FILE = "labels.log.jsonl"
+STATUSES = ("unlabeled", "auto", "confirmed", "rejected")
+COLUMNS = [
+    "take", "status", "pick_frame", "place_frame", "pick_x", "pick_y", "pick_z",
+    "place_x", "place_y", "place_z", "segment_start", "segment_end", "hands",
+    "labelled_by", "labelled_at", "review", "confidence", "reason", "notes", "version",
+    # Where the object itself was measured (its markers) beside the hand goals above; files
+    # written before these columns read as without them.
+    "marker_pick_x", "marker_pick_y", "marker_pick_z",
+    "marker_place_x", "marker_place_y", "marker_place_z", "goal_source",
+]
+# Where a label's goals were checked from: the object's markers, the hands alone, or a person.
+GOAL_SOURCES = ("markers", "hands", "manual")
+# Labels an automatic pass must leave alone: a person decided them.
+HUMAN_STATUSES = ("confirmed", "rejected")
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Label:
+    take: str
+    status: str = "unlabeled"
+    pick_frame: int | None = None
+    place_frame: int | None = None
+    pick: Vec3 | None = None
+    place: Vec3 | None = None
+    segment: tuple[int, int] | None = None
+    hands: str | None = None
+    labelled_by: str = ""
+    labelled_at: str = ""
+    review: bool = False
+    confidence: float | None = None
+    reason: str = ""
+    notes: str = ""
+    version: int = 0
+    marker_pick: Vec3 | None = None
+    marker_place: Vec3 | None = None
+    goal_source: str = ""
+
+    @property
+    def usable(self) -> bool:
+        """Whether the dataset builder takes it: a proposal or a confirmed label, with frames."""
+        return (self.status in ("auto", "confirmed") and self.pick_frame is not None
+                and self.place_frame is not None)
+
+    def to_row(self) -> dict[str, str]:
+        def num(v, fmt):
+            return "" if v is None else format(v, fmt)
+
+        pick = self.pick or (None, None, None)
+        place = self.place or (None, None, None)
+        seg = self.segment or (None, None)
+        mpick = self.marker_pick or (None, None, None)
+        mplace = self.marker_place or (None, None, None)
+        return {
+            "take": self.take, "status": self.status,
+            "pick_frame": num(self.pick_frame, "d"), "place_frame": num(self.place_frame, "d"),
+            "pick_x": num(pick[0], ".5f"), "pick_y": num(pick[1], ".5f"), "pick_z": num(pick[2], ".5f"),
+            "place_x": num(place[0], ".5f"), "place_y": num(place[1], ".5f"),
+            "place_z": num(place[2], ".5f"),
+            "segment_start": num(seg[0], "d"), "segment_end": num(seg[1], "d"),
+            "hands": self.hands or "", "labelled_by": self.labelled_by,
+            "labelled_at": self.labelled_at, "review": "true" if self.review else "false",
+            "confidence": num(self.confidence, ".3f"), "reason": self.reason, "notes": self.notes,
+            "version": str(self.version),
+            **{f"marker_pick_{a}": num(v, ".5f") for a, v in zip("xyz", mpick)},
+            **{f"marker_place_{a}": num(v, ".5f") for a, v in zip("xyz", mplace)},
+            "goal_source": self.goal_source,
+        }
+
+    def to_json(self) -> dict:
+        """The label as `reach label list --json` prints it."""
+        d = asdict(self)
+        d["pick"] = list(self.pick) if self.pick else None
+        d["place"] = list(self.place) if self.place else None
+        d["segment"] = list(self.segment) if self.segment else None
+        d.pop("marker_pick")
+        d.pop("marker_place")
+        d["marker_goals"] = ({"pick": list(self.marker_pick) if self.marker_pick else None,
+                              "place": list(self.marker_place) if self.marker_place else None}
+                             if self.marker_pick or self.marker_place else None)
+        d["goal_source"] = self.goal_source or ("manual" if self.status == "confirmed" else "hands")
+        return d
+
+    @classmethod
+    def from_row(cls, row: dict[str, str], path, where: str) -> Label:
+        def text(key):
+            return (row.get(key) or "").strip()
+
+        def integer(key):
+            v = text(key)
+            if not v:
+                return None
+            try:
+                return int(v)
+            except ValueError:
+                raise InputFormatError(path, where, f"{key} must be a whole number, not {v!r}") from None
+
+        def real(key, **bounds):
+            v = text(key)
+            if not v:
+                return None
+            try:
+                return finite_number(v, key, **bounds)
+            except ValueRangeError as exc:
+                raise InputFormatError(path, where, str(exc)) from None
+
+        def vec(prefix):
+            # Each coordinate finite and within MAX_POSITION_M of the camera (checks.position's
+            # bound, checked per cell: this runs for every label of every load).
+            vals = [real(f"{prefix}_{a}", low=-MAX_POSITION_M, high=MAX_POSITION_M) for a in "xyz"]
+            if all(v is None for v in vals):
+                return None
+            if any(v is None for v in vals):
+                raise InputFormatError(path, where, f"{prefix} needs all of x, y and z")
+            return tuple(vals)
+
+        take = text("take")
+        if not take.isdigit():
+            raise InputFormatError(path, where, f"take must be a take id like 0001, not {take!r}")
+        status = text("status") or "unlabeled"
+        if status not in STATUSES:
+            raise InputFormatError(path, where, f"status must be one of {', '.join(STATUSES)}, not {status!r}")
+        hands = text("hands") or None
+        if hands not in (None, *HANDS):
+            raise InputFormatError(path, where, f"hands must be left, right or both, not {hands!r}")
+        review = text("review").lower()
+        if review not in ("", "true", "false", "1", "0", "yes", "no"):
+            raise InputFormatError(path, where, f"review must be true or false, not {review!r}")
+        version = integer("version") or 0
+        if version < 0:
+            raise InputFormatError(path, where, f"version must be 0 or more, not {version}")
+        goal_source = text("goal_source")
+        if goal_source not in ("", *GOAL_SOURCES):
+            raise InputFormatError(path, where, f"goal_source must be one of {', '.join(GOAL_SOURCES)}, "
+                                   f"not {goal_source!r}")
+        start, end = integer("segment_start"), integer("segment_end")
+        if (start is None) != (end is None):
+            raise InputFormatError(path, where, "segment needs both segment_start and segment_end")
+        return cls(
+            take=normalise_take_id(take), status=status,
+            pick_frame=integer("pick_frame"), place_frame=integer("place_frame"),
+            pick=vec("pick"), place=vec("place"),
+            segment=None if start is None else (start, end), hands=hands,
+            labelled_by=text("labelled_by"), labelled_at=text("labelled_at"),
+            review=review in ("true", "1", "yes"), confidence=real("confidence", low=0.0, high=1.0),
+            reason=text("reason"), notes=text("notes"), version=version,
+            marker_pick=vec("marker_pick"), marker_place=vec("marker_place"), goal_source=goal_source,
+        )
+
+
+# Labels a process has read, by labels.csv path: (signature of both files, labels, warnings,
+# whether the log ends in a torn line). Labels are frozen, so sharing them is safe.
+_LOAD_CACHE: dict[str, tuple] = {}
+_CACHE_GUARD = threading.Lock()
+
+
+class StaleLabel(ReachError):
+    """A compare-and-set change was based on a label version that is no longer current:
+    someone else changed the take meanwhile. Carries the current label; nothing was written."""
+
+    def __init__(self, take: str, expected: int, current: Label):
+        self.take, self.expected, self.current = take, expected, current
+        super().__init__(f"take {take}: label is at version {current.version}, not {expected} "
+                         f"(changed meanwhile by {current.labelled_by or 'someone'} at "
+                         f"{current.labelled_at or '?'}); nothing written, look again and retry")
+
+
+class LabelStore:
+    """A session's labels. Every write goes through `apply`, which logs before it rewrites.
+
+    Every read-modify-write holds `locking.locked(labels.csv)`, which excludes other processes
+    and other threads, so two people labelling different takes at once both keep their work.
+    The log is the truth: a change the CSV lacks (a crash between the append and the rewrite)
+    is replayed into it by the next load, and a torn last line (a full disk) is skipped with a
+    warning. Warnings are collected in `self.warnings` for the caller to show (library code
+    never prints).
+    """
+
+    def __init__(self, session_root):
+        self.root = Path(session_root)
+        self.path = self.root / LABELS_FILE
+        self.log_path = self.root / LOG_FILE
+        self.warnings: list[str] = []
+        self._log_ends_open = False  # the log's last line lacks its newline (a torn append)
+
+    def _warn(self, text: str) -> None:
+        if text not in self.warnings:
+            self.warnings.append(text)
+
+    def _lock(self):
+        return locked(self.path, what="labels being changed")
+
+    # --- reading ------------------------------------------------------------------------
+    def _read_csv(self) -> dict[str, Label]:
+        if not self.path.exists() and not self.path.is_symlink():
+            return {}
+        check_inside(self.path, self.root)
+        try:
+            with open_regular(self.path, "labels file") as f:
+                text = f.read().decode("utf-8")
+        except OSError as exc:
+            raise InputFormatError(self.path, None, f"cannot read labels ({exc})") from None
+        except UnicodeDecodeError:
+            raise InputFormatError(self.path, None, "not a UTF-8 text file") from None
+        reader = csv.DictReader(io.StringIO(text))
+        header = reader.fieldnames or []
+        missing = [c for c in ("take", "status") if c not in header]
+        if missing:
+            raise InputFormatError(self.path, "line 1", f"missing column(s) {', '.join(missing)}")
+        labels: dict[str, Label] = {}
+        for row in reader:
+            where = f"line {reader.line_num}"
+            if None in row:
+                raise InputFormatError(self.path, where, "more fields than the header has")
+            if not any((v or "").strip() for v in row.values()):
+                continue
+            label = Label.from_row(row, self.path, where)
+            if label.take in labels:
+                raise InputFormatError(self.path, where, f"take {label.take} appears twice")
+            labels[label.take] = label
+        return labels
+
+    def _read_log(self) -> list[dict]:
+        """The log's records, oldest first. A line that is not a whole JSON record (an append
+        cut short by a full disk or a crash) is skipped with a warning."""
+        self._log_ends_open = False
+        if not self.log_path.exists() and not self.log_path.is_symlink():
+            return []
+        check_inside(self.log_path, self.root)
+        with open_regular(self.log_path, "label log") as f:
+            raw = f.read()
+        self._log_ends_open = bool(raw) and not raw.endswith(b"\n")
+        records = []
+        for n, line in enumerate(raw.split(b"\n"), 1):
+            if not line.strip():
+                continue
+            try:
+                rec = parse_json_strict(line.decode("utf-8"))
+                if not isinstance(rec, dict) or not isinstance(rec.get("new"), dict):
+                    raise ValueError("not a label record")
+                Label.from_row(rec["new"], self.log_path, f"line {n}")
+            except (ValueError, UnicodeDecodeError, ReachError) as exc:
+                self._warn(f"{self.log_path}: line {n}: skipped, not a whole label record "
+                           f"(a torn or damaged line: {str(exc)[:80]})")
+                continue
+            rec["_line"] = n
+            records.append(rec)
+        return records
+
+    def _replayed(self, labels: dict[str, Label], records: list[dict]) -> list[Label]:
+        """The labels the log holds that the CSV lacks: each take's last logged label where
+        its version is newer than the CSV's (or, for logs from before versions, differs)."""
+        last: dict[str, dict] = {}
+        for rec in records:
+            last[normalise_take_id(rec["new"]["take"])] = rec
+        missing = []
+        for tid, rec in last.items():
+            logged = Label.from_row(rec["new"], self.log_path, f"line {rec['_line']}")
+            have = labels.get(tid)
+            if have is None or logged.version > have.version or (
+                    logged.version == have.version == 0 and logged != have):
+                missing.append(logged)
+        return missing
+
+    def load(self) -> dict[str, Label]:
+        """Every take's current label. Changes the log holds and the CSV lacks are replayed
+        into the CSV first (with a warning)."""
+        # Reading needs no lock (the CSV is only ever replaced whole, by a rename), so a
+        # read-only session can be listed and built from; only a replay writes. A process that
+        # loads again (the studio, every second or two) reuses what it read while neither
+        # file has changed.
+        signature = self._signature()
+        with _CACHE_GUARD:
+            cached = _LOAD_CACHE.get(str(self.path.resolve()))
+        if cached is not None and cached[0] == signature:
+            _, labels, warnings, self._log_ends_open = cached
+            for w in warnings:
+                self._warn(w)
+            return dict(labels)
+        labels = self._read_csv()
+        if not self._replayed(labels, self._read_log()):
+            with _CACHE_GUARD:
+                _LOAD_CACHE[str(self.path.resolve())] = (signature, dict(labels), list(self.warnings),
+                                                         self._log_ends_open)
+            return labels
+        try:
+            with self._lock():
+                labels = self._read_csv()
+                missing = self._replayed(labels, self._read_log())
+                for label in missing:
+                    labels[label.take] = label
+                if missing:
+                    self._write(labels)
+                    self._warn(f"{self.path}: lacked {len(missing)} change(s) recorded in "
+                               f"{self.log_path.name} (takes {', '.join(l.take for l in missing)}); "
+                               "replayed them from the log")
+        except OSError as exc:  # a read-only session: replay in memory only
+            missing = self._replayed(labels, self._read_log())
+            for label in missing:
+                labels[label.take] = label
+            self._warn(f"{self.path}: lacks {len(missing)} change(s) recorded in {self.log_path.name}; "
+                       f"used them from the log but could not rewrite it ({exc.strerror or exc})")
+        return labels
+
+    def _signature(self) -> tuple:
+        """What identifies the two files' contents: a rewrite renames a new file into place
+        (new inode), an append grows the log."""
+        def stamp(p: Path):
+            try:
+                st = p.stat()
+            except OSError:
+                return None
+            return st.st_ino, st.st_size, st.st_mtime_ns
+        return stamp(self.path), stamp(self.log_path)
+
+    def get(self, take_id) -> Label:
+        tid = normalise_take_id(take_id)
+        return self.load().get(tid, Label(tid))
+
+    # --- writing ------------------------------------------------------------------------
+    def apply(self, changes: list[Label], action: str, by: str = "",
+              expected_version: int | dict[str, int] | None = None) -> list[Label]:
+        """Store the given labels (replacing each take's row, the version bumped); returns
+        those that changed, as stored.
+
+        `expected_version` makes it a compare-and-set: an int for a single change, or a
+        {take: version} mapping; when a take's current version differs, StaleLabel is raised
+        and nothing at all is written (a stale edit is refused, never merged).
+        """
+        if isinstance(expected_version, int) and len(changes) != 1:
+            raise ValueError("an int expected_version needs exactly one change")
+        for new in changes:
+            check_label(new)
+        with self._lock():
+            labels = self.load()
+            changed, records = [], []
+            at = now_iso()
+            for new in changes:
+                tid = new.take
+                old = labels.get(tid)
+                current = old or Label(tid)
+                want = (expected_version if isinstance(expected_version, int)
+                        else (expected_version or {}).get(tid))
+                if want is not None and want != current.version:
+                    raise StaleLabel(tid, want, current)
+                if replace(new, version=current.version) == current and old is not None:
+                    continue
+                new = replace(new, version=current.version + 1)
+                records.append({"at": at, "action": action, "by": by, "take": tid,
+                                "old": None if old is None else old.to_row(), "new": new.to_row()})
+                labels[tid] = new
+                changed.append(new)
+            if not records:
+                return []
+            # The log first (one write, synced): if the rewrite below fails, the change is
+            # still on record and the next load replays it. After a torn line the new records
+            # start on a line of their own.
+            text = "\n".join(to_json(r, what=str(self.log_path), sort_keys=True) for r in records)
+            append_line(self.log_path, ("\n" if self._log_ends_open else "") + text, root=self.root)
+            self._log_ends_open = False
+            self._write(labels)
+            return changed
+
+    def _write(self, labels: dict[str, Label]) -> None:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for tid in sorted(labels, key=int):
+            w.writerow(labels[tid].to_row())
+        check_inside(self.path, self.root)
+        atomic_write_text(self.path, buf.getvalue())
+
+    def propose(self, proposals: list[Label], by: str = "auto",
+                based_on: dict[str, int] | None = None) -> list[Label]:
+        """Store automatic proposals, never over a label a person confirmed or rejected, nor
+        over one changed since the proposal was made (its version differs from `based_on`)."""
+        with self._lock():
+            current = self.load()
+            allowed = []
+            for p in proposals:
+                now = current.get(p.take, Label(p.take))
+                if now.status in HUMAN_STATUSES:
+                    continue
+                if based_on is not None and based_on.get(p.take, 0) != now.version:
+                    self._warn(f"take {p.take}: label changed while it was being proposed; "
+                               "kept the change, not the proposal")
+                    continue
+                allowed.append(p)
+            return self.apply(allowed, "auto", by)
+
+    def history(self, take_id=None) -> list[dict]:
+        """The logged changes (of one take, given its id), oldest first."""
+        tid = None if take_id is None else normalise_take_id(take_id)
+        out = []
+        for rec in self._read_log():
+            rec.pop("_line")
+            if tid is None or rec.get("take") == tid:
+                out.append(rec)
+        return out
+
+
+def check_label(label: Label) -> None:
+    """Refuse a label that could not be stored and read back: a take id that is not one, a
+    non-finite or far-off goal, a confidence outside 0..1."""
+    normalise_take_id(label.take)
+    if label.take != normalise_take_id(label.take):
+        raise ReachError(f"take id {label.take!r} is not in its normal form "
+                         f"({normalise_take_id(label.take)})")
+    for name, goal in (("pick", label.pick), ("place", label.place),
+                       ("marker pick", label.marker_pick), ("marker place", label.marker_place)):
+        if goal is not None:
+            position(goal, f"take {label.take}: {name} goal")
+    if label.goal_source not in ("", *GOAL_SOURCES):
+        raise ReachError(f"take {label.take}: goal_source must be one of {', '.join(GOAL_SOURCES)}")
+    if label.confidence is not None:
+        finite_number(label.confidence, f"take {label.take}: confidence", low=0.0, high=1.0)
+
+
+def labeller_name(explicit: str | None = None) -> str:
+    """Who is labelling: --by, else $REACH_LABELLER, else the login name (use a pseudonym)."""
+    if explicit:
+        return explicit
+    if os.environ.get("REACH_LABELLER"):
+        return os.environ["REACH_LABELLER"]
+    try:
+        import getpass
+        return getpass.getuser()
+    except (OSError, KeyError):
+        return "unknown"
+
+
+def check_frames(label: Label, n_frames: int) -> None:
+    """Raise ReachError unless the label's frames fit a take of n_frames frames."""
+    pf, qf = label.pick_frame, label.place_frame
+    if pf is None or qf is None:
+        raise ReachError(f"take {label.take}: the label has no pick and place frames")
+    if not 0 <= pf < qf < n_frames:
+        raise ReachError(f"take {label.take}: need 0 <= pick frame < place frame < {n_frames} "
+                         f"(the take's frames), got {pf} and {qf}")
+    if label.segment is not None:
+        a, b = label.segment
+        if not 0 <= a <= pf < qf <= b < n_frames:
+            raise ReachError(f"take {label.take}: segment {a}:{b} must hold the pick and place "
+                             f"frames ({pf}, {qf}) and lie within the take's {n_frames} frames")
+
+
+def with_changes(label: Label, **changes) -> Label:
+    return replace(label, **changes)
