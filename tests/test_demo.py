@@ -7,7 +7,7 @@ from cli_helpers import reach
 
 def test_demo_runs_every_stage_and_resumes(tmp_path):
     out = tmp_path / "demo"
-    proc = reach("demo", "--takes", 40, "--minutes", 0.1, "--out", out, "--json")
+    proc = reach("demo", "--takes", 40, "--minutes", 0.1, "--out", out, "--json", subprocess_run=True)
     summary = json.loads(proc.stdout)  # the summary alone on stdout
     assert set(summary["stages"]) == {"capture", "label", "dataset", "train", "evaluate"}
     assert summary["stages"]["capture"]["recorded_now"] == 40

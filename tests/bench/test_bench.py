@@ -126,7 +126,7 @@ def test_peak_memory_is_the_measured_process_own():
 
 
 def test_reach_bench_capture_json():
-    figures = reach_json("bench", "--only", "capture", "--json")
+    figures = reach_json("bench", "--only", "capture", "--json", subprocess_run=True)
     assert set(figures) == {"recorder_ms_per_frame", "replay_frames_per_s", "recorder_colour_ms_per_frame",
                             "colour_delivered_per_s", "colour_written_per_s", "colour_written_fraction",
                             "details"}

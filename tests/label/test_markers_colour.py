@@ -30,7 +30,7 @@ def test_label_auto_show_and_export_from_the_colour_stream(tmp_path):
     shown = reach("label", "show", path, "1", "--out", tmp_path / "show.png")
     assert "colour frames" in shown.stdout
     video = tmp_path / "t.mp4"
-    reach("export-video", path, "1", "--out", video)
+    reach("export-video", path, "1", "--out", video, subprocess_run=True)
     cap = cv2.VideoCapture(str(video))
     stored = json.loads((path / "takes" / "0001.colour.json").read_text())["frames"]
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == stored > 50

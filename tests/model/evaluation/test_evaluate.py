@@ -353,7 +353,7 @@ def test_evaluate_command_on_a_trained_run(tiny_run):
     from cli_helpers import reach
 
     run, out = tiny_run / "RUN", tiny_run / "EVAL"
-    proc = reach("evaluate", run, "--json", "--out", out, "--seed", "3")
+    proc = reach("evaluate", run, "--json", "--out", out, "--seed", "3", subprocess_run=True)
     report = json.loads(proc.stdout)            # the JSON alone on stdout
     assert REQUIRED <= set(report)
     numbers = [report["goal_error_cm"][k] for k in ("pick", "place")]
@@ -413,7 +413,8 @@ def test_ablate_command_trains_and_compares_every_variant(tiny_run):
     from cli_helpers import reach
 
     out = tiny_run / "STUDY"
-    proc = reach("ablate", tiny_run / "DS", "--out", out, "--iterations", "1", "--seed", "2", "--seeds", "1")
+    proc = reach("ablate", tiny_run / "DS", "--out", out, "--iterations", "1", "--seed", "2", "--seeds", "1",
+                 subprocess_run=True)
     table = json.loads((out / "table.json").read_text())
     assert list(table["variants"]) == ["default", "paper", "no-coord", "absolute-root", "absolute-positions"]
     for name, row in table["variants"].items():
