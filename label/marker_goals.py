@@ -10,6 +10,7 @@ ReachError; label_session turns it into a warning and keeps the take's hand goal
 
 from __future__ import annotations
 
+from reach.capture import colour
 from reach.core.box import ObjectDescription
 from reach.core.camera import CameraModel
 from reach.core.errors import ReachError
@@ -21,24 +22,14 @@ class NoColour(ReachError):
     """A take without a usable colour stream."""
 
 
-def _colour_module():
-    try:
-        from reach.capture import colour
-    except ImportError:
-        return None
-    return colour
-
-
 def colour_stream_path(take_path):
-    """The colour stream beside a take file, or None where this build reads none."""
-    colour = _colour_module()
-    return None if colour is None else colour.colour_path(take_path)
+    """The colour stream beside a take file (it may not exist)."""
+    return colour.colour_path(take_path)
 
 
 def session_has_colour(session) -> bool:
     """Whether any of the session's takes has a colour stream beside it."""
-    paths = [colour_stream_path(p) for p in session.take_paths()]
-    return any(p is not None and p.exists() for p in paths)
+    return any(colour_stream_path(p).exists() for p in session.take_paths())
 
 
 def stream_marker_goals(stream, obj: ObjectDescription, where: str,
@@ -60,10 +51,7 @@ def stream_marker_goals(stream, obj: ObjectDescription, where: str,
 
 def open_colour(take_id: str, take_path):
     """The colour stream beside a take, read (capture.colour.ColourStream); NoColour (one
-    line) where this build reads none or the take was recorded without colour."""
-    colour = _colour_module()
-    if colour is None:
-        raise NoColour(f"take {take_id}: this build of reach reads no colour streams")
+    line) where the take was recorded without colour."""
     path = colour.colour_path(take_path)
     if not path.exists():
         raise NoColour(f"take {take_id}: no colour stream ({path.name}); recorded without colour")

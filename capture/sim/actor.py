@@ -40,7 +40,7 @@ from reach.capture.sim.body import (
     trunk,
     unit,
 )
-from reach.capture.sim.camera import grip_offset, object_track
+from reach.capture.sim.camera import TakeRenderer, grip_offset, object_track
 from reach.capture.sim.noise import KinectNoise, dropped_frames, frame_times, sensor_view
 from reach.capture.sim.params import ActorParams, SimParams, Style, draw_style
 from reach.capture.sim.stance import (
@@ -58,7 +58,7 @@ from reach.capture.sim.timeline import FPS, Timeline, minimum_jerk, phase_of, pl
 from reach.capture.sim.walker import passer_bodies
 from reach.core.box import ObjectDescription, held_box_in_frame
 from reach.core.camera import CameraModel
-from reach.core.errors import GoalError, ReachError
+from reach.core.errors import GoalError
 from reach.core.frames import TICKS_PER_SECOND, Body, BodyFrame, ColourImage, TakePlan
 from reach.core.skeleton import HAND_CLOSED, HAND_LEFT, HAND_OPEN, HAND_RIGHT, HANDS, JOINT, N_JOINTS, TRACKED
 
@@ -322,10 +322,6 @@ class SimSource:
 
         render = self.renderer
         if render is None:
-            try:
-                from reach.capture.sim.camera import TakeRenderer
-            except ImportError:
-                raise ReachError("sim --colour needs the simulated camera (reach.capture.sim.camera)") from None
             render = self.renderer = TakeRenderer(self.object, self.seed)
         camera = self.colour_camera()
 
