@@ -1,4 +1,4 @@
-"""Pictures of denoised takes for benchmarks/DENOISE.md: one PNG per take, the carrying hand's
+"""Pictures of denoised takes for docs/benchmarks/denoise.md: one PNG per take, the carrying hand's
 height and depth over time as raw, a filter, the model and the truth draw them (cv2, written
 by viz/charts.py's write_png).
 

@@ -36,7 +36,7 @@ to put where none can be trusted, and the observation keeps the say where it is 
    smoothed track: RIGID_PASSES passes over the bones from the root outwards, each setting
    one bone to its length by moving both ends equally along it (position-based projection:
    the least change of the two joints that restores the length).
-benchmarks/DENOISE.md has what each step does on a validation session.
+docs/benchmarks/denoise.md has what each step does on a validation session.
 """
 
 from __future__ import annotations

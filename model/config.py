@@ -21,7 +21,7 @@ unless said otherwise):
   (lr_decay 1);
 - the batch: 64; critic steps per generator step: 5 (n_critic);
 - the number of iterations: none is given; the preset keeps the package's 3000 (iterations),
-  which on a CPU is far too few for this recipe to learn (benchmarks/TRAINING_SPEED.md);
+  which on a CPU is far too few for this recipe to learn (docs/benchmarks/training-speed.md);
 - the latent the preset draws by default: a standard normal N(0, 1) (shared/reference/model.md
   reads mu 1, sigma 100 as a typo). With sigma 100 each of the 200 latent inputs of the dense
   layer has a variance of 10^4, against about 1/3 for each goal coordinate in [-1, 1], so the
@@ -48,7 +48,7 @@ each is a field here, and setting it to its paper value turns it off:
   repeated over time), not only the dense layer: the goal signal reaches the frames that
   must meet it without passing through 600 x 4 dense units first.
 - level_convs 1: only the upsampling convolution at each generator level, without Table 2's
-  stride-1 convolutions (benchmarks/THROUGHPUT.md has what they cost; the fast preset's loss
+  stride-1 convolutions (docs/benchmarks/throughput.md has what they cost; the fast preset's loss
   weights and figures were tuned and measured on this layout).
 - a larger learning rate and fewer critic steps per generator step: the critic is small and
   the penalty keeps it Lipschitz, so it keeps up at 2 steps.
@@ -112,7 +112,7 @@ class TrainConfig:
     latent_distribution: str = "normal"   # "normal" (latent_mean, latent_std) or "uniform" in [-1, 1]
     latent_mean: float = 0.0
     latent_std: float = 1.0
-    goal_weight: float = 15.0       # auxiliary goal loss, per metre of soft goal error (benchmarks/TRAINING_SPEED.md)
+    goal_weight: float = 15.0       # auxiliary goal loss, per metre of soft goal error (docs/benchmarks/training-speed.md)
     goal_temperature: float = 0.02  # metres: softness of the minimum over frames
     moment_weight: float = 0.5
     smooth_weight: float = 4.0      # moment matching of third differences in time (jerk)
@@ -123,7 +123,7 @@ class TrainConfig:
     # Exponential moving average of the generator's weights (Yazici et al. 2019): model.pt and
     # the training metrics use the average, updated after every generator step with this decay
     # (0: off, the last step's weights as the paper has them). 0.995 chosen on validation
-    # (benchmarks/TRAINING_SPEED.md).
+    # (docs/benchmarks/training-speed.md).
     ema_decay: float = 0.995
     seed: int = 0
     device: str = "auto"

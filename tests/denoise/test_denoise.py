@@ -1,5 +1,5 @@
 """reach denoise: the API and the command on the simulated fixture session, with a tiny model
-made for the test (its fits are poor: these tests check the mechanics, benchmarks/DENOISE.md
+made for the test (its fits are poor: these tests check the mechanics, docs/benchmarks/denoise.md
 the figures)."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
-"""What each part of the model method contributes (benchmarks/DENOISE.md): on one session, the
+"""What each part of the model method contributes (docs/benchmarks/denoise.md): on one session, the
 model fitted once, then the method's assembly with and without its parts, against the truth.
 
-    python benchmarks/denoise/ablation.py RUN SESSION [--json]
+    python -m reach.bench.denoise_ablation RUN SESSION [--json]
 
 Rows: butterworth (the filter alone); butterworth + rigid bones (the take's bone lengths imposed
 on the filtered track: the body prior without the learned model); the model method without the
@@ -13,18 +13,18 @@ from __future__ import annotations
 import json
 import sys
 
+from reach.capture.session import Session
+from reach.denoise import filters
+from reach.denoise.api import load_checked_model
+from reach.denoise.fit import FitParams, fit
+from reach.denoise.inpaint import AssembleParams, assemble, rigid
+from reach.denoise.observe import observe
+from reach.denoise.truth import Tally, load_truth
+from reach.label.store import LabelStore
+
 
 def ablation(run, session) -> dict:
-    import torch
-
-    from reach.capture.session import Session
-    from reach.denoise import filters
-    from reach.denoise.api import load_checked_model
-    from reach.denoise.fit import FitParams, fit
-    from reach.denoise.inpaint import AssembleParams, assemble, rigid
-    from reach.denoise.observe import observe
-    from reach.denoise.truth import Tally, load_truth
-    from reach.label.store import LabelStore
+    import torch  # torch: only once a model is opened
 
     torch.set_num_threads(1)
     model = load_checked_model(run)
@@ -36,23 +36,24 @@ def ablation(run, session) -> dict:
     fits = fit(model, obs, FitParams())
     rows = {"butterworth": [], "butterworth + rigid bones": [], "model method without rigid bones": [],
             "model method": []}
-    for o, f in zip(obs, fits):
+    for o, f in zip(obs, fits, strict=True):
         bw = filters.apply("butterworth", o.raw, o.valid, o.times)
         rows["butterworth"].append(bw)
         rows["butterworth + rigid bones"].append(rigid(bw, o.lengths))
-        rows["model method without rigid bones"].append(assemble(o, f.positions, params=AssembleParams(rigid_passes=0))[0])
+        without_rigid = assemble(o, f.positions, params=AssembleParams(rigid_passes=0))[0]
+        rows["model method without rigid bones"].append(without_rigid)
         rows["model method"].append(assemble(o, f.positions)[0])
     out = {}
     for name, tracks in rows.items():
         tally = Tally()
-        for o, tr, truth in zip(obs, tracks, truths):
+        for o, tr, truth in zip(obs, tracks, truths, strict=True):
             tally.add(tr, truth, o.valid, o.present)
         fig = tally.figures()
         out[name] = {"error_mean_cm": fig["error_mean_cm"], "hands_cm": fig["error_mean_cm_by_group"]["hands"],
                      "arms_cm": fig["error_mean_cm_by_group"]["arms"], "gross_frames": tally.gross,
                      "gross_error_fraction": fig["gross_error_fraction"], "bone_length_cv": fig["bone_length_cv"]}
     raw = Tally()
-    for o, truth in zip(obs, truths):
+    for o, truth in zip(obs, truths, strict=True):
         raw.add(o.raw, truth, o.valid, o.present)
     rf = raw.figures()
     return {"session": str(src.root), "takes": len(obs), "frames": raw.frames,
@@ -69,7 +70,8 @@ def main(argv: list[str]) -> int:
     if "--json" in argv:
         print(json.dumps(figures, indent=2))
     else:
-        print(f"{figures['takes']} takes; raw {figures['raw']['error_mean_cm']} cm, {figures['raw']['gross_frames']} gross frames")
+        raw = figures["raw"]
+        print(f"{figures['takes']} takes; raw {raw['error_mean_cm']} cm, {raw['gross_frames']} gross frames")
         for name, r in figures["rows"].items():
             print(f"{name:<34}{r['error_mean_cm']:>7.3f} cm  hands {r['hands_cm']:.3f}  arms {r['arms_cm']:.3f}  "
                   f"gross frames {r['gross_frames']}")

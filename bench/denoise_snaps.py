@@ -1,4 +1,4 @@
-"""Gross-error frames near and away from the simulator's own jumps (benchmarks/DENOISE.md).
+"""Gross-error frames near and away from the simulator's own jumps (docs/benchmarks/denoise.md).
 
 The simulated actor's truth itself sometimes moves a joint faster than a body can (the head's
 yaw snaps from one side to the other within a frame; capture/sim/body.py clips the gaze angle
@@ -8,7 +8,7 @@ as a glitch, or smooths across it, does. This splits each method's gross-error f
 reported joint > 10 cm from truth, truth.py's measure) into those within REACH frames of such a
 truth jump and the rest.
 
-    python benchmarks/denoise/snaps.py SESSION NAME=DENOISED_SESSION ... [--json]
+    python -m reach.bench.denoise_snaps SESSION NAME=DENOISED_SESSION ... [--json]
 
 prints, for raw and every denoised session (written by `reach denoise --out`), the gross frames
 in all, near a truth jump and away from one.
@@ -21,6 +21,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+from reach.capture.session import Session
+from reach.denoise.observe import observe
+from reach.denoise.truth import load_truth
+from reach.label.store import LabelStore
 
 SPEED_MPS = 5.0  # a truth joint faster than this between two frames has jumped
 REACH = 3        # frames either side of a jump counted as near it
@@ -47,11 +52,6 @@ def gross_frames(track, truth, valid, present, threshold: float = 0.10) -> np.nd
 
 def split(session, denoised: dict[str, str | Path]) -> dict:
     """Per method: gross frames in all, near a truth jump, away; and the truth jumps counted."""
-    from reach.capture.session import Session
-    from reach.denoise.observe import observe
-    from reach.denoise.truth import load_truth
-    from reach.label.store import LabelStore
-
     src = Session.open(session)
     labels = LabelStore(src.root).load()
     outs = {name: Session.open(path) for name, path in denoised.items()}
