@@ -272,10 +272,10 @@ def test_bench_colour_accounts_for_every_delivered_frame(tmp_path):
 
 
 def test_the_readme_example_reads_a_colour_stream(tmp_path):
-    """The README's plain pyarrow + cv2.imdecode example, run as written on a real stream."""
+    """The capture guide's plain pyarrow + cv2.imdecode example, run as written on a real stream."""
     from cli_helpers import REPO
 
-    readme = (REPO / "README.md").read_text()
+    readme = (REPO / "docs" / "guide" / "capture.md").read_text()
     block = readme.split("Read a stream with plain pyarrow and OpenCV:\n\n```python\n", 1)[1].split("```", 1)[0]
     assert len(block.strip().splitlines()) == 5
     (tmp_path / "takes").mkdir()
