@@ -1,6 +1,6 @@
 """Speed figures: training and sampling throughput against the machine's own fp32 matmul rate.
 
-Counting rule (shared/reference/model.md): FLOPs are 3 x the forward FLOPs that
+Counting rule (docs/reference/model.md): FLOPs are 3 x the forward FLOPs that
 torch.utils.flop_counter.FlopCounterMode reports for every network pass of an iteration,
 the gradient penalty's pass counted like the others (the counter cannot see the penalty's
 autograd.grad itself). A paper-settings iteration (batch B, 5 critic steps) is 5 x

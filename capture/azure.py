@@ -2,7 +2,7 @@
 
 The body tracking SDK gives 32 joints in millimetres in the depth camera's frame (+X right,
 +Y down, +Z forward, the camera tilted about 6 degrees down). Each Kinect v2 joint takes the
-Azure joint of the same name (kinect.md's table; SpineShoulder comes from SPINE_CHEST, which
+Azure joint of the same name (docs/reference/kinect.md's table; SpineShoulder comes from SPINE_CHEST, which
 sits lower), and positions become v2 camera space (+X to the sensor's left, +Y up, metres) by
 negating X and Y, scaling by 1/1000 and undoing the tilt. The mapping has not been checked on a
 device: a take's metadata says so.

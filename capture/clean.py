@@ -1,6 +1,6 @@
 """Choosing a take's actor and cleaning their joints: gaps, swapped limbs and gross jumps.
 
-Kinect v2 output has three kinds of damage that matter for a dataset (kinect.md): joints the
+Kinect v2 output has three kinds of damage that matter for a dataset (docs/reference/kinect.md): joints the
 sensor did not track (NotTracked; positions meaningless), left and right limbs exchanged for a
 stretch of frames, and limbs recorded in a wrong place for a few frames. Inferred joints carry a
 usable, noisier position and are kept (and counted), unless the sensor put them where no body

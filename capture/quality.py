@@ -1,4 +1,4 @@
-"""Tracking-quality figures of takes, measured the way kinect.md measures real recordings.
+"""Tracking-quality figures of takes, measured the way docs/reference/kinect.md measures real recordings.
 
 - jitter: per joint, the RMS distance (mm) of its position from a centred 5-frame moving
   average, the first and last 5 frames left out; a group's figure is the median over its joints.

@@ -66,7 +66,7 @@ def mirror_index() -> np.ndarray:
     return perm
 
 
-# Joint groups used by the tracking-quality figures (kinect.md's jitter table).
+# Joint groups used by the tracking-quality figures (docs/reference/kinect.md's jitter table).
 JOINT_GROUPS: dict[str, tuple[int, ...]] = {
     "spine_head": tuple(JOINT[n] for n in ("SpineBase", "SpineMid", "Neck", "Head", "SpineShoulder")),
     "arms": tuple(JOINT[n] for n in ("ShoulderLeft", "ShoulderRight", "ElbowLeft", "ElbowRight")),

@@ -1,5 +1,5 @@
-"""`reach build-dataset`: labelled takes of one or more sessions -> DATASET/ (see
-dataset_format in the docs: takes.parquet, manifest.json, README.md).
+"""`reach build-dataset`: labelled takes of one or more sessions -> DATASET/ (takes.parquet,
+manifest.json, README.md; docs/reference/dataset-format.md describes each).
 
 Per take: the actor's joints are cleaned (clean.py), trimmed to the labelled action segment,
 resampled on their timestamps to `frames` frames and moved to the body frame. Over the

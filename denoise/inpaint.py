@@ -31,7 +31,7 @@ to put where none can be trusted, and the observation keeps the say where it is 
    the parts, so nothing jumps where the segment begins or ends.
 4. The body is rigid: the model's motion is bone directions on the take's own bone lengths
    (fit.py retargets it so), while the sensor's skeleton breathes, each joint sliding slowly
-   along its bone (kinect.md's bone-length variation), which no low-pass removes. So the
+   along its bone (docs/reference/kinect.md's bone-length variation), which no low-pass removes. So the
    take's bone lengths (observe.py: the median over its valid frames) are imposed on the
    smoothed track: RIGID_PASSES passes over the bones from the root outwards, each setting
    one bone to its length by moving both ends equally along it (position-based projection:

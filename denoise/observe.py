@@ -23,7 +23,7 @@ from reach.denoise.filters import fill_missing
 from reach.label.propose import AutoConfig, choose_hands
 from reach.label.store import Label
 
-# Inferred joints carry a usable, noisier position (kinect.md): a third of a tracked one's say.
+# Inferred joints carry a usable, noisier position (docs/reference/kinect.md): a third of a tracked one's say.
 INFERRED_WEIGHT = 0.3
 
 

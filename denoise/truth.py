@@ -6,7 +6,7 @@ Per method, over the samples the sensor reported (tracked or inferred: the only 
 - error_mean_cm, error_p95_cm: distance to truth, pooled over samples; error_mean_cm_by_group
   over the joint groups of core/skeleton.py (spine_head, arms, hands, legs, feet);
 - gross_error_fraction: frames with the body present where any such joint is > 10 cm off;
-- jitter: kinect.md's measure (RMS distance from a centred 5-frame moving average, first and
+- jitter: docs/reference/kinect.md's measure (RMS distance from a centred 5-frame moving average, first and
   last 5 frames left out; mm, the median over joints), with the truth's own beside it;
 - bone_length_cv: per bone the coefficient of variation of its length over a take, the mean
   over bones and takes (truth's is 0: the simulated body is rigid);

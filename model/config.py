@@ -22,11 +22,10 @@ unless said otherwise):
 - the batch: 64; critic steps per generator step: 5 (n_critic);
 - the number of iterations: none is given; the preset keeps the package's 3000 (iterations),
   which on a CPU is far too few for this recipe to learn (docs/benchmarks/training-speed.md);
-- the latent the preset draws by default: a standard normal N(0, 1) (shared/reference/model.md
-  reads mu 1, sigma 100 as a typo). With sigma 100 each of the 200 latent inputs of the dense
-  layer has a variance of 10^4, against about 1/3 for each goal coordinate in [-1, 1], so the
-  goals carry about one millionth of its input variance. This is the one place the preset
-  departs from what the paper writes; `--latent paper` restores the literal draw;
+- the latent the preset draws by default: a standard normal N(0, 1), the one place the preset
+  departs from what the paper writes (the text's sigma 100 would leave the goals about a
+  millionth of the dense layer's input variance: docs/decisions/0006-paper-preset-latent.md);
+  `--latent paper` restores the literal draw;
 - the layers' details the tables leave loose (upsampling kind, leaky slope, the coordinate
   code's form, the table's "607"): model/reference.py, where the networks are written out.
 
@@ -54,7 +53,7 @@ each is a field here, and setting it to its paper value turns it off:
   the penalty keeps it Lipschitz, so it keeps up at 2 steps.
 - ema_decay > 0: model.pt holds a moving average of the generator's weights over roughly the
   last 1 / (1 - decay) steps, not the last step's weights, which wander with the adversarial
-  game (Yazici et al. 2019).
+  game (Yazici et al. 2019; the decay's choice: docs/decisions/0005-generator-weight-average.md).
 """
 
 from __future__ import annotations
@@ -112,7 +111,8 @@ class TrainConfig:
     latent_distribution: str = "normal"   # "normal" (latent_mean, latent_std) or "uniform" in [-1, 1]
     latent_mean: float = 0.0
     latent_std: float = 1.0
-    goal_weight: float = 15.0       # auxiliary goal loss, per metre of soft goal error (docs/benchmarks/training-speed.md)
+    # Auxiliary goal loss, per metre of soft goal error (docs/benchmarks/training-speed.md).
+    goal_weight: float = 15.0
     goal_temperature: float = 0.02  # metres: softness of the minimum over frames
     moment_weight: float = 0.5
     smooth_weight: float = 4.0      # moment matching of third differences in time (jerk)
@@ -123,7 +123,7 @@ class TrainConfig:
     # Exponential moving average of the generator's weights (Yazici et al. 2019): model.pt and
     # the training metrics use the average, updated after every generator step with this decay
     # (0: off, the last step's weights as the paper has them). 0.995 chosen on validation
-    # (docs/benchmarks/training-speed.md).
+    # (docs/decisions/0005-generator-weight-average.md).
     ema_decay: float = 0.995
     seed: int = 0
     device: str = "auto"

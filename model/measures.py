@@ -2,7 +2,7 @@
 takes a torch tensor, so that the soft goal loss measures the same hand points).
 
 The paper reports no numbers; these are the field's usual measures, defined in
-shared/reference/model.md ("Measuring quality"). Every function takes motions as positions in
+docs/reference/model.md ("Measuring quality"). Every function takes motions as positions in
 metres, shaped (N, T, 25, 3) (or (T, 25, 3) for one clip where noted), Y up, and returns plain
 floats or new arrays. Nothing here knows about models or files.
 

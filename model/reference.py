@@ -6,7 +6,7 @@ networks.Critic) is tested against: with the same weights (networks.to_reference
 across) both give the same outputs and gradients. Nothing here trains or samples in the
 package; read this file to see what the networks compute.
 
-Choices where the paper's tables are loose (shared/reference/model.md lists them):
+Choices where the paper's tables are loose (docs/reference/model.md lists them):
 - Generator levels (Table 2): each level is an "upsample" row that doubles time and changes the
   width (600 -> 300, 300 -> 150, 150 -> 75), then a "conv" row, stride 1, of the same width
   (300, 150, 75). A plain upsample cannot change channels as the table's "upsample" rows do;

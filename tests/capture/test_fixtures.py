@@ -14,7 +14,7 @@ import pyarrow.ipc as ipc
 from cli_helpers import FIXTURES, reach_json
 
 LAB1 = FIXTURES / "sim" / "lab1"
-TICKS_PER_SECOND = 10_000_000  # Kinect v2 RelativeTime counts 100 ns ticks (reference/kinect.md)
+TICKS_PER_SECOND = 10_000_000  # Kinect v2 RelativeTime counts 100 ns ticks (docs/reference/kinect.md)
 
 
 def _stream(path) -> tuple[pa.Table, dict, bool]:

@@ -100,7 +100,7 @@ class FakeAzure:
 
 # Written out by hand, not taken from the table under test: (Kinect v2 JointType name and
 # number, Azure Kinect body-tracking k4abt_joint_id_t name and number). Each v2 joint takes the
-# Azure joint of the same name; SpineShoulder takes SPINE_CHEST (kinect.md).
+# Azure joint of the same name; SpineShoulder takes SPINE_CHEST (docs/reference/kinect.md).
 V2_FROM_AZURE = [
     ("SpineBase", 0, "PELVIS", 0), ("SpineMid", 1, "SPINE_NAVEL", 1), ("Neck", 2, "NECK", 3),
     ("Head", 3, "HEAD", 26), ("ShoulderLeft", 4, "SHOULDER_LEFT", 5), ("ElbowLeft", 5, "ELBOW_LEFT", 6),

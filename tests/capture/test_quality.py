@@ -22,7 +22,7 @@ def test_simulated_session_looks_like_real_captures(tmp_path):
     out = reach_json("info", s, "--quality", "--json")
     q = out["session"]
     assert q["takes"] == 20 and len(out["takes"]) == 20
-    # Each group inside the range over all 9 real recordings (kinect.md).
+    # Each group inside the range over all 9 real recordings (docs/reference/kinect.md).
     ranges = {"spine_head": (0.3, 6.5), "arms": (0.6, 29), "hands": (3.7, 44), "legs": (0.4, 45), "feet": (0.5, 62)}
     for group, (lo, hi) in ranges.items():
         assert lo <= q["jitter_mm"][group] <= hi, (group, q["jitter_mm"][group])

@@ -315,7 +315,7 @@ def test_noise_figures_match_real_kinect_ranges(session, tmp_path):
     q = _session_quality(takes, tmp_path)
     print("simulated session quality:", {k: q[k] for k in ("jitter_mm", "inferred_fraction", "gaps_over_50ms")})
     jitter = q["jitter_mm"]
-    # Ranges over 9 real recordings (kinect.md); spine and head also within standing captures.
+    # Ranges over 9 real recordings (docs/reference/kinect.md); spine and head also within standing captures.
     for group, (lo, hi) in {"spine_head": (0.3, 4.8), "arms": (0.6, 29), "hands": (3.7, 44),
                             "legs": (0.4, 45), "feet": (0.5, 62)}.items():
         assert lo <= jitter[group] <= hi, (group, jitter[group])

@@ -111,7 +111,7 @@ def test_writes_the_three_files_in_the_contract_format(dataset):
 def check_invariants(out):
     """Done when 2 and 6: bones equal the manifest's, root at the origin at frame 0, unit
     directions, rToA from the manifest alone gives the positions back, and the goal error
-    measure of model.md is 0 at the labelled frames. Returns (manifest, table)."""
+    measure of docs/reference/model.md is 0 at the labelled frames. Returns (manifest, table)."""
     m, t = load(out)
     frames = m["frames"]
     pos = arr(t, "positions", (frames, 25, 3))

@@ -50,7 +50,7 @@ def reach_motion(pick, place, rng) -> np.ndarray:
 
 
 def write_dataset(root, n_train=36, n_val=12, seed=0):
-    """DATASET/takes.parquet and manifest.json per the format contract (dataset_format.md)."""
+    """DATASET/takes.parquet and manifest.json per the format contract (docs/reference/dataset-format.md)."""
     rng = np.random.default_rng(seed)
     pose = rest_pose()
     directions = unit(bone_vectors(pose))
