@@ -2,7 +2,7 @@
 are simulated, their colour frames rendered by the simulated camera (capture/sim/camera.py),
 detected and turned into goals exactly as `reach label auto` does, and compared with the
 object's true resting places (object_pick, object_place), beside the hand goals against
-the hand's. Also a static box at set distances, which is how issue 13's figures were made."""
+the hand's. Also a static box at set distances (docs/benchmarks/markers.md has the figures)."""
 
 from __future__ import annotations
 

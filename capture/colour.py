@@ -11,9 +11,8 @@ sha256) is written only when the take ends, so a stream without it reads back as
 Colour must never delay the skeleton: `ColourWriter.submit` only appends the frame to a
 bounded deque and wakes the worker; detection, downscaling, JPEG encoding and writing happen
 in the writer's own thread (OpenCV releases the GIL while it works). A frame that finds the
-deque full is dropped and counted, never waited for. (queue.Queue was measured at 12-25 us a
-refused put on this project's machines, most of the 0.03 ms a skeleton frame may cost; the
-deque's length check and append take well under one.)
+deque full is dropped and counted, never waited for (a deque, not queue.Queue, whose refused put
+costs most of a skeleton frame's budget: docs/decisions/0004-colour-stream.md).
 
 The camera model (`colour_camera`) travels with the take, in the skeleton stream's metadata
 and in the colour stream's: image size, pinhole intrinsics, OpenCV's five distortion

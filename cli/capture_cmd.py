@@ -339,7 +339,7 @@ def _truth_goals(session, take_id):
         return None
     try:
         with np.load(path) as z:
-            # The hand's goals, and (truth written since issue 13) the box's own resting places.
+            # The hand's goals, and (in newer truth files) the box's own resting places.
             keys = [k for k in ("pick", "place", "object_pick", "object_place") if k in z.files]
             out = {k: [round(float(v), 5) for v in z[k]] for k in keys}
             return out if "pick" in out and "place" in out else None

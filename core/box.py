@@ -3,7 +3,7 @@
 session.json may describe it under the `object` key; anything left out takes the default
 below (a 20 cm cube with 15 cm markers on the five faces that are not under it). 15 cm markers
 are what the accuracy figures need: with 10 cm markers depth errors pass only up to 2.5 m, and
-with 6 cm markers they reach several centimetres (issue 13's measurements).
+with 6 cm markers they reach several centimetres (docs/decisions/0003-marker-edge-fit.md).
 
 Box frame: origin at the box centre, +x right, +y up, +z front, sizes in metres. A marker on a
 face is centred on it and faces outward; its image "up" is the box's +y on the side faces and

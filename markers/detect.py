@@ -1,40 +1,22 @@
 """Finding the box's ArUco markers in a colour frame.
 
-Detection runs on the full-resolution frame with CORNER_REFINE_APRILTAG: OpenCV's default
-refinement leaves corners 0.3-0.7 px inside the marker, which makes depth come out long, and
-at 960x540 or with small markers no set-up met the accuracy goal (issue 13). AprilTag
-refinement has its own bias on small markers: issue 13 measured it pushing corners outward by
-about +0.45 px on markers under about 35 px wide, so corners of markers narrower than
-SMALL_MARKER_PX are moved back towards the marker's centre by SMALL_MARKER_BIAS_PX. That
-constant is a measurement, not the issue's figure: on this project's simulated camera (OpenCV
-5.1, JPEG 90) the outward shift on 22-35 px markers measured +0.02..+0.05 px (n = 70 markers,
-4-6 m), so it is set to 0.04 px (no test in the suite repeats that measurement, which renders
-dozens of markers). A real camera's figure should be measured the same way (a marker sheet at
-4-6 m) and set here. 15 cm markers at 1.5-3.5 m are 45-105 px wide, where no correction applies.
-A further cornerSubPix pass (window half-size 2-4 px) on wider markers was tried and left out:
-on still boxes at 1.5/2.5/3.5 m (8 placements each) it cut the 3.5 m 95th percentile from 4.66
-to 1.57 cm with seed 0, but with seed 1 it did no better (median/p95 1.36/2.18 cm against
-0.97/2.34 at 3.5 m): the gain was the placements', not the method's.
-AprilTag's corners are also in another pixel convention from the rest of OpenCV: it puts a
-pixel's centre at (0.5, 0.5), OpenCV (the camera matrix, solvePnP) at (0, 0), so every refined
-corner comes out half a pixel right of and below where the camera model has it (measured on
-this project's simulated camera: +0.54, +0.49 px mean over 56 markers at 1.5-3.5 m; none with
-CORNER_REFINE_NONE, SUBPIX or CONTOUR). Detections subtract APRILTAG_CENTRE_PX from x and y and
-say so (`centre_corrected`); stored detections without that key are corrected as they are
-read (check_detection).
-Last, each marker's four sides are measured again from the image itself (`edge_corners`): a
-straight line fitted to the side's edge, black border against white margin, located on many
-profiles across it, and the corners taken where adjacent lines meet. On a synthetic marker
-rendered at known sub-pixel corners (area-sampled, blur 0.7 px, noise 3 grey levels) AprilTag's
-corners are off by 0.06-0.09 px rms and the edge-fitted ones by 0.015 (tests/markers/test_markers_edges.py);
-corners where the sides cannot be measured keep AprilTag's (and its small-marker correction).
-On the simulated camera's still boxes (simcheck.measure_static, 8 placements of 4 frames per
-distance) the 3.5 m 95th percentile fell from 3.46 / 2.10 / 1.47 cm to 1.53 / 1.69 / 0.64 with
-seeds 0 / 1 / 2 while the simulator point-sampled the marker (edges under half a pixel wide,
-up to a quarter pixel of a vertical side's place unknowable). It now area-averages each pixel
-(capture/sim_camera._paste), as a sensor does; the same boxes then measure 0.04-0.06 cm median
-and 0.11-0.19 cm p95 at 3.5 m with the fitted edges, and 1.21-1.43 cm median with AprilTag's
-corners alone (README, accuracy).
+Detection runs on the full-resolution frame with CORNER_REFINE_APRILTAG (OpenCV's default
+refinement leaves corners inside the marker, which makes depth come out long), then:
+
+1. corners of markers narrower than SMALL_MARKER_PX are moved back towards the marker's centre
+   by SMALL_MARKER_BIAS_PX, AprilTag's outward bias on small markers. The constant is this
+   project's simulated camera's; measure a real camera's the same way (a marker sheet at 4-6 m)
+   and set it here. 15 cm markers at 1.5-3.5 m are wider than SMALL_MARKER_PX;
+2. AprilTag puts a pixel's centre at (0.5, 0.5), OpenCV (the camera matrix, solvePnP) at (0, 0):
+   detections subtract APRILTAG_CENTRE_PX from x and y and say so (`centre_corrected`); stored
+   detections without that key are corrected as they are read (check_detection);
+3. each marker's four sides are measured again from the image itself (`edge_corners`): a
+   straight line fitted to the side's edge, black border against white margin, located on many
+   profiles across it, and the corners taken where adjacent lines meet. Corners where the sides
+   cannot be measured keep AprilTag's (with the small-marker correction).
+
+What was measured and why each step is there: docs/decisions/0003-marker-edge-fit.md; the
+accuracy figures: docs/benchmarks/markers.md.
 The result is a plain dict (JSON-able) so the colour writer can store it beside each frame.
 """
 

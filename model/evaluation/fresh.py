@@ -1,5 +1,5 @@
 """Fresh data at the held-out takes' goals, for simulated sessions: the true floor of every
-measure (issue 11, item 2).
+measure.
 
 For each held-out take, K new takes are simulated by the session's own simulator settings and
 subject (the take file's metadata `sim`: seed, height, noise, SimParams as `sim.params`) at

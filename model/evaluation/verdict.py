@@ -1,15 +1,13 @@
-"""`learned: yes/no`: a rule no baseline passes and fresh data does (issue 11, item 9).
+"""`learned: yes/no`: a rule no baseline passes and fresh data does.
 
 With a fresh set (simulated data: takes re-simulated at the held-out takes' goals) every check
 is against fresh data, the true floor:
 
 - strict_success: strict success at both goals >= 0.95 x fresh data's own at the same goals;
 - frechet: Frechet to the held-out takes <= 1.5 x fresh-vs-held-out at matched goals
-  (frechet.floor_matched). Not also "below every baseline's": measured 2026-12-22 on the demo's data
-  (seeds 0, 1, 2; 60 test takes each; fresh takes choosing their own hands) the nearest-goal
-  lookup scored 142, 110 and 204 against fresh data's own 135 (interval 80-185), 105 (53-174)
-  and 180 (104-276), so that clause would fail fresh data itself. The lookup is caught by the other checks (no diversity at fixed
-  goals, 2-7 % strict success), as every baseline is by at least one;
+  (frechet.floor_matched). Not also "below every baseline's": the nearest-goal lookup can come
+  closer than fresh data itself, and is caught by the other checks (no diversity at fixed
+  goals, little strict success), as every baseline is by at least one;
 - apd: diversity at fixed goals >= 0.8 x fresh APD at the same goals;
 - foot_skating: skating ratio <= max(1.5 x fresh, fresh + 0.02) (retrieve-and-shift's feet
   slide with its offset);
@@ -21,6 +19,8 @@ Frechet interval below every baseline's estimate, APD >= 0.5 x the k-nearest pic
 nearest goals, whose spread also holds their goals'), and foot skating within the same bound of
 the held-out takes'. Lookup, shift and a collapsed model have no diversity at fixed goals; the
 k-nearest pick misses the goals.
+
+What was measured to choose the checks and thresholds: docs/decisions/0002-learned-verdict.md.
 """
 
 from __future__ import annotations
