@@ -10,12 +10,12 @@ minimum-jerk path (Flash and Hogan 1985) to it while the trunk bends, the knees 
 shoulders turn and the feet step (one at a time) as the goal requires; a short grasp; a
 carry to the place goal, stepping again if needed; release; return to rest. Whole-body
 postures for each goal come from a small search over stepping distance, trunk flexion and
-knee flexion (`solve_reach`); arms and legs from analytic IK (sim_body.py). The sensor's
-view (sim_noise.py) is laid over the noise-free motion, which is kept as the take's truth.
+knee flexion (`solve_reach`); arms and legs from analytic IK (body.py). The sensor's
+view (noise.py) is laid over the noise-free motion, which is kept as the take's truth.
 
-The parts live beside this file: the random settings (sim_params.py: SimParams, every range
-the simulator draws from), when things happen (sim_timeline.py), where the feet are and how
-they step (sim_stance.py), and the passer-by walking behind the actor (sim_walker.py).
+The parts live beside this file: the random settings (params.py: SimParams, every range
+the simulator draws from), when things happen (timeline.py), where the feet are and how
+they step (stance.py), and the passer-by walking behind the actor (walker.py).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Where the simulated feet are and how they step: stances, step plans and foot tracks.
 
 Shared by the actor (sim.py, which plans steps towards each goal) and the passer-by
-(sim_walker.py, who walks across the room).
+(walker.py, who walks across the room).
 """
 
 from __future__ import annotations
