@@ -36,13 +36,14 @@ from reach import __version__
 from reach.capture.clean import CleanConfig, UnusableTake, clean_track
 from reach.capture.session import Session
 from reach.capture.takefile import read_take
+from reach.core.bodyframe import BodyFrame
 from reach.core.checks import ValueRangeError, finite_number, position
 from reach.core.errors import InputFormatError, ReachError, SessionError, TakeDamagedError
 from reach.core.fileio import atomic_write_json, atomic_write_text, read_json_object, sha256_file
-from reach.core.geometry import rotation_between, unit_and_length
+from reach.core.geometry import unit_and_length
 from reach.core.locking import locked
 from reach.core.outputs import refuse_overlap
-from reach.core.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, hand_point, mirror_index
+from reach.core.skeleton import JOINT_NAMES, N_JOINTS, PARENTS, hand_point, mirror_index
 from reach.dataset.card import dataset_card
 from reach.dataset.representation import a_to_r, r_to_a, reference_rotations
 from reach.dataset.segment import segment_and_resample
@@ -134,25 +135,6 @@ class BuildResult:
 
 
 # --- per take ------------------------------------------------------------------------------
-def levelling_rotation(normal: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking the floor's normal to +Y (no turn about the vertical):
-    geometry.rotation_between, the one definition of it."""
-    return rotation_between(normal, np.array([0.0, 1.0, 0.0]))
-
-
-def floor_plane(floor: np.ndarray) -> np.ndarray | None:
-    """The take's floor clip plane (nx, ny, nz, w) as the median over frames, or None."""
-    rows = floor[np.isfinite(floor).all(axis=1)]
-    if not len(rows):
-        return None
-    plane = np.median(rows.astype(np.float64), axis=0)
-    norm = np.linalg.norm(plane[:3])
-    # A plane whose normal is not roughly up is a sensor glitch, not a floor.
-    if norm < 1e-6 or plane[1] / norm < 0.7:
-        return None
-    return plane / norm
-
-
 def prepare_take(take, label: Label, session: str, options: BuildOptions) -> PreparedTake:
     """Clean, trim, resample and move one labelled take to the body frame.
 
@@ -171,28 +153,16 @@ def prepare_take(take, label: Label, session: str, options: BuildOptions) -> Pre
         raise UnusableTake("timestamps do not increase")
     positions, seg = segment_and_resample(times, track.positions, pf, qf, label.segment, options.frames)
 
-    plane = floor_plane(take.floor)
-    rot = levelling_rotation(plane[:3]) if plane is not None else np.eye(3)
-    levelled = positions @ rot.T
-    origin = levelled[0, 0].copy()
-    body = levelled - origin
-
-    def to_body(goal):
-        return rot @ np.asarray(goal, np.float64) - origin
+    frame = BodyFrame.of(take, positions[0, 0])
+    body = frame.to_body(positions)
 
     if label.hands:
         hands = label.hands
     else:
         hands, _ = choose_hands(track, take.times_s, AutoConfig(clean=options.clean))
-    pick_raw = to_body(label.pick) if label.pick else hand_point(
-        (track.positions[pf] @ rot.T) - origin, hands)
-    place_raw = to_body(label.place) if label.place else hand_point(
-        (track.positions[qf] @ rot.T) - origin, hands)
-    if plane is not None:
-        floor_y = -plane[3] - origin[1]
-    else:
-        # No floor plane: the feet's low percentile, which sits a few cm above the floor.
-        floor_y = float(np.percentile(body[:, list(FEET), 1], 5))
+    pick_raw = frame.to_body(label.pick) if label.pick else hand_point(frame.to_body(track.positions[pf]), hands)
+    place_raw = frame.to_body(label.place) if label.place else hand_point(frame.to_body(track.positions[qf]), hands)
+    floor_y = frame.floor_y(body)
     pick_r, place_r = seg.resampled_frame(pf), seg.resampled_frame(qf)
     if place_r == pick_r:
         raise UnusableTake("pick and place fall on the same resampled frame")

@@ -95,10 +95,10 @@ def _fit_batch(model, obs: list[Observation], p: FitParams, targets):
         rows = o.segment.rows
         n = seg_len[i]
         if targets is None:
-            y[i, :n] = o.to_body(np.nan_to_num(o.raw[rows]))
+            y[i, :n] = o.frame.to_body(np.nan_to_num(o.raw[rows]))
             w[i, :n] = o.weights[rows]
         else:
-            y[i, :n] = o.to_body(targets[i][rows])
+            y[i, :n] = o.frame.to_body(targets[i][rows])
             w[i, :n] = 1.0
         t = o.times[rows]
         u[i, :n] = (t - t[0]) / max(t[-1] - t[0], 1e-9)
@@ -179,7 +179,7 @@ def _fit_batch(model, obs: list[Observation], p: FitParams, targets):
         inl = (w[i, :n] > 0) & (d < 2 * p.scale_m)
         residual = float((d * w[i, :n])[inl].sum() / max(w[i, :n][inl].sum(), 1e-9)) * 100
         results.append(FitResult(
-            positions=o.to_camera(body), residual_cm=round(residual, 3), goals=fitted_goals[i],
+            positions=o.frame.to_camera(body), residual_cm=round(residual, 3), goals=fitted_goals[i],
             goal_correction_cm=round(float(np.linalg.norm(dg[i].detach().numpy())) * 100, 3),
             timing_shift=round(float(shift[i].detach()), 5),
             timing_stretch=round(float(torch.exp(stretch[i].detach())), 5)))

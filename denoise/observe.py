@@ -1,6 +1,6 @@
 """One take as the denoiser sees it: the actor's raw joints with a weight per sample, the
 labelled action segment (dataset/segment.py's rule) and the dataset's body frame
-(dataset/build.py's transform), so a model's motion can be laid over the observation.
+(core/bodyframe.py), so a model's motion can be laid over the observation.
 
 Weights follow the tracking state: tracked 1, inferred INFERRED_WEIGHT, not tracked or absent
 0 (and joints where no body can be, capture/plausibility.py, 0 as cleaning treats them).
@@ -16,8 +16,8 @@ from reach.capture.actor import select_actor
 from reach.capture.clean import CleanConfig, UnusableTake, clean_track
 from reach.capture.plausibility import implausible_joints
 from reach.capture.takefile import Take
+from reach.core.bodyframe import BodyFrame
 from reach.core.skeleton import INFERRED, NOT_TRACKED, PARENTS, bone_lengths, hand_point
-from reach.dataset.build import floor_plane, levelling_rotation
 from reach.dataset.segment import Segment, action_segment, segment_and_resample
 from reach.denoise.filters import fill_missing
 from reach.label.propose import AutoConfig, choose_hands
@@ -41,19 +41,12 @@ class Observation:
     cleaned: np.ndarray    # (F, 25, 3) the dataset's cleaning of the track (swaps, jumps, gaps)
     times: np.ndarray      # (F,) seconds from the first frame
     segment: Segment
-    rotation: np.ndarray   # (3, 3) levelling: body = camera @ rotation.T - origin
-    origin: np.ndarray     # (3,) the levelled root at the segment's first frame
+    frame: BodyFrame       # the body frame: its origin is the root at the segment's first frame
     pick: np.ndarray       # (3,) body frame
     place: np.ndarray      # (3,)
     hands: str
     lengths: np.ndarray    # (25,) the take's own bone lengths (median over valid frames)
     goal_warnings: list = field(default_factory=list)  # goals outside the model's training range
-
-    def to_body(self, camera: np.ndarray) -> np.ndarray:
-        return camera @ self.rotation.T - self.origin
-
-    def to_camera(self, body: np.ndarray) -> np.ndarray:
-        return (body + self.origin) @ self.rotation
 
 
 def observe(take: Take, label: Label, frames: int, mask: tuple[int, int] | None = None) -> Observation:
@@ -91,20 +84,18 @@ def observe(take: Take, label: Label, frames: int, mask: tuple[int, int] | None 
     weights = np.where(valid, np.where(inferred, INFERRED_WEIGHT, 1.0), 0.0)
     cleaned = _cleaned(take, tid, raw, states, present, valid, times)
     seg = action_segment(times, pf, qf, label.segment, frames)
-    plane = floor_plane(take.floor)
-    rot = levelling_rotation(plane[:3]) if plane is not None else np.eye(3)
     resampled, _ = segment_and_resample(times, cleaned, pf, qf, label.segment, frames)
-    origin = (resampled[0, 0] @ rot.T).copy()
+    frame = BodyFrame.of(take, resampled[0, 0])
     hands = label.hands
     if not hands:
         track = clean_track(take)
         hands, _ = choose_hands(track, times, AutoConfig())
-    body_clean = cleaned @ rot.T - origin
-    pick = rot @ np.asarray(label.pick, np.float64) - origin if label.pick else hand_point(body_clean[pf], hands)
-    place = rot @ np.asarray(label.place, np.float64) - origin if label.place else hand_point(body_clean[qf], hands)
+    body_clean = frame.to_body(cleaned)
+    pick = frame.to_body(label.pick) if label.pick else hand_point(body_clean[pf], hands)
+    place = frame.to_body(label.place) if label.place else hand_point(body_clean[qf], hands)
     lengths = _take_lengths(raw, valid, cleaned)
     return Observation(take, label, tid, raw, states, present, valid, inferred, weights, cleaned, times,
-                       seg, rot, origin, np.asarray(pick), np.asarray(place), hands, lengths)
+                       seg, frame, np.asarray(pick), np.asarray(place), hands, lengths)
 
 
 def _cleaned(take, tid, raw, states, present, valid, times) -> np.ndarray:

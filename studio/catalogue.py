@@ -31,10 +31,10 @@ from reach.capture.clean import select_actor
 from reach.capture.quality import take_quality
 from reach.capture.session import TAKE_RE, Session
 from reach.capture.takefile import read_take, sidecar_path
+from reach.core.bodyframe import floor_plane
 from reach.core.errors import ReachError, TakeDamagedError
 from reach.core.locking import LockTimeout, exclusive, lock_path
 from reach.core.skeleton import N_JOINTS, NOT_TRACKED
-from reach.dataset.build import floor_plane
 from reach.label.store import Label, LabelStore
 
 MAGIC = b"RCHF"

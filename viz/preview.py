@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from reach.capture.clean import UnusableTake, clean_track, select_actor
+from reach.core.bodyframe import floor_plane
 from reach.core.errors import ReachError
-from reach.dataset.build import floor_plane
 from reach.label.store import Label
 from reach.viz.overlay import take_overlay_frames
 from reach.viz.render import ANIMATED, STILL, VIDEO_CODECS, render_animation, render_strip, write_image
@@ -27,7 +27,7 @@ def check_format(out) -> str:
 
 def floor_height(floor: np.ndarray, positions: np.ndarray) -> float | None:
     """The floor's height (camera y, metres) under the actor's median root position, from the
-    floor plane the dataset builder trusts (dataset.build.floor_plane), or None without one."""
+    floor plane the body frame is levelled by (core.bodyframe.floor_plane), or None without one."""
     plane = floor_plane(floor)
     if plane is None:
         return None

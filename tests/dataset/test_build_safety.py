@@ -225,7 +225,7 @@ def test_levelling_turns_a_tilted_floor_normal_to_up_without_turning_about_it():
     tilted by 10 degrees about X; levelling is the 10-degree turn about X back, nothing more."""
     import numpy as np
 
-    from reach.dataset.build import levelling_rotation
+    from reach.core.bodyframe import levelling_rotation
 
     a = np.radians(10.0)
     normal = 3.0 * np.array([0.0, np.cos(a), np.sin(a)])  # not unit length: the plane's (nx, ny, nz)
