@@ -15,6 +15,7 @@ from reach.bench import ntu_baseline
 from reach.capture.importer import import_files, parse_file
 from reach.capture.ntu import NtuRecording, format_ntu_skeleton
 from reach.capture.session import Session
+from reach.core.skeleton import KINECT_FPS
 
 # A standing person seen from the front, metres relative to SpineBase (x to the sensor's
 # left, mirror-like as the sensor reports it: the person's left side has the smaller x).
@@ -34,7 +35,7 @@ def synthetic_ntu_recording(rng: np.random.Generator, n_frames: int, n_bodies: i
     """A plausible NTU take: people standing 2.5-3.5 m away, one arm reaching, with jitter,
     a few inferred joints and changing hand states. Returns the recording and the extra
     fields (pixels, orientations, lean) its file holds."""
-    t = np.arange(n_frames) / 30.0
+    t = np.arange(n_frames) / KINECT_FPS
     body_frame = np.repeat(np.arange(n_frames), n_bodies)
     ids = _BASE_ID + rng.integers(1000, 9000) + np.arange(n_bodies)
     joints = np.empty((n_frames, n_bodies, 25, 3))

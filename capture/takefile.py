@@ -14,6 +14,7 @@ import hashlib
 import os
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ import pyarrow as pa
 
 from reach import __version__
 from reach.capture import arrowbuf
-from reach.core.errors import InputFormatError, TakeDamagedError
+from reach.core.errors import InputFormatError, ReachError, TakeDamagedError
 from reach.core.fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
 from reach.core.frames import TICKS_PER_SECOND, Body, BodyFrame
 from reach.core.skeleton import N_JOINTS, NOT_TRACKED
@@ -320,6 +321,19 @@ class Take:
     @property
     def duration_s(self) -> float:
         return float(self.times_s[-1]) if self.n_frames else 0.0
+
+    @cached_property
+    def fps(self) -> float:
+        """The take's frame rate (Hz), measured once from its timestamps: one over the median
+        step between consecutive frames whose time increases. ReachError, naming the take, when
+        it has fewer than two frames or its clock never moves forward."""
+        steps = np.diff(self.times_s)
+        steps = steps[steps > 0]
+        if not len(steps):
+            why = {0: "no frames recorded", 1: "only one frame recorded"}.get(
+                self.n_frames, "its timestamps never increase")
+            raise ReachError(f"take {self.take_id} ({self.path}): no frame rate: {why}")
+        return 1.0 / float(np.median(steps))
 
     def body_ids(self) -> list[int]:
         """Tracking ids, most frames first."""

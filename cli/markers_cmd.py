@@ -12,6 +12,7 @@ from reach.cli.progress import Progress
 from reach.core.box import ObjectDescription, session_object
 from reach.core.errors import ReachError
 from reach.core.fileio import atomic_write_bytes
+from reach.core.skeleton import KINECT_FPS
 from reach.label.marker_goals import open_colour
 from reach.label.review import check_not_input, session_inputs
 from reach.label.store import LabelStore
@@ -77,7 +78,7 @@ def export_video(session, take, out):
     positions, _ = take_positions(take_)
     label = LabelStore(s.root).get(tid)
     steps = np.diff(stream.times_s) if stream.n_frames > 1 else np.zeros(0)
-    fps = 1.0 / float(np.median(steps)) if len(steps) and np.median(steps) > 0 else 30.0
+    fps = 1.0 / float(np.median(steps)) if len(steps) and np.median(steps) > 0 else KINECT_FPS
     frames = take_overlay_frames(stream, positions, take_.timestamps, label, session_object(s),
                                  f"take {tid} colour")
     with Progress(stream.n_frames, "Exporting", "frames") as bar:

@@ -83,6 +83,11 @@ NOT_TRACKED, INFERRED, TRACKED = 0, 1, 2
 HAND_UNKNOWN, HAND_NOT_TRACKED, HAND_OPEN, HAND_CLOSED, HAND_LASSO = 0, 1, 2, 3, 4
 
 MAX_BODIES = 6
+# The sensor's frame rate (Hz): the Kinect v2's depth, infrared and body streams run at 30
+# frames per second (Microsoft's Kinect for Windows v2 sensor specification; the colour camera
+# runs at 30, or 15 in low light). The one definition of it: what a recording really ran at is
+# measured from its timestamps (capture.takefile.Take.fps).
+KINECT_FPS = 30.0
 HAND_LEFT, HAND_RIGHT = JOINT["HandLeft"], JOINT["HandRight"]
 FEET = (JOINT["FootLeft"], JOINT["FootRight"])
 # Which hand carries the object: the left, the right, or both (their midpoint is the carried point).

@@ -43,7 +43,7 @@ from reach.core.fileio import atomic_write_json, atomic_write_text, read_json_ob
 from reach.core.geometry import unit_and_length
 from reach.core.locking import locked
 from reach.core.outputs import refuse_overlap
-from reach.core.skeleton import JOINT_NAMES, N_JOINTS, PARENTS, hand_point, mirror_index
+from reach.core.skeleton import JOINT_NAMES, KINECT_FPS, N_JOINTS, PARENTS, hand_point, mirror_index
 from reach.dataset.card import dataset_card
 from reach.dataset.representation import a_to_r, r_to_a, reference_rotations
 from reach.dataset.segment import segment_and_resample
@@ -51,7 +51,7 @@ from reach.label.propose import AutoConfig, choose_hands
 from reach.label.store import Label, LabelStore
 
 SCHEMA_VERSION = 1
-SOURCE_FPS = 30
+SOURCE_FPS = int(KINECT_FPS)  # the manifest's source_fps: the sensor's rate, written as an integer
 MANIFEST_KIND = "reach-dataset"
 # The most frames per take: 1024 is 34 s at 30 Hz, several times the longest reach-and-place
 # action; more would only repeat interpolated samples (12 takes at 100000 frames were 925 MB).

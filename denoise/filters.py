@@ -32,8 +32,9 @@ import numpy as np
 
 from reach.core.checks import finite_number
 from reach.core.errors import ReachError
+from reach.core.skeleton import KINECT_FPS
 
-GRID_FPS = 30.0  # the Kinect v2's nominal rate: the uniform grid butterworth and savgol run on
+GRID_FPS = KINECT_FPS  # the Kinect v2's nominal rate: the uniform grid butterworth and savgol run on
 PAD_S = 2.0  # butterworth's padding each side, seconds
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from reach.core.errors import InputFormatError
 from reach.core.fileio import sha256_file
-from reach.core.skeleton import N_JOINTS
+from reach.core.skeleton import KINECT_FPS, N_JOINTS
 from reach.dataset.reader import MANIFEST_FILE, TAKES_FILE, manifest_array, read_manifest, read_takes, split_rows
 
 # What training may see: it fits on train and measures (and is tuned) on val. The test split is
@@ -87,7 +87,7 @@ def load(dataset, splits=TRAINING_SPLITS) -> MotionData:
         raise InputFormatError(dataset / TAKES_FILE, "column split", "no training takes")
     return MotionData(
         path=str(dataset), frames=frames, fps=frames / duration, mean_duration_s=duration,
-        source_fps=float(manifest.get("source_fps", 30)),
+        source_fps=float(manifest.get("source_fps", KINECT_FPS)),
         bone_lengths=array("bone_lengths", (N_JOINTS,)).astype(np.float32),
         reference_rotations=array("reference_rotations", (N_JOINTS, 3, 3)).astype(np.float32),
         normalisation=norm, goal_min=goal_min.astype(np.float32), goal_max=goal_max.astype(np.float32),

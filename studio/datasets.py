@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from reach.core.errors import ReachError
+from reach.core.skeleton import KINECT_FPS
 from reach.dataset.reader import read_manifest, read_takes
 from reach.studio.catalogue import encode_arrays
 
@@ -27,7 +28,7 @@ class DatasetView:
         self.card = card.read_text(encoding="utf-8") if card.is_file() else ""
         duration = float(self.manifest.get("mean_duration_s") or 0.0)
         frames = int(self.manifest["frames"])
-        self.fps = frames / duration if duration > 0 else 30.0
+        self.fps = frames / duration if duration > 0 else KINECT_FPS
 
     def __len__(self) -> int:
         return len(self.split)

@@ -79,8 +79,7 @@ def draw_take(take, label: Label, out, title: str, colour=None, obj=None) -> Pat
     highlight = (label.pick_frame, label.place_frame)
     floor_y = floor_height(take.floor, positions)
     if ext in ANIMATED or ext in VIDEO_CODECS:
-        fps = 1.0 / float(np.median(np.diff(take.times_s))) if take.n_frames > 1 else 30.0
-        render_animation([positions], [goals], out, fps=fps, highlight=[highlight],
+        render_animation([positions], [goals], out, fps=take.fps, highlight=[highlight],
                          inferred=[inferred], titles=[title], floor_y=[floor_y])
     elif colour is None:
         render_strip([positions], [goals], highlight=[highlight], out_png=out,

@@ -24,7 +24,7 @@ import numpy as np
 
 from reach.core.errors import ReachError
 from reach.core.fileio import atomic_path
-from reach.core.skeleton import BONES, JOINT_NAMES, N_JOINTS
+from reach.core.skeleton import BONES, JOINT_NAMES, KINECT_FPS, N_JOINTS
 
 PICK_RGB = (255, 0, 200)
 PLACE_RGB = (0, 220, 255)
@@ -269,7 +269,7 @@ def animation_frames(motions, goals=None, highlight=None, *, inferred=None, titl
     return out
 
 
-def render_animation(motions, goals=None, out_path=None, *, fps: float = 30.0, highlight=None,
+def render_animation(motions, goals=None, out_path=None, *, fps: float = KINECT_FPS, highlight=None,
                      inferred=None, titles=None, floor_y=None, hold_s: float = 0.4,
                      style: Style = Style()) -> int:
     """Write motions side by side as an animation; the format follows out_path's extension

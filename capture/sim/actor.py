@@ -54,13 +54,23 @@ from reach.capture.sim.stance import (
     xz,
     yaw_of,
 )
-from reach.capture.sim.timeline import FPS, Timeline, minimum_jerk, phase_of, plan_timeline, smooth_bump, transitions
+from reach.capture.sim.timeline import Timeline, minimum_jerk, phase_of, plan_timeline, smooth_bump, transitions
 from reach.capture.sim.walker import passer_bodies
 from reach.core.box import ObjectDescription, held_box_in_frame
 from reach.core.camera import CameraModel
 from reach.core.errors import GoalError, ReachError
 from reach.core.frames import TICKS_PER_SECOND, Body, BodyFrame, ColourImage, TakePlan
-from reach.core.skeleton import HAND_CLOSED, HAND_LEFT, HAND_OPEN, HAND_RIGHT, HANDS, JOINT, N_JOINTS, TRACKED
+from reach.core.skeleton import (
+    HAND_CLOSED,
+    HAND_LEFT,
+    HAND_OPEN,
+    HAND_RIGHT,
+    HANDS,
+    JOINT,
+    KINECT_FPS,
+    N_JOINTS,
+    TRACKED,
+)
 
 # Kinect v2 tracking ids seen in real files sit just above 2**56 (e.g. 72057594037931101).
 TRACKING_ID_BASE = 72_057_594_037_927_936
@@ -450,7 +460,7 @@ class SimSource:
         timeline = plan_timeline(rng, self.params.timeline, style, rest_hand, g1, g2,
                            (len(k1.steps), len(k2.steps), len(back_steps)))
 
-        n_sim = int(np.ceil(timeline.end * FPS)) + 1
+        n_sim = int(np.ceil(timeline.end * KINECT_FPS)) + 1
         offset = int(rng.integers(10_000_000, 3_000_000_000))
         ticks = frame_times(rng, n_sim, offset, self.noise)
         t = (ticks - ticks[0]) / TICKS_PER_SECOND

@@ -17,9 +17,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from reach.capture.sim.timeline import FPS
 from reach.core.geometry import unit
-from reach.core.skeleton import JOINT, N_JOINTS
+from reach.core.skeleton import JOINT, KINECT_FPS, N_JOINTS
 
 # Segment ratios of body height H from Winter, D. A. (2009), "Biomechanics and Motor Control
 # of Human Movement", 4th ed., Wiley, Fig. 4.1 (after Drillis and Contini 1966): heights
@@ -349,7 +348,7 @@ def _smooth_above(y: np.ndarray, half: int = 4) -> np.ndarray:
     return np.convolve(np.pad(high, half, mode="edge"), k, mode="valid")
 
 
-# The head's yaw (forward_kinematics): poses are sampled at the sensor's frames (FPS).
+# The head's yaw (forward_kinematics): poses are sampled at the sensor's frames (KINECT_FPS).
 GAZE_FORWARD_M = 0.05
 # rad/s: above the fastest turn the timeline plans (the whole 2.4 rad between the neck's limits
 # in its shortest gaze shift, 0.25 s, peaks at 1.875 x 2.4 / 0.25 = 18 rad/s on a minimum-jerk
@@ -404,7 +403,7 @@ def forward_kinematics(d: BodyDims, p: Pose) -> np.ndarray:
     # - it turns at most HEAD_YAW_RATE.
     h = g[:, [0, 2]] + GAZE_FORWARD_M * forward(trunk_yaw)[:, [0, 2]]
     gaze_yaw = np.arctan2(-h[:, 0], -h[:, 1])
-    rel = rate_limited(np.clip(continuous_angle(gaze_yaw - trunk_yaw), -1.2, 1.2), HEAD_YAW_RATE / FPS)
+    rel = rate_limited(np.clip(continuous_angle(gaze_yaw - trunk_yaw), -1.2, 1.2), HEAD_YAW_RATE / KINECT_FPS)
     head_yaw = trunk_yaw + rel
     pitch = np.clip(gaze_pitch, -0.7, 1.2)
     neck_dir = _bone_dir(0.75 * p.flex + 0.15 * pitch, forward(trunk_yaw + 0.3 * rel), 0.6 * p.lean, leftward(trunk_yaw))

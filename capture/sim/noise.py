@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reach.core.geometry import rotate_about
-from reach.core.skeleton import INFERRED, JOINT, JOINT_NAMES, N_JOINTS, NOT_TRACKED, PARENTS, TRACKED
+from reach.core.skeleton import INFERRED, JOINT, JOINT_NAMES, KINECT_FPS, N_JOINTS, NOT_TRACKED, PARENTS, TRACKED
 
 REFERENCE_DEPTH_M = 2.5  # the distance the per-joint figures below hold at
 
@@ -118,7 +118,7 @@ def frame_times(rng: np.random.Generator, n: int, offset_ticks: int, noise: bool
 
 def dropped_frames(rng: np.random.Generator, n: int, cfg: KinectNoise) -> np.ndarray:
     """Mask of frames the sensor never delivered: isolated, never the first or last three."""
-    p = cfg.drop_rate_per_s / 30.0 * cfg.event_scale
+    p = cfg.drop_rate_per_s / KINECT_FPS * cfg.event_scale
     drop = rng.random(n) < p
     drop[:3] = drop[-3:] = False
     drop[1:] &= ~drop[:-1]
@@ -229,7 +229,7 @@ def sensor_view(rng: np.random.Generator, truth: np.ndarray, cfg: KinectNoise | 
     # along the viewing axis, for occluded and inferred joints and for moving joints.
     speed = np.zeros((t_len, N_JOINTS))
     if t_len > 1:
-        speed[1:] = np.linalg.norm(np.diff(truth, axis=0), axis=-1) * 30.0
+        speed[1:] = np.linalg.norm(np.diff(truth, axis=0), axis=-1) * KINECT_FPS
     depth = np.clip(truth[..., 2] / REFERENCE_DEPTH_M, 0.4, 2.0) ** 2
     sigma = (cfg.jitter_mm[None] * depth + cfg.speed_mm_per_mps * speed) / 1000.0 * cfg.scale
     sigma = sigma * np.where(occluded | (states < TRACKED), cfg.occluded_factor, 1.0)

@@ -12,8 +12,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from reach.capture.sim.params import Style, TimelineParams
+from reach.core.skeleton import KINECT_FPS
 
-FPS = 30.0
 MIN_FRAMES, MAX_FRAMES = 62, 195
 
 
@@ -133,12 +133,12 @@ def plan_timeline(rng, ranges: TimelineParams, style: Style, rest_hand, pick, pl
         (carry0 - rng.uniform(*ranges.body_to_place_lead), release + rng.uniform(*ranges.body_end_jitter)),
         (back0 - rng.uniform(*ranges.body_home_lead), body_end),
     ]
-    end = max(settle + rng.uniform(*ranges.end_after_settle), MIN_FRAMES / FPS)
+    end = max(settle + rng.uniform(*ranges.end_after_settle), MIN_FRAMES / KINECT_FPS)
     timeline = Timeline(onset, (reach0, arrive1), grasp, (carry0, arrive2), release, (back0, back1),
                         settle, end, gaze, body, [s1, s2, s3])
     # Keep takes in the 60-200 frame range the rest of the pipeline expects: a take with
     # many steps is played a little faster rather than cut before the actor settles.
-    if end * FPS > MAX_FRAMES:
-        f = MAX_FRAMES / (end * FPS)
+    if end * KINECT_FPS > MAX_FRAMES:
+        f = MAX_FRAMES / (end * KINECT_FPS)
         timeline = Timeline(*(_scaled(getattr(timeline, x.name), f) for x in fields(timeline)))
     return timeline

@@ -7,8 +7,8 @@ import pytest
 
 from reach.capture.session import Session
 from reach.capture.takefile import TakeWriter, read_take, sidecar_path
-from reach.core.errors import SessionError, TakeDamagedError
-from reach.core.frames import Body, BodyFrame
+from reach.core.errors import ReachError, SessionError, TakeDamagedError
+from reach.core.frames import TICKS_PER_SECOND, Body, BodyFrame
 from reach.core.skeleton import BONES, CHILDREN, JOINT_NAMES, N_JOINTS, PARENTS, TOPOLOGICAL_ORDER, mirror_index
 
 BIG_ID = 72057594037931101  # NTU-style ids differ only in their last digits
@@ -203,3 +203,30 @@ def test_session_ids_are_never_reused(tmp_path):
     (tmp_path / "other" / "x.txt").write_text("x")
     with pytest.raises(SessionError, match="not a reach session"):
         Session.create_or_open(tmp_path / "other")
+
+
+def _take_at(tmp_path, ticks, name="0001"):
+    """A take of one body whose frames carry the given timestamps (100-ns ticks)."""
+    body = Body(BIG_ID, np.zeros((25, 3), np.float32), np.full(25, 2))
+    _write(tmp_path / f"{name}.arrows", [BodyFrame(int(t), [body]) for t in ticks])
+    return read_take(tmp_path / f"{name}.arrows")
+
+
+def test_take_fps_is_one_over_the_median_frame_step(tmp_path):
+    """25 Hz frames (400000 ticks apart) with a dropped frame, two late ones and a stall: the
+    median step is still 400000 ticks, so the rate is exactly 25 Hz."""
+    steps = [400_000] * 20 + [800_000, 400_020, 399_980, 0]
+    take = _take_at(tmp_path, np.concatenate([[5_000_000], 5_000_000 + np.cumsum(steps)]))
+    assert take.fps == pytest.approx(TICKS_PER_SECOND / 400_000, rel=1e-12)
+    assert take.fps == pytest.approx(25.0, rel=1e-12)
+    # Kinect-like steps of 333333 ticks: 30.0003 Hz.
+    take = _take_at(tmp_path, 10_000_000 + np.arange(30) * 333_333, "0002")
+    assert take.fps == pytest.approx(10_000_000 / 333_333, rel=1e-12)
+
+
+@pytest.mark.parametrize("ticks, why", [([10_000_000], "only one frame recorded"),
+                                        ([10_000_000, 10_000_000], "its timestamps never increase")])
+def test_take_without_a_frame_step_has_no_fps(tmp_path, ticks, why):
+    take = _take_at(tmp_path, ticks, "0007")
+    with pytest.raises(ReachError, match=f"take 0007 .*0007.arrows.*no frame rate: {why}"):
+        _ = take.fps
