@@ -9,6 +9,7 @@ import click
 from reach.cli.progress import Progress
 from reach.core.checks import ValueRangeError, finite_number, position
 from reach.core.fileio import to_json
+from reach.core.goals import GoalPair, Goals
 from reach.core.outputs import refuse_overlap
 from reach.model.bvh import rest_offsets
 from reach.model.checkpoint import MODEL_FILE, RUN_FILES
@@ -235,25 +236,25 @@ def sample(run, pick, place, goals_file, n, seed, candidates, interpolate, seed_
     if goals_file is not None:
         pairs = read_goals_csv(goals_file)
         per_pair = n or 1
-        goals = np.repeat(pairs, per_pair, 0)
     else:
+        pairs = Goals.of([GoalPair(pick, place, "body")])
         per_pair = n or 8
-        goals = np.repeat(np.array([pick + place]), per_pair, 0)
-    for message in model.out_of_range(goals[::per_pair]):
+    goals = pairs.repeat(per_pair)
+    for message in model.out_of_range(pairs.as_array()):
         _err(f"warning: {message}")
     if out.suffix.lower() == ".bvh":  # one file per sample: none of them may be an input either
         refuse_overlap([("--out", p) for p in bvh_paths(out, max(per_pair, 2) if interpolate else len(goals))],
                        inputs)
     if interpolate:
         seed_b = seed + 1 if seed_b is None else seed_b
-        positions = model.interpolate(goals[0, :3], goals[0, 3:], seed, seed_b, max(per_pair, 2))
-        goals = np.repeat(goals[:1], len(positions), 0)
+        positions = model.interpolate(goals.pick[0], goals.place[0], seed, seed_b, max(per_pair, 2))
+        goals = Goals.of([goals[0]]).repeat(len(positions))
     else:
-        positions = model.sample(goals[:, :3], goals[:, 3:], n=len(goals), seed=seed, candidates=candidates)
+        positions = model.sample_goals(goals, seed=seed, candidates=candidates)
     if out.suffix.lower() in (".mp4", ".gif", ".webm", ".png") and len(positions) > MAX_PICTURED:
         _err(f"warning: drawing the first {MAX_PICTURED} of {len(positions)} samples")
     goal_index = np.zeros(len(goals), np.int64) if interpolate else np.arange(len(goals)) // per_pair
-    files = export(out, positions, goals[:, :3], goals[:, 3:], model.fps,
+    files = export(out, positions, goals.pick, goals.place, model.fps,
                    offsets=rest_offsets(model.bone_lengths, model.reference_rotations),
                    extra={"seed": np.int64(seed), "goal_index": goal_index, "candidates": np.int64(candidates)})
     summary = {"files": [str(f) for f in files], "samples": int(len(positions)), "frames": model.frames,

@@ -23,6 +23,7 @@ import torch
 
 from reach.core.checks import ValueRangeError, finite_number, position
 from reach.core.errors import GoalError, InputFormatError
+from reach.core.goals import Goals
 from reach.model import checkpoint as ckpt
 from reach.model.dataset_check import MAX_MEAN_DURATION_S
 from reach.model.measures import strict_goal_score
@@ -90,7 +91,11 @@ class ReachModel:
 
     # --- goals ---------------------------------------------------------------------------
     def goals(self, pick, place, n: int) -> np.ndarray:
-        """(n, 6) goals in metres from (3,) or (n, 3) pick and place."""
+        """(n, 6) goals in metres from (3,) or (n, 3) pick and place (body frame)."""
+        return self.body_goals(pick, place, n).as_array()
+
+    def body_goals(self, pick, place, n: int) -> Goals:
+        """n body-frame goal pairs from (3,) or (n, 3) pick and place."""
         out = []
         for name, g in (("pick", pick), ("place", place)):
             a = np.asarray(g, dtype=np.float64)
@@ -99,7 +104,7 @@ class ReachModel:
             if a.shape != (n, 3):
                 raise GoalError(f"{name} must have shape (3,) or ({n}, 3), got {a.shape}")
             out.append(a)
-        return check_goals(np.concatenate(out, 1))
+        return Goals.from_array(check_goals(np.concatenate(out, 1)), "body")
 
     def out_of_range(self, goals: np.ndarray, margin: float = 0.0) -> list[str]:
         """One message per goal coordinate outside the training range (with the range)."""
@@ -141,12 +146,22 @@ class ReachModel:
             raise GoalError("n must be at least 1")
         if candidates < 1:
             raise GoalError("candidates must be at least 1")
-        goals = self.goals(pick, place, n)
+        return self.sample_goals(self.body_goals(pick, place, n), seed, candidates)
+
+    def sample_goals(self, goals: Goals, seed: int = 0, candidates: int = 1) -> np.ndarray:
+        """One motion (len(goals), frames, 25, 3) per goal pair, as sample() describes; the
+        goals must be in the body frame (camera-space goals are refused, not read as body ones)."""
+        goals.require("body", "the model's goals")
+        if not len(goals):
+            raise GoalError("n must be at least 1")
+        if candidates < 1:
+            raise GoalError("candidates must be at least 1")
+        n = len(goals)
         if candidates == 1:
-            return self.generate(self.latents(n, seed), goals)
-        drawn = self.generate(self.latents(n * candidates, seed), np.repeat(goals, candidates, 0))
+            return self.generate(self.latents(n, seed), goals.as_array())
+        drawn = self.generate(self.latents(n * candidates, seed), goals.repeat(candidates).as_array())
         drawn = drawn.reshape(n, candidates, *drawn.shape[1:])
-        return drawn[np.arange(n), select_by_goals(drawn, goals[:, :3], goals[:, 3:])]
+        return drawn[np.arange(n), select_by_goals(drawn, goals.pick, goals.place)]
 
     def interpolate(self, pick, place, seed_a: int = 0, seed_b: int = 1, n: int = 8) -> np.ndarray:
         """n motions walking the latent space from seed_a's first code to seed_b's.

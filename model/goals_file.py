@@ -23,6 +23,7 @@ from reach.capture.protocol import COLUMNS as PROTOCOL_COLUMNS
 from reach.core.checks import MAX_POSITION_M, finite_number
 from reach.core.errors import InputFormatError
 from reach.core.fileio import read_input_bytes
+from reach.core.goals import Goals
 
 BODY_GOAL_COLUMNS = ("body_pick_x", "body_pick_y", "body_pick_z", "body_place_x", "body_place_y", "body_place_z")
 # Read for files written before the body_ names; the frame is the body frame all the same.
@@ -46,8 +47,8 @@ def _columns(path: Path, fieldnames: list[str]) -> tuple[str, ...]:
                                            f"(need {', '.join(BODY_GOAL_COLUMNS)}: metres in the body frame)")
 
 
-def read_goals_csv(path) -> np.ndarray:
-    """(m, 6) goals in metres, pick then place, from a goal-pair CSV (see the module notes).
+def read_goals_csv(path) -> Goals:
+    """The m goal pairs (body frame, metres) of a goal-pair CSV (see the module notes).
 
     Every cell must be a finite number within MAX_POSITION_M of the body's root; a bad cell
     is an InputFormatError naming the file, the line and the column."""
@@ -78,7 +79,7 @@ def read_goals_csv(path) -> np.ndarray:
         raise InputFormatError(path, f"line {reader.line_num}", f"not a CSV file ({exc})") from None
     if not rows:
         raise InputFormatError(path, None, "no goal rows")
-    return np.array(rows, dtype=np.float64)
+    return Goals.from_array(np.array(rows, dtype=np.float64), "body")
 
 
 __all__ = ["read_goals_csv", "BODY_GOAL_COLUMNS", "LEGACY_GOAL_COLUMNS"]

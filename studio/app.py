@@ -213,8 +213,8 @@ def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=No
             req = json.loads(body.decode("utf-8") or "null")
         except (UnicodeDecodeError, json.JSONDecodeError):
             return _json({"error": "the body must be a JSON object"}, 400)
-        pick, place, n, seed = parse_request(req)
-        return Response(generate_message(model, dataset, pick, place, n, seed),
+        goal, n, seed = parse_request(req)
+        return Response(generate_message(model, dataset, goal, n, seed),
                         media_type="application/octet-stream")
 
     routes = [

@@ -7,13 +7,15 @@ import numpy as np
 
 from reach.core.checks import finite_number, position
 from reach.core.errors import ReachError
+from reach.core.goals import GoalPair, Goals
 from reach.studio.catalogue import encode_arrays
 
 MAX_SAMPLES = 16
 NEAREST_REAL = 2
 
 
-def parse_request(req) -> tuple[np.ndarray, np.ndarray, int, int]:
+def parse_request(req) -> tuple[GoalPair, int, int]:
+    """The generate request's goal pair (body frame, the frame the page's goals are in), n and seed."""
     if not isinstance(req, dict):
         raise ReachError("the body must be a JSON object")
     try:
@@ -25,13 +27,15 @@ def parse_request(req) -> tuple[np.ndarray, np.ndarray, int, int]:
         raise ReachError("pick and place must be lists of three numbers")
     n = int(finite_number(req.get("n", 4), "n", low=1, high=MAX_SAMPLES))
     seed = int(finite_number(req.get("seed", 0), "seed", low=0, high=2**31 - 1))
-    return pick, place, n, seed
+    return GoalPair(pick, place, "body"), n, seed
 
 
-def generate_message(model, dataset, pick, place, n: int, seed: int) -> bytes:
-    """n samples at (pick, place), then up to NEAREST_REAL real takes, as one frames message
-    whose bodies are the motions side by side (body frame, metres)."""
-    samples = model.sample(pick, place, n=n, seed=seed)  # (n, F, 25, 3)
+def generate_message(model, dataset, goal: GoalPair, n: int, seed: int) -> bytes:
+    """n samples at the goal pair (body frame), then up to NEAREST_REAL real takes, as one frames
+    message whose bodies are the motions side by side (body frame, metres)."""
+    goals = Goals.of([goal]).require("body", "the studio's goals").repeat(n)
+    samples = model.sample_goals(goals, seed=seed)  # (n, F, 25, 3)
+    pick, place = goal.pick, goal.place
     motions = [m for m in samples]
     kinds = ["sample"] * n
     nearest = []

@@ -272,8 +272,8 @@ def test_goal_files_name_the_body_frame_and_old_names_still_read(tmp_path):
                    + "".join(f"n{i},{r}\n" for i, r in enumerate(rows.splitlines())))
     old = tmp_path / "old.csv"
     old.write_text("pick_x,pick_y,pick_z,place_x,place_y,place_z\n" + rows)
-    np.testing.assert_array_equal(read_goals_csv(new), expected)
-    np.testing.assert_array_equal(read_goals_csv(old), expected)
+    np.testing.assert_array_equal(read_goals_csv(new).as_array(), expected)
+    np.testing.assert_array_equal(read_goals_csv(old).as_array(), expected)
     protocol = tmp_path / "protocol.csv"  # capture/protocol.py's header: camera-space goals
     protocol.write_text("take,pick_x,pick_y,pick_z,place_x,place_y,place_z,hands\n1,0.2,-0.2,1.4,-0.2,0.4,1.5,right\n")
     with pytest.raises(ReachError, match="is a capture protocol .goals in camera space."):
