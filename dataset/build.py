@@ -44,14 +44,12 @@ from reach.core.locking import locked
 from reach.core.outputs import refuse_overlap
 from reach.core.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, hand_point, mirror_index
 from reach.dataset.card import dataset_card
+from reach.dataset.manifest import MANIFEST_KIND, SCHEMA_VERSION, SOURCE_FPS, Manifest, Normalisation
 from reach.dataset.representation import a_to_r, r_to_a, reference_rotations
 from reach.dataset.segment import segment_and_resample
 from reach.label.propose import AutoConfig, choose_hands
 from reach.label.store import Label, LabelStore
 
-SCHEMA_VERSION = 1
-SOURCE_FPS = 30
-MANIFEST_KIND = "reach-dataset"
 # The most frames per take: 1024 is 34 s at 30 Hz, several times the longest reach-and-place
 # action; more would only repeat interpolated samples (12 takes at 100000 frames were 925 MB).
 MAX_FRAMES = 1024
@@ -424,42 +422,33 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
     goal_min, goal_max = goal_range(goals[train])
     durations = np.array([p.duration_s for p in takes])
 
-    manifest = {
-        "kind": MANIFEST_KIND,
-        "schema_version": SCHEMA_VERSION,
-        "reach_version": __version__,
-        "frames": options.frames,
-        "source_fps": SOURCE_FPS,
-        "joint_names": list(JOINT_NAMES),
-        "parents": list(PARENTS),
-        "bone_lengths": [float(v) for v in lengths],
-        "reference_directions": reference.tolist(),
-        "reference_rotations": rotations.tolist(),
-        "frame": FRAME_SENTENCE,
-        "units": "metres",
-        "normalisation": {"relative": channel_stats(relative[train]),
-                          "positions": channel_stats(positions[train])},
-        "goal_min": [float(v) for v in goal_min],
-        "goal_max": [float(v) for v in goal_max],
-        "mean_duration_s": float(durations[train].mean()),
-        "splits": {name: int((split == name).sum()) for name in ("train", "val", "test")},
-        "mirrored_takes": int(sum(p.mirrored for p in takes)),
-        "sessions": [_session_summary(s) for s in sessions],
-        "inputs": inputs,
-        "left_out": left_out,
-        "cleaning": cleaning,
-        "seed": options.seed,
-        "options": {"frames": options.frames, "val_fraction": options.val_fraction,
-                    "test_fraction": options.test_fraction,
-                    "seed": options.seed, "strict": options.strict, "mirror": options.mirror,
-                    "clean": asdict(options.clean)},
-    }
+    options_record = {"frames": options.frames, "val_fraction": options.val_fraction,
+                      "test_fraction": options.test_fraction,
+                      "seed": options.seed, "strict": options.strict, "mirror": options.mirror,
+                      "clean": asdict(options.clean)}
     if options.frames != requested:
-        manifest["options"]["frames_requested"] = requested
+        options_record["frames_requested"] = requested
+    manifest = Manifest(
+        kind=MANIFEST_KIND, schema_version=SCHEMA_VERSION, reach_version=__version__,
+        frames=options.frames, source_fps=SOURCE_FPS, joint_names=JOINT_NAMES, parents=PARENTS,
+        bone_lengths=np.asarray(lengths, np.float64), reference_directions=np.asarray(reference, np.float64),
+        reference_rotations=np.asarray(rotations, np.float64), frame=FRAME_SENTENCE, units="metres",
+        normalisation=_normalisation(channel_stats(relative[train]), channel_stats(positions[train])),
+        goal_min=np.asarray(goal_min, np.float64), goal_max=np.asarray(goal_max, np.float64),
+        mean_duration_s=float(durations[train].mean()),
+        splits={name: int((split == name).sum()) for name in ("train", "val", "test")},
+        mirrored_takes=int(sum(p.mirrored for p in takes)),
+        sessions=[_session_summary(s) for s in sessions], inputs=inputs, left_out=left_out,
+        cleaning=cleaning, seed=options.seed, options=options_record)
     table = _takes_table(takes, split, pick, place, positions, relative)
-    _write(out, table, manifest, takes, note)
+    manifest = _write(out, table, manifest, takes, note)
     used = sorted({f"{p.session}/{p.take}" for p in takes})
-    return BuildResult(3 if left_out else 0, out, used, left_out, manifest, warnings=warnings)
+    return BuildResult(3 if left_out else 0, out, used, left_out, manifest.to_json(), warnings=warnings)
+
+
+def _normalisation(relative: dict, positions: dict) -> Normalisation:
+    return Normalisation(*(np.asarray(stats[k], np.float64) for stats in (relative, positions)
+                           for k in ("mean", "std")))
 
 
 def _session_summary(s: Session) -> dict:
@@ -683,7 +672,8 @@ def _crash_point(name: str) -> None:
         os._exit(70)
 
 
-def _write(out: Path, table, manifest: dict, takes, note: Callable[[str], None]) -> None:
+def _write(out: Path, table, manifest: Manifest, takes, note: Callable[[str], None]) -> Manifest:
+    """The dataset folder at `out`; returns the manifest as written (with its outputs)."""
     import pyarrow.parquet as pq
 
 
@@ -699,12 +689,12 @@ def _write(out: Path, table, manifest: dict, takes, note: Callable[[str], None])
         pq.write_table(table, parquet, compression="zstd", compression_level=1,
                        use_dictionary=["take_id", "session", "split", "label_source", "hands"],
                        write_statistics=False, row_group_size=max(1, table.num_rows))
-        atomic_write_text(tmp / "README.md", dataset_card(manifest, takes))
+        atomic_write_text(tmp / "README.md", dataset_card(manifest.to_json(), takes))
         # Every file of the folder but the manifest itself, with its hash: what makes the
         # folder provably a build, and so replaceable by the next one.
-        manifest["outputs"] = {"takes.parquet": sha256_file(parquet),
-                               "README.md": sha256_file(tmp / "README.md")}
-        atomic_write_json(tmp / "manifest.json", manifest)
+        manifest = replace(manifest, outputs={"takes.parquet": sha256_file(parquet),
+                                              "README.md": sha256_file(tmp / "README.md")})
+        manifest.write(tmp)
         _crash_point("before-rename")
         os.unlink(marker)
         # The temporary files are private (mkstemp); a dataset is for sharing.
@@ -717,6 +707,7 @@ def _write(out: Path, table, manifest: dict, takes, note: Callable[[str], None])
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    return manifest
 
 
 def _replace_dir(new: Path, out: Path, note: Callable[[str], None]) -> None:

@@ -1,11 +1,10 @@
-"""Reading a built dataset folder (takes.parquet + manifest.json, the dataset contract): the one
-reader that training (reach.model.data), `reach evaluate` (reach.model.evaluation.data) and anyone
-loading a dataset by hand use.
+"""Reading a built dataset's takes.parquet (the dataset contract; its manifest.json is
+reach.dataset.manifest's): the one reader that training (reach.model.data), `reach evaluate`
+(reach.model.evaluation.data) and anyone loading a dataset by hand use.
 
-Every problem is an InputFormatError naming the file and the key, or the row and column: a
-missing file or key, a frame count the networks cannot use, another skeleton, an array of the
-wrong shape, a non-finite number. Only the columns asked for are read, so a reader of goals
-does not pay for positions.
+Every problem is an InputFormatError naming the file and the row and column: a missing file or
+column, an array of the wrong shape, a non-finite number. Only the columns asked for are read,
+so a reader of goals does not pay for positions.
 """
 
 from __future__ import annotations
@@ -15,10 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from reach.core.errors import InputFormatError
-from reach.core.fileio import read_json_object
-from reach.core.skeleton import JOINT_NAMES, N_JOINTS, PARENTS
+from reach.core.skeleton import N_JOINTS
 
-MANIFEST_FILE = "manifest.json"
 TAKES_FILE = "takes.parquet"
 SPLITS = ("train", "val")
 
@@ -28,48 +25,6 @@ VECTOR_COLUMNS: dict[str, tuple] = {
     "positions": ("frames", N_JOINTS, 3), "positions_raw": ("frames", N_JOINTS, 3),
     "relative": ("frames", N_JOINTS, 3),
 }
-
-
-def read_manifest(dataset, required=("frames",)) -> dict:
-    """DATASET/manifest.json as a dict, with the `required` keys present.
-
-    `frames` is always checked (a positive multiple of 8: the networks halve time three
-    times), and the skeleton, where the manifest names one, must be the Kinect v2's in SDK
-    order.
-    """
-    path = Path(dataset) / MANIFEST_FILE
-    manifest = read_json_object(path, "no such file (is this a dataset folder from `reach build-dataset`?)")
-    for key in ("frames", *required):
-        if key not in manifest:
-            raise InputFormatError(path, key, "missing")
-    frames = manifest["frames"]
-    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 8 or frames % 8:
-        raise InputFormatError(path, "frames", f"must be a positive multiple of 8 (the networks halve "
-                               f"time 3 times), got {frames!r}")
-    for key, expected in (("joint_names", JOINT_NAMES), ("parents", PARENTS)):
-        if key in manifest and list(manifest[key]) != list(expected):
-            raise InputFormatError(path, key, "not the Kinect v2 skeleton in SDK order")
-    return manifest
-
-
-def manifest_array(dataset, manifest: dict, key: str, shape: tuple[int, ...]) -> np.ndarray:
-    """manifest[key] (dotted keys reach into objects: "normalisation.relative.mean") as a
-    finite float64 array of `shape`."""
-    path = Path(dataset) / MANIFEST_FILE
-    value = manifest
-    for part in key.split("."):
-        if not isinstance(value, dict) or part not in value:
-            raise InputFormatError(path, key, "missing")
-        value = value[part]
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputFormatError(path, key, "not an array of numbers") from None
-    if a.shape != tuple(shape):
-        raise InputFormatError(path, key, f"expected shape {tuple(shape)}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputFormatError(path, key, "holds a non-finite number")
-    return a
 
 
 def read_takes(dataset, columns, frames: int) -> dict[str, np.ndarray]:
@@ -121,5 +76,4 @@ def split_rows(takes: dict, split: str) -> np.ndarray:
     return np.flatnonzero(np.asarray(takes["split"]) == split)
 
 
-__all__ = ["MANIFEST_FILE", "TAKES_FILE", "SPLITS", "VECTOR_COLUMNS", "read_manifest", "manifest_array",
-           "read_takes", "split_rows"]
+__all__ = ["TAKES_FILE", "SPLITS", "VECTOR_COLUMNS", "read_takes", "split_rows"]

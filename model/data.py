@@ -15,15 +15,16 @@ import numpy as np
 
 from reach.core.errors import InputFormatError
 from reach.core.fileio import sha256_file
-from reach.core.skeleton import N_JOINTS
-from reach.dataset.reader import MANIFEST_FILE, TAKES_FILE, manifest_array, read_manifest, read_takes, split_rows
+from reach.dataset.manifest import Manifest
+from reach.dataset.reader import TAKES_FILE, read_takes, split_rows
 
 # What training may see: it fits on train and measures (and is tuned) on val. The test split is
 # for `reach evaluate`'s final figures alone, so no training code path asks for its rows.
 TRAINING_SPLITS = ("train", "val")
 
-MANIFEST_KEYS = ("frames", "joint_names", "parents", "bone_lengths", "reference_rotations",
-                 "normalisation", "goal_min", "goal_max", "mean_duration_s")
+# What training needs of the manifest (an old-schema one may lack them: see reach.dataset.manifest).
+MANIFEST_NEEDS = ("bone_lengths", "reference_rotations", "normalisation", "goal_min", "goal_max",
+                  "mean_duration_s")
 
 
 @dataclass
@@ -58,25 +59,13 @@ def load(dataset, splits=TRAINING_SPLITS) -> MotionData:
     """Read `splits` of a dataset folder through reach.dataset.reader (by default the training
     splits, never test); errors name the file and the key, column or row."""
     dataset = Path(dataset)
-    manifest = read_manifest(dataset, MANIFEST_KEYS)
-    mpath = dataset / MANIFEST_FILE
-    frames = manifest["frames"]
-
-    def array(key, shape):
-        return manifest_array(dataset, manifest, key, shape)
-
-    norm = {}
-    for rep in ("relative", "positions"):
-        norm[rep] = {k: array(f"normalisation.{rep}.{k}", (N_JOINTS * 3,)).astype(np.float32)
-                     for k in ("mean", "std")}
-        if np.any(norm[rep]["std"] <= 0):
-            raise InputFormatError(mpath, f"normalisation.{rep}.std", "must be positive")
-    goal_min, goal_max = array("goal_min", (6,)), array("goal_max", (6,))
-    if np.any(goal_max <= goal_min):
-        raise InputFormatError(mpath, "goal_max", "must exceed goal_min in every coordinate")
-    duration = float(array("mean_duration_s", ()))
-    if not duration > 0:
-        raise InputFormatError(mpath, "mean_duration_s", "must be positive")
+    manifest = Manifest.read(dataset, MANIFEST_NEEDS)
+    frames = manifest.frames
+    n = manifest.normalisation
+    f32 = lambda a: a.astype(np.float32)  # noqa: E731
+    norm = {"relative": {"mean": f32(n.relative_mean), "std": f32(n.relative_std)},
+            "positions": {"mean": f32(n.positions_mean), "std": f32(n.positions_std)}}
+    duration = manifest.mean_duration_s
 
     takes = read_takes(dataset, ("take_id", "split", "pick", "place", "positions"), frames)
     positions = takes["positions"].astype(np.float32)
@@ -87,10 +76,9 @@ def load(dataset, splits=TRAINING_SPLITS) -> MotionData:
         raise InputFormatError(dataset / TAKES_FILE, "column split", "no training takes")
     return MotionData(
         path=str(dataset), frames=frames, fps=frames / duration, mean_duration_s=duration,
-        source_fps=float(manifest.get("source_fps", 30)),
-        bone_lengths=array("bone_lengths", (N_JOINTS,)).astype(np.float32),
-        reference_rotations=array("reference_rotations", (N_JOINTS, 3, 3)).astype(np.float32),
-        normalisation=norm, goal_min=goal_min.astype(np.float32), goal_max=goal_max.astype(np.float32),
+        source_fps=manifest.source_fps,
+        bone_lengths=f32(manifest.bone_lengths), reference_rotations=f32(manifest.reference_rotations),
+        normalisation=norm, goal_min=f32(manifest.goal_min), goal_max=f32(manifest.goal_max),
         take_ids={s: ids[r].tolist() for s, r in rows.items()},
         positions={s: positions[r] for s, r in rows.items()},
         goals={s: goals[r] for s, r in rows.items()},
@@ -98,4 +86,4 @@ def load(dataset, splits=TRAINING_SPLITS) -> MotionData:
     )
 
 
-__all__ = ["MotionData", "load", "MANIFEST_KEYS", "TRAINING_SPLITS"]
+__all__ = ["MotionData", "load", "MANIFEST_NEEDS", "TRAINING_SPLITS"]

@@ -4,7 +4,7 @@ A dataset is years of a lab's captures on a disk that may rot: `build-dataset` l
 output files with their sha256 in manifest.json ("outputs"), and training verifies them, so a
 flipped bit or a hand edit is a one-line error naming the file rather than a model quietly
 trained on something else. The manifest's scalar fields that set the model's clock are checked
-here too: they come from JSON, where 1e999 reads as infinity.
+by its reader (reach.dataset.manifest): they come from JSON, where 1e999 reads as infinity.
 """
 
 from __future__ import annotations
@@ -13,14 +13,9 @@ import hashlib
 from collections.abc import Callable
 from pathlib import Path
 
-from reach.core.checks import finite_number
 from reach.core.errors import InputFormatError
-from reach.core.fileio import open_regular, read_json_object
-
-# A reach-and-place action segment longer than this is not one action; the fixtures' last
-# about 3 s. The model plays frames at frames / mean_duration_s.
-MAX_MEAN_DURATION_S = 60.0
-MAX_SOURCE_FPS = 1000.0  # the Kinect v2 records at 30 Hz, motion capture systems at up to a few hundred
+from reach.core.fileio import open_regular
+from reach.dataset.manifest import MANIFEST_FILE, Manifest
 
 
 def _sha256(path: Path) -> str:
@@ -31,32 +26,26 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def verify_dataset(dataset, log: Callable[[str], None] | None = None) -> dict:
-    """The dataset's manifest, after checking that every output file it lists is there with
-    the listed sha256 and that its duration and frame rate are finite and plausible.
+def verify_dataset(dataset, log: Callable[[str], None] | None = None) -> Manifest:
+    """The dataset's manifest (read and checked by reach.dataset.manifest: its duration and
+    frame rate finite and plausible), after checking that every output file it lists is
+    there with the listed sha256.
 
     A manifest without an "outputs" listing (an older or hand-made dataset) has nothing to
     verify the files against: takes.parquet must still be a regular file, and `log` says
     that its bytes were not verified."""
     dataset = Path(dataset)
-    mpath = dataset / "manifest.json"
-    manifest = read_json_object(mpath, "no such file (is this a dataset folder from `reach build-dataset`?)")
-    outputs = manifest.get("outputs")
-    if outputs is not None and not isinstance(outputs, dict):
-        raise InputFormatError(mpath, "outputs", "expected an object of file name to sha256")
-    if outputs:
-        if "takes.parquet" not in outputs:
+    mpath = dataset / MANIFEST_FILE
+    manifest = Manifest.read(dataset, ("mean_duration_s",))
+    if manifest.outputs:
+        if "takes.parquet" not in manifest.outputs:
             raise InputFormatError(mpath, "outputs", "does not list takes.parquet")
-        for name, listed in outputs.items():
-            if not isinstance(name, str) or name in ("", ".", "..") or Path(name).name != name:
-                raise InputFormatError(mpath, "outputs", f"{name!r} is not a file name in the dataset folder")
-            if not isinstance(listed, str) or len(listed) != 64:
-                raise InputFormatError(mpath, f"outputs.{name}", "expected a sha256 as 64 hex digits")
+        for name, listed in manifest.outputs.items():
             path = dataset / name
             if not path.exists():
                 raise InputFormatError(path, None, "listed in manifest.json but missing")
             actual = _sha256(path)
-            if actual != listed.lower():
+            if actual != listed:
                 raise InputFormatError(path, None, f"sha256 {actual[:12]}... differs from the {listed[:12]}... "
                                                    "that manifest.json lists: the file changed after the build "
                                                    "(bit rot or an edit); rebuild the dataset")
@@ -68,12 +57,7 @@ def verify_dataset(dataset, log: Callable[[str], None] | None = None) -> dict:
         if log:
             log(f"warning: {mpath} lists no output hashes (an older or hand-made dataset); "
                 "takes.parquet is read unverified")
-    finite_number(manifest.get("mean_duration_s"), "mean_duration_s (seconds)", low=0.0, low_open=True,
-                  high=MAX_MEAN_DURATION_S, where=str(mpath))
-    if "source_fps" in manifest:
-        finite_number(manifest["source_fps"], "source_fps", low=0.0, low_open=True, high=MAX_SOURCE_FPS,
-                      where=str(mpath))
     return manifest
 
 
-__all__ = ["verify_dataset", "MAX_MEAN_DURATION_S", "MAX_SOURCE_FPS"]
+__all__ = ["verify_dataset"]

@@ -23,8 +23,8 @@ import torch
 
 from reach.core.checks import ValueRangeError, finite_number, position
 from reach.core.errors import GoalError, InputFormatError
+from reach.dataset.manifest import MAX_MEAN_DURATION_S
 from reach.model import checkpoint as ckpt
-from reach.model.dataset_check import MAX_MEAN_DURATION_S
 from reach.model.measures import strict_goal_score
 from reach.model.networks import REPRESENTATIONS, Generator, MotionSpace
 

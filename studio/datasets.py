@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from reach.core.errors import ReachError
-from reach.dataset.reader import read_manifest, read_takes
+from reach.dataset.manifest import Manifest
+from reach.dataset.reader import read_takes
 from reach.studio.catalogue import encode_arrays
 
 
@@ -16,18 +17,16 @@ class DatasetView:
     def __init__(self, root):
 
         self.root = Path(root)
-        self.manifest = read_manifest(self.root)
+        self.manifest = Manifest.read(self.root)
         self.arrays = read_takes(self.root, ["take_id", "session", "split", "mirrored", "pick", "place",
                                              "pick_frame", "place_frame", "positions"],
-                                 int(self.manifest["frames"]))
+                                 self.manifest.frames)
         self.arrays["positions"] = self.arrays["positions"].astype(np.float32)
         self.split = [str(s) for s in self.arrays["split"]]
         self.session = [str(s) for s in self.arrays["session"]]
         card = self.root / "README.md"
         self.card = card.read_text(encoding="utf-8") if card.is_file() else ""
-        duration = float(self.manifest.get("mean_duration_s") or 0.0)
-        frames = int(self.manifest["frames"])
-        self.fps = frames / duration if duration > 0 else 30.0
+        self.fps = self.manifest.fps
 
     def __len__(self) -> int:
         return len(self.split)
@@ -41,7 +40,7 @@ class DatasetView:
                  "pick_frame": int(a["pick_frame"][i]), "place_frame": int(a["place_frame"][i])}
                 for i in range(len(self))]
         counts = {s: self.split.count(s) for s in sorted(set(self.split))}
-        return {"path": str(self.root), "frames": int(self.manifest["frames"]), "splits": counts,
+        return {"path": str(self.root), "frames": self.manifest.frames, "splits": counts,
                 "takes": rows, "card": self.card}
 
     def frames(self, i: int) -> bytes:

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from reach.core.fileio import read_json_object
+from reach.dataset.manifest import MANIFEST_FILE
 from reach.studio.app import create_app
 from reach.studio.catalogue import Catalogue
 from reach.studio.datasets import DatasetView
@@ -49,7 +50,7 @@ def build(sessions, model_path=None, dataset_path=None, by: str = "", token: str
             if config.is_file():
 
                 trained_on = read_json_object(config).get("dataset")
-                if trained_on and (Path(trained_on) / "manifest.json").is_file():
+                if trained_on and (Path(trained_on) / MANIFEST_FILE).is_file():
                     dataset_path = trained_on
     if dataset_path is not None:
 

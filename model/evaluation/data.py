@@ -11,8 +11,8 @@ import numpy as np
 
 from reach.core.errors import InputFormatError, ReachError
 from reach.core.fileio import read_json_object
-from reach.core.skeleton import N_JOINTS
-from reach.dataset.reader import MANIFEST_FILE, TAKES_FILE, manifest_array, read_manifest, read_takes, split_rows
+from reach.dataset.manifest import MANIFEST_FILE, Manifest
+from reach.dataset.reader import TAKES_FILE, read_takes, split_rows
 from reach.model.evaluation.provenance import data_kind, find_sessions
 
 MIN_TAKES_PER_SPLIT = 4
@@ -48,7 +48,7 @@ class Split:
 @dataclass
 class EvalData:
     path: Path
-    manifest: dict
+    manifest: Manifest
     train: Split
     val: Split
     test: Split | None = None       # None: the dataset was built without a test split
@@ -66,17 +66,17 @@ class EvalData:
 
     @property
     def frames(self) -> int:
-        return int(self.manifest["frames"])
+        return self.manifest.frames
 
     @property
     def fps(self) -> float:
         """The one rate every set is measured at: frames over the training split's mean action
         duration, the rate generated clips play at (measures' stated rule, see evaluate)."""
-        return self.frames / float(self.manifest["mean_duration_s"])
+        return self.manifest.fps
 
     @property
     def bone_lengths(self) -> np.ndarray:
-        return manifest_array(self.path, self.manifest, "bone_lengths", (N_JOINTS,))
+        return self.manifest.bone_lengths
 
 
 def read_dataset(path, search=(), split: str = "test") -> EvalData:
@@ -89,9 +89,8 @@ def read_dataset(path, search=(), split: str = "test") -> EvalData:
     if split not in HELD_OUT_SPLITS:
         raise ReachError(f"evaluate: --split must be one of {', '.join(HELD_OUT_SPLITS)}, got {split!r}")
     path = Path(path)
-    manifest = read_manifest(path, ("bone_lengths", "mean_duration_s"))
-    manifest_array(path, manifest, "bone_lengths", (N_JOINTS,))
-    frames = int(manifest["frames"])
+    manifest = Manifest.read(path, ("bone_lengths", "mean_duration_s"))
+    frames = manifest.frames
     takes = read_takes(path, COLUMNS, frames)
     ids = takes["take_id"]
     duration = takes["duration_s"].astype(np.float64)

@@ -73,8 +73,7 @@ def fresh_source(data: EvalData, search=()):
 def _fresh_set(data: EvalData, sessions: dict, held: Split, k: int, seed: int) -> np.ndarray:
     """(n, K, T, 25, 3): a take and its mirror image share one simulation, mirrored."""
 
-    reference = np.asarray(data.manifest["reference_directions"], np.float64)
-    rotations = np.asarray(data.manifest["reference_rotations"], np.float64)
+    reference, rotations = data.manifest.reference_directions, data.manifest.reference_rotations
     simulated: dict = {}  # (session, take) -> K PreparedTakes
     out = []
     for i, take_id in enumerate(held.take_ids):
@@ -111,7 +110,7 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
     if not sim or "params" not in sim or not planned:
         raise ReachError(f"fresh data: take {name}/{take_name} records no simulator settings (sim.params)")
     source = session_source(sim)
-    build = BuildOptions(frames=data.frames, clean=CleanConfig(**data.manifest.get("options", {}).get("clean", {})))
+    build = BuildOptions(frames=data.frames, clean=CleanConfig(**data.manifest.options.get("clean", {})))
     prepared = []
     with tempfile.TemporaryDirectory(prefix="reach-fresh-") as tmp:
         for j in range(k):

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from reach.capture.takefile import read_metadata
 from reach.core.fileio import sha256_file
+from reach.dataset.manifest import Manifest
 
 SIMULATED_NOTE = ("simulated: every figure here is measured against a simulator this project "
                   "wrote (reach.capture.sim.actor), not against people; it shows the pipeline works "
@@ -17,7 +18,7 @@ UNKNOWN_NOTE = ("unknown: the dataset's input sessions were not found, so it can
                 "whether its takes were simulated or recorded")
 
 
-def find_sessions(manifest: dict, dataset_path: Path, search=()) -> dict[str, Path]:
+def find_sessions(manifest: Manifest, dataset_path: Path, search=()) -> dict[str, Path]:
     """The dataset's input sessions that can be found, by name -> folder.
 
     The manifest names sessions by folder name only, so they are looked for in `search` (a
@@ -25,7 +26,7 @@ def find_sessions(manifest: dict, dataset_path: Path, search=()) -> dict[str, Pa
     directory; a candidate counts only if its take files hash as the manifest recorded.
     """
     wanted: dict[str, list[dict]] = {}
-    for entry in manifest.get("inputs", []):
+    for entry in manifest.inputs:
         wanted.setdefault(str(entry.get("session", "")), []).append(entry)
     places = [Path(p) for p in search] + [dataset_path.parent, Path.cwd()]
     found = {}
@@ -44,16 +45,16 @@ def find_sessions(manifest: dict, dataset_path: Path, search=()) -> dict[str, Pa
     return found
 
 
-def data_kind(manifest: dict, sessions: dict[str, Path]) -> str:
+def data_kind(manifest: Manifest, sessions: dict[str, Path]) -> str:
     """simulated | real | mixed | unknown, from the sources of the dataset's input takes.
 
     A take's own metadata decides (a replayed take counts as what it replays); a session that
     cannot be found falls back on the sensor kind its summary in the manifest records.
     """
 
-    sensor = {s.get("name"): ((s.get("sensor") or {}).get("kind")) for s in manifest.get("sessions", [])}
+    sensor = {s.get("name"): ((s.get("sensor") or {}).get("kind")) for s in manifest.sessions}
     sources = set()
-    for entry in manifest.get("inputs", []):
+    for entry in manifest.inputs:
         if not entry.get("used", True):
             continue
         name = str(entry.get("session", ""))

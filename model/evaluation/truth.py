@@ -32,7 +32,7 @@ def add_simulated_truth(data: EvalData, search=()) -> None:
         return
 
     sessions = find_sessions(data.manifest, data.path, search)
-    rotations = np.asarray(data.manifest["reference_rotations"], np.float64)
+    rotations = data.manifest.reference_rotations
     opened: dict[str, tuple[Session, dict]] = {}  # session name -> (session, its labels)
     motions, fps, ids = [], [], []
     val = data.held_out

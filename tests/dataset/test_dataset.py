@@ -79,7 +79,7 @@ def fk_from_manifest(relative, manifest):
 def test_writes_the_three_files_in_the_contract_format(dataset):
     assert sorted(p.name for p in dataset.iterdir()) == ["README.md", "manifest.json", "takes.parquet"]
     m, t = load(dataset)
-    assert m["schema_version"] == 1 and m["frames"] == FRAMES and m["source_fps"] == 30
+    assert m["schema_version"] == 2 and m["frames"] == FRAMES and m["source_fps"] == 30
     assert m["joint_names"] == list(JOINT_NAMES) and m["parents"] == list(PARENTS)
     assert m["units"] == "metres" and "SpineBase" in m["frame"] and "-Z" in m["frame"]
     assert len(m["bone_lengths"]) == 25 and m["bone_lengths"][0] == 0
@@ -278,30 +278,31 @@ def test_mirror_doubles_the_takes_within_their_split(sessions, tmp_path):
 
 def test_reader_gives_the_splits_and_the_representations_agree(dataset, tmp_path):
     from reach.core.errors import InputFormatError
-    from reach.dataset.reader import manifest_array, read_manifest, read_takes, split_rows
+    from reach.dataset.manifest import Manifest
+    from reach.dataset.reader import read_takes, split_rows
     from reach.dataset.representation import normalise, r_to_a, scale_goals
 
-    m = read_manifest(dataset, ("bone_lengths", "reference_rotations", "goal_min", "goal_max"))
+    m = Manifest.read(dataset, ("bone_lengths", "reference_rotations", "goal_min", "goal_max"))
     takes = read_takes(dataset, ("take_id", "split", "pick", "place", "positions", "relative"), FRAMES)
     train, val, test = split_rows(takes, "train"), split_rows(takes, "val"), split_rows(takes, "test")
     assert len(train) == 14 and len(val) == 2 and len(test) == 2 and len(takes["take_id"]) == 18
     assert takes["positions"].shape == (18, FRAMES, 25, 3) and takes["pick"].shape == (18, 3)
-    lengths = manifest_array(dataset, m, "bone_lengths", (25,))
-    rotations = manifest_array(dataset, m, "reference_rotations", (25, 3, 3))
+    lengths, rotations = m.bone_lengths, m.reference_rotations
+    assert lengths.shape == (25,) and rotations.shape == (25, 3, 3)
     # The training goals span the goal range exactly: scaled, they fill [-1, 1].
     goals = np.concatenate([takes["pick"], takes["place"]], 1)
-    scaled = scale_goals(goals[train], np.array(m["goal_min"]), np.array(m["goal_max"]))
+    scaled = scale_goals(goals[train], m.goal_min, m.goal_max)
     assert scaled.min() == pytest.approx(-1, abs=1e-5) and scaled.max() == pytest.approx(1, abs=1e-5)
     # The relative representation rebuilds the positions, and its statistics are the training split's.
     rebuilt = r_to_a(takes["relative"], lengths, rotations)
     assert np.abs(rebuilt - takes["positions"]).max() < 1e-4
-    stats = m["normalisation"]["relative"]
-    z = normalise(takes["relative"][train].reshape(-1, 75), np.array(stats["mean"]), np.array(stats["std"]))
+    stats = m.normalisation
+    z = normalise(takes["relative"][train].reshape(-1, 75), stats.relative_mean, stats.relative_std)
     assert np.abs(z.mean(0)).max() < 1e-4
     # A manifest without a key the caller needs is a one-line error naming the file and the key.
-    (tmp_path / "manifest.json").write_text(json.dumps({k: v for k, v in m.items() if k != "goal_min"}))
+    (tmp_path / "manifest.json").write_text(json.dumps({k: v for k, v in m.to_json().items() if k != "goal_min"}))
     with pytest.raises(InputFormatError, match=r"manifest.json: goal_min: missing"):
-        read_manifest(tmp_path, ("goal_min",))
+        Manifest.read(tmp_path, ("goal_min",))
 
 
 def test_library_build_reports_without_writing(sessions, tmp_path):

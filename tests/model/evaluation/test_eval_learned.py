@@ -41,7 +41,7 @@ class FreshSimulator:
     def __init__(self, data):
         _, self.planned, self.hands, _, _ = make_takes(N_TAKES, FRAMES, SEED)
         self.lengths = data.bone_lengths
-        self.rotations = np.asarray(data.manifest["reference_rotations"])
+        self.rotations = data.manifest.reference_rotations
 
     def takes(self, take_id: str, k: int, seed: int) -> np.ndarray:
         i = int(take_id.split("/")[1]) - 1
