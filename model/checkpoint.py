@@ -23,6 +23,7 @@ from reach import __version__
 from reach.core.errors import InputFormatError, ReachError
 from reach.core.fileio import atomic_write_bytes
 from reach.core.skeleton import JOINT_NAMES, PARENTS
+from reach.model.migrations import VERSION, migrate
 
 # What a run folder holds (model/train.py writes them; sample and evaluate read them).
 CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, MODEL_FILE = "config.json", "metrics.jsonl", "checkpoint.pt", "model.pt"
@@ -30,7 +31,6 @@ RUN_FILES = (CONFIG_FILE, METRICS_FILE, CHECKPOINT_FILE, MODEL_FILE)
 
 CHECKPOINT_FORMAT = "reach-checkpoint"
 MODEL_FORMAT = "reach-model"
-VERSION = 1
 
 
 def rng_state(train_generator: torch.Generator) -> dict:
@@ -119,6 +119,8 @@ def _refused_global(message: str) -> str:
 
 
 def load(path, expected_format: str) -> dict:
+    """The payload of a file of `expected_format`, in the newest layout (an older version is
+    migrated by reach.model.migrations; a newer one is refused)."""
     path = Path(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
@@ -138,8 +140,7 @@ def load(path, expected_format: str) -> dict:
                                            f"({type(exc).__name__}: {detail})") from None
     if not isinstance(payload, dict) or payload.get("format") != expected_format:
         raise InputFormatError(path, "format", f"not a {expected_format} file")
-    if payload.get("version") != VERSION:
-        raise InputFormatError(path, "version", f"version {payload.get('version')!r}; this reach reads version {VERSION}")
+    payload = migrate(payload, path, model_file=expected_format == MODEL_FORMAT)
     bad = first_non_finite(payload)
     if bad:
         raise InputFormatError(path, bad, "holds a non-finite number (a diverged or damaged file)")
@@ -155,8 +156,7 @@ def model_payload(generator_state: dict, config: dict, data, iteration: int) -> 
         "frames": data.frames, "fps": data.fps, "mean_duration_s": data.mean_duration_s,
         "source_fps": data.source_fps, "latent_dim": config["latent_dim"],
         "ablation": config["ablation"], "goals_every_level": bool(config["goals_every_level"]),
-        # The generator's layout (networks.Generator): a file without it is the older,
-        # one-convolution-per-level layout, level_convs 1.
+        # The generator's layout (networks.Generator); version 1 files lack it (see migrations).
         "level_convs": int(config["level_convs"]),
         "latent": {"distribution": config["latent_distribution"], "mean": config["latent_mean"],
                    "std": config["latent_std"]},

@@ -266,15 +266,11 @@ def resolve(file_settings: dict | None = None, overrides: dict | None = None) ->
     return TrainConfig(**merged).validate()
 
 
-# Settings added after runs were first saved, with the value that reproduces those runs.
-_ABSENT_IN_OLDER_RUNS = {"smooth_weight": 0.0, "foot_weight": 0.0, "latent_mean": 0.0, "level_convs": 1,
-                         "ema_decay": 0.0}
-
-
 def from_dict(d: dict, source: str = "config") -> TrainConfig:
-    """The configuration saved in a run (config.json or a checkpoint), exactly as saved; a
-    setting newer than the run takes the value under which the run was trained."""
-    return TrainConfig(**{**_ABSENT_IN_OLDER_RUNS, **from_mapping(d, source)}).validate()
+    """The configuration saved in a run (a checkpoint's, migrated to the newest layout by
+    reach.model.migrations, which gives a setting newer than the run the value under which
+    the run was trained), exactly as saved."""
+    return TrainConfig(**from_mapping(d, source)).validate()
 
 
 __all__ = ["TrainConfig", "FLOAT_BOUNDS", "check_setting", "ABLATIONS", "PRESETS", "DEVICES", "PAPER", "LATENTS",

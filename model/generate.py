@@ -44,8 +44,7 @@ class ReachModel:
         self.latent_dim = int(payload["latent_dim"])
         self.ablation = str(payload["ablation"])
         self.latent_distribution = payload["latent"]["distribution"]
-        # Files written before the latent's mean was a setting drew it around 0.
-        self.latent_mean = finite_number(payload["latent"].get("mean", 0.0), "latent.mean", where=source)
+        self.latent_mean = finite_number(payload["latent"]["mean"], "latent.mean", where=source)
         self.latent_std = finite_number(payload["latent"]["std"], "latent.std", low=0.0, low_open=True, where=source)
         self.joint_names = list(payload["skeleton"]["joint_names"])
         self.parents = list(payload["skeleton"]["parents"])
@@ -57,12 +56,11 @@ class ReachModel:
         space = MotionSpace(REPRESENTATIONS[self.ablation], payload["bone_lengths"], payload["reference_rotations"],
                             n["relative"]["mean"], n["relative"]["std"], n["positions"]["mean"],
                             n["positions"]["std"], payload["goal_min"], payload["goal_max"])
-        # Files written before the generator had Table 2's stride-1 rows have no level_convs.
-        level_convs = payload.get("level_convs", 1)
+        level_convs = payload["level_convs"]
         if level_convs not in (1, 2):
             raise InputFormatError(source, "level_convs", f"{level_convs!r}; this reach builds 1 or 2")
         self.generator = Generator(self.frames, space, self.latent_dim, coord=self.ablation != "no-coord",
-                                   goals_every_level=bool(payload.get("goals_every_level", False)),
+                                   goals_every_level=bool(payload["goals_every_level"]),
                                    level_convs=int(level_convs))
         try:
             self.generator.load_state_dict(payload["generator"])

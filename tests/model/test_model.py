@@ -15,6 +15,7 @@ from reach.core.errors import InputFormatError, ReachError
 from reach.core.skeleton import FEET, HAND_LEFT, HAND_RIGHT, bone_lengths
 from reach.model import config as C
 from reach.model import data as D
+from reach.model.migrations import migrate
 from reach.model.goals import soft_goal_loss, training_goal_metrics
 from reach.model.losses import critic_loss, critic_loss_autograd, foot_slide_loss, jerk_moment_loss, moment_loss
 from reach.model.measures import goal_errors
@@ -243,7 +244,9 @@ def test_config_precedence_and_presets(tmp_path):
     assert paper.smooth_weight == 0 and C.TrainConfig().smooth_weight > 0
     assert paper.foot_weight == 0 and C.TrainConfig().foot_weight > 0
     older = {k: v for k, v in C.TrainConfig().to_dict().items() if k not in ("smooth_weight", "foot_weight")}
-    assert C.from_dict(older).smooth_weight == 0  # a run saved before the settings resumes unchanged
+    # A run saved before the settings (a version 1 checkpoint) resumes unchanged.
+    older = migrate({"format": "reach-checkpoint", "version": 1, "config": older}, "checkpoint.pt", False)["config"]
+    assert C.from_dict(older).smooth_weight == 0
     assert C.from_dict(older).foot_weight == 0
     (tmp_path / "bad.toml").write_text("n_critics = 3\n")
     with pytest.raises(InputFormatError, match="bad.toml: n_critics: unknown setting"):

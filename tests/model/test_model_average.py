@@ -8,6 +8,7 @@ import torch
 from cli_helpers import reach
 
 from reach.model import config as C
+from reach.model.migrations import migrate
 from reach.model.train import WeightAverage
 
 SMALL = ["--iterations", "12", "--batch-size", "8", "--eval-every", "6", "--threads", "1"]
@@ -67,5 +68,6 @@ def test_bad_decay_is_refused_and_old_runs_and_the_paper_preset_have_none(tmp_pa
     assert proc.returncode == 2 and "ema_decay" in proc.stderr
     saved = C.resolve().to_dict()
     del saved["ema_decay"]
+    saved = migrate({"format": "reach-checkpoint", "version": 2, "config": saved}, "checkpoint.pt", False)["config"]
     assert C.from_dict(saved).ema_decay == 0.0
     assert C.resolve(overrides={"preset": "paper"}).ema_decay == 0.0

@@ -137,7 +137,7 @@ def test_a_model_file_from_before_the_stride_1_rows_loads_and_samples_as_it_did(
     the one-convolution-per-level layout and samples what the old code sampled from it."""
     path = tmp_path / "model.pt"
     write_old_model(path)
-    assert "level_convs" not in ckpt.load(path, ckpt.MODEL_FORMAT)
+    assert "level_convs" not in torch.load(path, map_location="cpu", weights_only=True)  # the file as written
     model = load_model(path)
     assert model.generator.level_convs == 1 and len(model.generator.stride1) == 0
     positions = model.sample(PICK, PLACE, n=SAMPLES, seed=SEED)

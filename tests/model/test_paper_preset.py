@@ -11,6 +11,7 @@ from cli_helpers import reach
 from model_fixtures import write_dataset
 
 from reach.model import config as C
+from reach.model.migrations import migrate
 from reach.model.generate import load_model
 from reach.model.train import sample_latent
 
@@ -48,6 +49,7 @@ def test_paper_preset_states_what_the_paper_states():
 def test_runs_saved_before_level_convs_and_latent_mean_resume_as_they_were_trained():
     saved = C.resolve(overrides={"preset": "paper"}).to_dict()
     del saved["level_convs"], saved["latent_mean"]
+    saved = migrate({"format": "reach-checkpoint", "version": 1, "config": saved}, "checkpoint.pt", False)["config"]
     old = C.from_dict(saved)
     assert old.level_convs == 1 and old.latent_mean == 0.0
 
