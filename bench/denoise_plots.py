@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from reach.capture.session import Session
+from reach.capture.truth import read_truth
 from reach.core.skeleton import hand_point
 from reach.denoise.api import load_checked_model, run_method
 from reach.denoise.observe import observe
-from reach.denoise.truth import load_truth
 from reach.label.store import LabelStore
 from reach.viz.charts import write_png
 
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for o, m, b in zip(obs, model_tracks, bw_tracks):
         tid = o.take.path.stem
-        truth = load_truth(session.truth_path(tid))
+        truth = read_truth(session.truth_path(tid)).positions.astype(np.float64)
         raw = np.where(o.valid[..., None], o.raw, np.nan)
         suffix = f"-mask{mask[0]}-{mask[1]}" if mask else ""
         plot_take(out / f"take{tid}{suffix}.png", f"take {tid} ({o.hands} hand){' masked ' + args.mask if mask else ''}",

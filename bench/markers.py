@@ -17,6 +17,7 @@ from reach.capture.sim.camera import (
     render_colour,
     yaw_rotation,
 )
+from reach.capture.truth import SimTruth
 from reach.core.box import ObjectDescription
 from reach.core.camera import box_in_frame
 from reach.core.frames import TakePlan
@@ -24,17 +25,16 @@ from reach.markers.detect import Detector
 from reach.markers.pose import marker_goals, track_box
 
 
-def simulated_detections(truth: dict, obj: ObjectDescription, seed: int, stride: int = 1,
+def simulated_detections(truth: SimTruth, obj: ObjectDescription, seed: int, stride: int = 1,
                          detector=None) -> tuple[list, np.ndarray]:
     """Per frame the detections in the rendered colour frame of a simulated take (None for
     frames skipped by `stride`), and the frame times (s)."""
     detector = detector or Detector()
     rng = np.random.default_rng(seed)
-    pos = truth["positions"]
-    times = (truth["timestamps"] - truth["timestamps"][0]) / 1e7
-    track = object_track(pos, times, str(truth["hands"]), int(truth["pick_frame"]),
-                         int(truth["place_frame"]), truth["object_offset"],
-                         (float(truth["object_yaw"][0]), float(truth["object_yaw"][1])))
+    pos = truth.positions
+    times = (truth.timestamps - truth.timestamps[0]) / 1e7
+    track = object_track(pos, times, truth.hands, truth.pick_frame, truth.place_frame, truth.object_offset,
+                         (float(truth.object_yaw[0]), float(truth.object_yaw[1])))
     light = lighting_over(rng, len(pos))
     dets = []
     for f in range(len(pos)):
@@ -74,18 +74,18 @@ def measure_takes(n_takes: int, seed: int = 0, stride: int = 1, obj: ObjectDescr
     marker_err, found, depths, rows = [], 0, [], []
     found_in_view, in_view_takes = 0, 0
     for k in range(1, n_takes + 1):
-        truth = sim.simulate(TakePlan(k)).truth
+        truth = SimTruth.from_arrays(sim.simulate(TakePlan(k)).truth, f"simulated take {k}")
         dets, times = simulated_detections(truth, obj, seed * 1000 + k, stride, detector)
         g = marker_goals(dets, times, KINECT_V2_COLOUR, obj, where=f"simulated take {k}")
         row = {"take": k, "found": g.found, "reasons": g.reasons}
-        view = [in_view(KINECT_V2_COLOUR, obj, truth[f"object_{name}"], truth["object_yaw"][i])
+        view = [in_view(KINECT_V2_COLOUR, obj, getattr(truth, f"object_{name}"), truth.object_yaw[i])
                 for i, name in enumerate(("pick", "place"))]
         row["in_view"] = view
         if all(view):
             in_view_takes += 1
             found_in_view += int(g.found)
         for name in ("pick", "place"):
-            true = truth[f"object_{name}"]
+            true = getattr(truth, f"object_{name}")
             depths.append(float(KINECT_V2_COLOUR.to_colour(true)[2]))
             if getattr(g, name) is not None:
                 e = float(np.linalg.norm(getattr(g, name) - true))

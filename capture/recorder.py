@@ -4,18 +4,15 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
-
-import numpy as np
 
 from reach import __version__
 from reach.capture.colour import DEFAULT_SIZE, ColourError, ColourWriter, check_camera
 from reach.capture.session import Session, now_iso
+from reach.capture.truth import SimTruth, write_truth
 from reach.core.errors import ReachError
 from reach.core.frames import TICKS_PER_SECOND, BodyFrame, TakePlan
 from reach.core.locking import exclusive, lock_path
@@ -45,27 +42,6 @@ class TakeResult:
 
 def _goal_list(goal):
     return None if goal is None else [float(v) for v in goal]
-
-
-def save_truth(path, truth: dict) -> None:
-    """Write a simulated take's truth (npz) whole, before its frames are recorded and only
-    under an id this process has claimed. It is linked into place rather than renamed, so
-    even then it never replaces a file another process made (FileExistsError instead)."""
-    arrays = {}
-    for key, value in truth.items():
-        if isinstance(value, str):
-            arrays[key] = np.array(value)
-        else:
-            arrays[key] = np.asarray(value)
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.chmod(tmp, 0o644)
-        os.link(tmp, path)
-    finally:
-        os.unlink(tmp)
 
 
 def record_take(
@@ -170,7 +146,8 @@ def _record(session, source, plan, writer, take_id, path, simulated, speed, dura
 
     if simulated is not None:
         try:
-            save_truth(session.truth_path(take_id), simulated.truth)
+            truth_path = session.truth_path(take_id)
+            write_truth(truth_path, SimTruth.from_arrays(simulated.truth, truth_path))
         except BaseException:
             abandon()
             raise

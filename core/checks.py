@@ -16,6 +16,9 @@ from reach.core.errors import ReachError
 # A goal or joint position further than this from the camera (or the body's root) is not a
 # place a person reaches in a lab: the Kinect v2 tracks bodies to about 4.5 m.
 MAX_POSITION_M = 10.0
+# A reach-and-place action segment longer than this is not one action (the fixtures' last
+# about 3 s): the bound on a dataset's and a model's mean action duration.
+MAX_MEAN_DURATION_S = 60.0
 
 
 class ValueRangeError(ReachError):
@@ -66,4 +69,4 @@ def position(values, what: str, where: str | None = None) -> np.ndarray:
     return finite_array(values, f"{what} (metres)", bound=MAX_POSITION_M, where=where)
 
 
-__all__ = ["MAX_POSITION_M", "ValueRangeError", "finite_number", "finite_array", "position"]
+__all__ = ["MAX_POSITION_M", "MAX_MEAN_DURATION_S", "ValueRangeError", "finite_number", "finite_array", "position"]

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reach.core.checks import MAX_POSITION_M, finite_number
+from reach.core.checks import MAX_MEAN_DURATION_S, MAX_POSITION_M, finite_number
 from reach.core.errors import InputFormatError
 from reach.core.fileio import atomic_write_json, read_json_object
 from reach.core.skeleton import JOINT_NAMES, N_JOINTS, PARENTS
@@ -33,9 +33,6 @@ MANIFEST_FILE = "manifest.json"
 MANIFEST_KIND = "reach-dataset"
 SCHEMA_VERSION = 2
 SOURCE_FPS = 30  # the Kinect v2 records at 30 Hz: what the builder resamples from
-# A reach-and-place action segment longer than this is not one action; the fixtures' last
-# about 3 s. The model plays frames at frames / mean_duration_s.
-MAX_MEAN_DURATION_S = 60.0
 MAX_SOURCE_FPS = 1000.0  # the Kinect v2 records at 30 Hz, motion capture systems at up to a few hundred
 
 # The arrays and their shapes ("normalisation" holds four more, see _NORMALISATION).
@@ -271,4 +268,4 @@ def _outputs(path, outputs) -> dict[str, str]:
 
 
 __all__ = ["Manifest", "Normalisation", "MANIFEST_FILE", "MANIFEST_KIND", "SCHEMA_VERSION", "SOURCE_FPS",
-           "MAX_MEAN_DURATION_S", "MAX_SOURCE_FPS"]
+           "MAX_SOURCE_FPS"]

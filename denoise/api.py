@@ -24,6 +24,7 @@ import numpy as np
 from reach.capture.clean import UnusableTake
 from reach.capture.session import Session, normalise_take_id
 from reach.capture.takefile import read_take
+from reach.capture.truth import read_truth
 from reach.core.errors import InputFormatError, ReachError, SessionError, TakeDamagedError
 from reach.core.fileio import sha256_file
 from reach.core.skeleton import JOINT_NAMES, PARENTS
@@ -31,7 +32,7 @@ from reach.denoise import filters
 from reach.denoise.fit import FitParams, fit, params_dict
 from reach.denoise.inpaint import AssembleParams, assemble
 from reach.denoise.observe import Observation, observe
-from reach.denoise.truth import GAP_LENGTHS, Tally, gap_rows, load_truth
+from reach.denoise.truth import GAP_LENGTHS, Tally, gap_rows
 from reach.denoise.writer import open_output, write_take
 from reach.label.store import Label, LabelStore
 
@@ -217,7 +218,7 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
 def measure_truth(source: Session, obs: list[Observation], model, fit_params: FitParams, tick=None,
                   mask=None) -> dict:
     """Every method and raw on the observations, against their truth (see truth.py)."""
-    truths = [load_truth(source.truth_path(o.take.path.stem)) for o in obs]
+    truths = [read_truth(source.truth_path(o.take.path.stem)).positions.astype(np.float64) for o in obs]
     keep = [i for i, (o, t) in enumerate(zip(obs, truths)) if t.shape == o.raw.shape]
     obs, truths = [obs[i] for i in keep], [truths[i] for i in keep]
     tallies = {m: Tally() for m in ("raw",) + METHODS}

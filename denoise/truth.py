@@ -25,11 +25,6 @@ GAP_LENGTHS = (5, 10, 20)
 EDGE, WINDOW = 5, 5
 
 
-def load_truth(path) -> np.ndarray:
-    with np.load(path, allow_pickle=False) as z:
-        return z["positions"].astype(np.float64)
-
-
 def jitter_mm(track: np.ndarray) -> np.ndarray:
     """(25,) per joint RMS distance (mm) from the centred 5-frame moving average (NaN where
     no full window)."""
@@ -115,4 +110,4 @@ def gap_rows(segment, length: int, rng: np.random.Generator) -> tuple[int, int] 
     return first, first + length - 1
 
 
-__all__ = ["Tally", "load_truth", "jitter_mm", "bone_cv", "gap_rows", "GAP_LENGTHS", "GROSS_M"]
+__all__ = ["Tally", "jitter_mm", "bone_cv", "gap_rows", "GAP_LENGTHS", "GROSS_M"]

@@ -23,6 +23,7 @@ import numpy as np
 from reach.capture.clean import CleanConfig, CleanTrack, UnusableTake, clean_track
 from reach.capture.session import normalise_take_id, now_iso
 from reach.capture.takefile import Take, read_take
+from reach.capture.truth import read_truth
 from reach.core.box import session_object
 from reach.core.errors import ReachError, TakeDamagedError
 from reach.core.skeleton import HAND_CLOSED, HAND_LEFT, HAND_RIGHT, JOINT, hand_point
@@ -621,8 +622,7 @@ def truth_errors(labels: dict[str, Label], truths: dict[str, dict]) -> dict:
 
 
 def load_truth(path) -> dict:
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+    return read_truth(path).arrays()
 
 
 # --- goals from the object's markers -------------------------------------------------------

@@ -21,9 +21,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from reach.core.checks import ValueRangeError, finite_number, position
+from reach.core.checks import MAX_MEAN_DURATION_S, ValueRangeError, finite_number, position
 from reach.core.errors import GoalError, InputFormatError
-from reach.dataset.manifest import MAX_MEAN_DURATION_S
 from reach.model import checkpoint as ckpt
 from reach.model.measures import strict_goal_score
 from reach.model.networks import REPRESENTATIONS, Generator, MotionSpace

@@ -15,15 +15,17 @@ import sys
 
 
 def ablation(run, session) -> dict:
+    import numpy as np
     import torch
 
     from reach.capture.session import Session
+    from reach.capture.truth import read_truth
     from reach.denoise import filters
     from reach.denoise.api import load_checked_model
     from reach.denoise.fit import FitParams, fit
     from reach.denoise.inpaint import AssembleParams, assemble, rigid
     from reach.denoise.observe import observe
-    from reach.denoise.truth import Tally, load_truth
+    from reach.denoise.truth import Tally
     from reach.label.store import LabelStore
 
     torch.set_num_threads(1)
@@ -32,7 +34,7 @@ def ablation(run, session) -> dict:
     labels = LabelStore(src.root).load()
     obs = [observe(src.read_take(p.stem), labels[p.stem], model.frames)
            for p in src.take_paths() if p.stem in labels and labels[p.stem].usable]
-    truths = [load_truth(src.truth_path(o.take.path.stem)) for o in obs]
+    truths = [read_truth(src.truth_path(o.take.path.stem)).positions.astype(np.float64) for o in obs]
     fits = fit(model, obs, FitParams())
     rows = {"butterworth": [], "butterworth + rigid bones": [], "model method without rigid bones": [],
             "model method": []}

@@ -48,8 +48,8 @@ def gross_frames(track, truth, valid, present, threshold: float = 0.10) -> np.nd
 def split(session, denoised: dict[str, str | Path]) -> dict:
     """Per method: gross frames in all, near a truth jump, away; and the truth jumps counted."""
     from reach.capture.session import Session
+    from reach.capture.truth import read_truth
     from reach.denoise.observe import observe
-    from reach.denoise.truth import load_truth
     from reach.label.store import LabelStore
 
     src = Session.open(session)
@@ -62,7 +62,7 @@ def split(session, denoised: dict[str, str | Path]) -> dict:
         if tid not in labels or not all((o.root / "takes" / f"{tid}.arrows").is_file() for o in outs.values()):
             continue
         obs = observe(src.read_take(tid), labels[tid], 32)
-        truth = load_truth(src.truth_path(tid))
+        truth = read_truth(src.truth_path(tid)).positions.astype(np.float64)
         zone = near(truth_jumps(truth, obs.times))
         jumps += int(zone.any())
         frames += int(obs.present.sum())

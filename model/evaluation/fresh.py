@@ -24,6 +24,7 @@ from reach.capture.session import Session
 from reach.capture.sim.actor import SimSource
 from reach.capture.sim.params import ActorParams, SimParams, StyleParams, TimelineParams
 from reach.capture.takefile import TakeWriter, read_metadata, read_take
+from reach.capture.truth import SimTruth
 from reach.core.errors import ReachError
 from reach.core.frames import TakePlan
 from reach.dataset.build import BuildOptions, mirrored, prepare_take, to_relative
@@ -121,10 +122,9 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
             for frame in simulated.frames:
                 writer.write(frame)
             writer.close("complete", sync=False)
-            truth = simulated.truth
-            label = Label(take=take_name, status="auto", pick_frame=int(truth["pick_frame"]),
-                          place_frame=int(truth["place_frame"]), segment=tuple(truth["segment"]),
-                          hands=str(truth["hands"]))
+            truth = SimTruth.from_arrays(simulated.truth, f"fresh take {j} like {name}/{take_name}")
+            label = Label(take=take_name, status="auto", pick_frame=truth.pick_frame,
+                          place_frame=truth.place_frame, segment=truth.segment, hands=truth.hands)
             prepared.append(prepare_take(read_take(path), label, name, build))
     return prepared
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from reach.capture.session import Session
+from reach.capture.truth import read_truth
 from reach.dataset.representation import retarget
 from reach.dataset.segment import seconds_from_start, segment_and_resample
 from reach.label.store import LabelStore
@@ -50,9 +51,9 @@ def add_simulated_truth(data: EvalData, search=()) -> None:
         label = labels.get(take)
         if label is None or label.pick_frame is None or label.place_frame is None:
             continue
-        with np.load(truth_path) as z:
-            positions = z["positions"].astype(np.float64)
-            times = seconds_from_start(z["timestamps"])
+        truth = read_truth(truth_path)
+        positions = truth.positions.astype(np.float64)
+        times = seconds_from_start(truth.timestamps)
         resampled, segment = segment_and_resample(times, positions, label.pick_frame, label.place_frame,
                                                   label.segment, data.frames)
         if abs(segment.span_s - val.duration_s[i]) > DURATION_TOLERANCE_S:

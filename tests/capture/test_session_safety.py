@@ -80,12 +80,14 @@ def test_claims_from_threads_of_one_process_never_collide(tmp_path):
 
 
 def test_truth_never_replaces_another_file(tmp_path):
-    from reach.capture.recorder import save_truth
+    from reach.capture.truth import SimTruth, write_truth
 
     path = tmp_path / "0001.truth.npz"
     path.write_bytes(b"someone else's")
+    truth = SimTruth(positions=np.zeros((2, 25, 3)), timestamps=np.arange(2), pick=np.array([0.0, 0.0, 2.0]),
+                     place=np.array([0.0, 0.0, 2.0]), hands="left", pick_frame=0, place_frame=1)
     with pytest.raises(FileExistsError):
-        save_truth(path, {"pick": [0.0, 0.0, 2.0]})
+        write_truth(path, truth)
     assert path.read_bytes() == b"someone else's"
     assert [p.name for p in tmp_path.iterdir()] == ["0001.truth.npz"]  # no temporary left
 

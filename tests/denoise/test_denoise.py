@@ -196,11 +196,11 @@ def test_a_missing_run_and_bad_options_are_one_line_errors(session, tmp_path):
 
 
 def _observed(labelled, tid="0001"):
+    from reach.capture.truth import read_truth
     from reach.denoise.observe import observe
-    from reach.denoise.truth import load_truth
     src = Session.open(labelled)
     obs = observe(src.read_take(tid), LabelStore(labelled).load()[tid], 32)
-    return obs, load_truth(src.truth_path(tid))
+    return obs, read_truth(src.truth_path(tid)).positions.astype(np.float64)
 
 
 def test_a_flipped_limb_is_replaced_where_the_fit_knows_the_motion(labelled):

@@ -14,6 +14,7 @@ from cli_helpers import reach, reach_json
 from reach.bench.markers import simulated_detections
 from reach.capture.session import Session
 from reach.capture.sim.camera import KINECT_V2_COLOUR
+from reach.capture.truth import read_truth
 from reach.core.box import session_object
 from reach.label.propose import label_session, load_truth
 from reach.label.store import LabelStore
@@ -32,7 +33,7 @@ def rendered_source(session, stride=3):
     obj = session_object(session)
 
     def source(take_id, take):
-        truth = load_truth(session.truth_path(take_id))
+        truth = read_truth(session.truth_path(take_id))
         dets, times = simulated_detections(truth, obj, seed=int(take_id), stride=stride)
         return marker_goals(dets, times, KINECT_V2_COLOUR, obj, f"take {take_id}")
     return source
