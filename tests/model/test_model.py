@@ -15,10 +15,10 @@ from reach.core.errors import InputFormatError, ReachError
 from reach.core.skeleton import FEET, HAND_LEFT, HAND_RIGHT, bone_lengths
 from reach.model import config as C
 from reach.model import data as D
-from reach.model.migrations import migrate
 from reach.model.goals import soft_goal_loss, training_goal_metrics
 from reach.model.losses import critic_loss, critic_loss_autograd, foot_slide_loss, jerk_moment_loss, moment_loss
 from reach.model.measures import goal_errors
+from reach.model.migrations import migrate
 from reach.model.networks import Critic, Generator, MotionSpace, TimeConv, build, coord_code, to_reference
 
 

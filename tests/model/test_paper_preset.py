@@ -11,8 +11,8 @@ from cli_helpers import reach
 from model_fixtures import write_dataset
 
 from reach.model import config as C
-from reach.model.migrations import migrate
 from reach.model.generate import load_model
+from reach.model.migrations import migrate
 from reach.model.train import sample_latent
 
 
