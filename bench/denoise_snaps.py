@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from reach.capture.session import Session
+from reach.capture.truth import read_truth
 from reach.denoise.observe import observe
-from reach.denoise.truth import load_truth
 from reach.label.store import LabelStore
 
 SPEED_MPS = 5.0  # a truth joint faster than this between two frames has jumped
@@ -62,7 +62,7 @@ def split(session, denoised: dict[str, str | Path]) -> dict:
         if tid not in labels or not all((o.root / "takes" / f"{tid}.arrows").is_file() for o in outs.values()):
             continue
         obs = observe(src.read_take(tid), labels[tid], 32)
-        truth = load_truth(src.truth_path(tid))
+        truth = read_truth(src.truth_path(tid)).positions.astype(np.float64)
         zone = near(truth_jumps(truth, obs.times))
         jumps += int(zone.any())
         frames += int(obs.present.sum())

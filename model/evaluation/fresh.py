@@ -24,6 +24,7 @@ from reach.capture.session import Session
 from reach.capture.sim.actor import SimSource
 from reach.capture.sim.params import ActorParams, SimParams, StyleParams, TimelineParams
 from reach.capture.takefile import TakeWriter, read_metadata, read_take
+from reach.capture.truth import SimTruth
 from reach.core.errors import ReachError
 from reach.core.frames import TakePlan
 from reach.dataset.build import BuildOptions, mirrored, prepare_take, to_relative
@@ -73,8 +74,7 @@ def fresh_source(data: EvalData, search=()):
 def _fresh_set(data: EvalData, sessions: dict, held: Split, k: int, seed: int) -> np.ndarray:
     """(n, K, T, 25, 3): a take and its mirror image share one simulation, mirrored."""
 
-    reference = np.asarray(data.manifest["reference_directions"], np.float64)
-    rotations = np.asarray(data.manifest["reference_rotations"], np.float64)
+    reference, rotations = data.manifest.reference_directions, data.manifest.reference_rotations
     simulated: dict = {}  # (session, take) -> K PreparedTakes
     out = []
     for i, take_id in enumerate(held.take_ids):
@@ -111,7 +111,7 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
     if not sim or "params" not in sim or not planned:
         raise ReachError(f"fresh data: take {name}/{take_name} records no simulator settings (sim.params)")
     source = session_source(sim)
-    build = BuildOptions(frames=data.frames, clean=CleanConfig(**data.manifest.get("options", {}).get("clean", {})))
+    build = BuildOptions(frames=data.frames, clean=CleanConfig(**data.manifest.options.get("clean", {})))
     prepared = []
     with tempfile.TemporaryDirectory(prefix="reach-fresh-") as tmp:
         for j in range(k):
@@ -122,10 +122,9 @@ def _simulate(data: EvalData, sessions: dict, name: str, take_name: str, k: int,
             for frame in simulated.frames:
                 writer.write(frame)
             writer.close("complete", sync=False)
-            truth = simulated.truth
-            label = Label(take=take_name, status="auto", pick_frame=int(truth["pick_frame"]),
-                          place_frame=int(truth["place_frame"]), segment=tuple(truth["segment"]),
-                          hands=str(truth["hands"]))
+            truth = SimTruth.from_arrays(simulated.truth, f"fresh take {j} like {name}/{take_name}")
+            label = Label(take=take_name, status="auto", pick_frame=truth.pick_frame,
+                          place_frame=truth.place_frame, segment=truth.segment, hands=truth.hands)
             prepared.append(prepare_take(read_take(path), label, name, build))
     return prepared
 
