@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import signal as signal_module
 import sys
 import threading
 from pathlib import Path
@@ -12,14 +11,14 @@ import click
 
 from reach.capture.colour import colour_quality
 from reach.capture.importer import import_parsed, parse_files
+from reach.capture.operator import Operator, RecordOptions
 from reach.capture.protocol import WORKSPACE, colour_view_warnings, make_protocol, read_protocol, write_protocol
 from reach.capture.quality import public, session_quality, take_quality
-from reach.capture.recorder import StopSignal, record_take
 from reach.capture.session import SESSION_FILE, Session
 from reach.capture.sources import KINDS as SOURCE_KINDS
 from reach.capture.sources import LIVE_KINDS, make_source
 from reach.capture.takefile import read_take, sidecar_path
-from reach.cli.progress import Progress
+from reach.cli.progress import StderrProgress
 from reach.core.box import session_object
 from reach.core.errors import ReachError
 from reach.core.fileio import to_json
@@ -77,10 +76,6 @@ def _parse_speed(value: str):
     if speed <= 0:
         raise click.BadParameter("must be positive", param_hint="--speed")
     return speed
-
-
-def _fmt_goal(g):
-    return "(" + ", ".join(f"{v:+.2f}" for v in g) + ")" if g is not None else "free"
 
 
 @click.command()
@@ -159,73 +154,31 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
     if record_colour and protocol_file is not None:
         _warn_unseen_goals(plans, source, session, protocol_file)
 
-    stop = StopSignal()
-    interrupts = {"n": 0}
-
-    def on_sigint(signum, frame):
-        interrupts["n"] += 1
-        if interrupts["n"] == 1:
-            _err("\nCtrl-C: ending this take cleanly (press again to abort)")
-            stop.stop.set()
-        else:
-            stop.abort.set()
-            raise KeyboardInterrupt
-
-    old = signal_module.signal(signal_module.SIGINT, on_sigint)
-    recorded = []
-    n = len(plans)
-    bar = Progress(total=n, label="capture", unit="takes")
-    total_frames = 0
-    try:
-        k = 0
-        while k < n:
-            plan = plans[k]
-            label = f"Take {k + 1} of {n}: pick {_fmt_goal(plan.pick)}, place {_fmt_goal(plan.place)}"
-            if plan.hands:
-                label += f", {plan.hands} hand(s)"
-            bar.message(label)
-            if not yes:
-                answer = click.prompt("  Enter to start, s to skip, q to quit", default="",
-                                      show_default=False, err=True).strip().lower()
-                if answer == "q":
-                    break
-                if answer == "s":
-                    k += 1
-                    continue
-                if duration is None and kind in ("kinect2", "azure"):
-                    _watch_enter(stop)
-                    _err("  recording: Enter to stop")
-            stop.reset()
-            result = record_take(
-                session, source, plan, speed=speed_v, duration_s=duration, signal=stop,
-                on_frame=lambda f, fr: bar.set(k, note=f"take {k + 1}: {f} frames"),
-                colour=record_colour, colour_size=size, detector=detector)
-            total_frames += result.frames
-            bar.set(k + 1, note="")
-            bar.message(f"  take {k + 1}/{n} ({result.take_id}): {result.frames} frames, "
-                        f"{result.duration_s:.2f} s, {result.status}; {total_frames} frames so far"
-                        + _colour_note(result.colour))
-            recorded.append(result)
-            if interrupts["n"]:
-                break
-            if not yes:
-                answer = click.prompt("  Enter to keep, r to redo, q to quit", default="",
-                                      show_default=False, err=True).strip().lower()
-                if answer == "r":
-                    session.reject_take(result.take_id, "redone by the operator")
-                    _err(f"  take {result.take_id} marked rejected (file kept); recording again")
-                    continue
-                if answer == "q":
-                    break
-            k += 1
-    except KeyboardInterrupt:
-        _err("Aborted: the current take was kept as recorded so far (it reads back as recovered).")
+    operator = Operator(session, source, plans,
+                        RecordOptions(speed=speed_v, duration_s=duration, colour=record_colour,
+                                      colour_size=size, detector=detector),
+                        prompt=None if yes else TerminalPrompt(), progress=StderrProgress(),
+                        live=kind in LIVE_KINDS)
+    with operator.sigint():
+        run = operator.run()
+    if run.aborted:
         raise click.exceptions.Exit(130)
-    finally:
-        bar.close()
-        signal_module.signal(signal_module.SIGINT, old)
-    complete = sum(r.status == "complete" for r in recorded)
-    _err(f"Recorded {len(recorded)} take(s) into {session_dir} ({complete} complete).")
+    _err(f"Recorded {len(run.recorded)} take(s) into {session_dir} ({run.complete} complete).")
+
+
+class TerminalPrompt:
+    """The operator's answers from the terminal (stdin, prompts on stderr)."""
+
+    def ask(self, question: str) -> str:
+        return click.prompt(question, default="", show_default=False, err=True)
+
+    def watch_stop(self, stop) -> None:
+        def wait():
+            try:
+                sys.stdin.readline()
+            finally:
+                stop.stop.set()
+        threading.Thread(target=wait, daemon=True).start()
 
 
 def _parse_size(value):
@@ -279,29 +232,12 @@ def _colour_wanted(session_dir: Path, kind: str, colour, video_consent) -> bool:
     return True
 
 
-def _colour_note(colour: dict | None) -> str:
-    if not colour:
-        return ""
-    if "error" in colour:
-        return f"; colour failed: {colour['error']}"
-    return f"; colour {colour['frames']} frames, {colour['drops']} dropped"
-
-
 def _refuse_replay_into_itself(paths, session_dir: Path) -> None:
     """A capture never writes into the session it replays from: its output is not an input."""
     target = session_dir.resolve()
     for p in paths:
         if target in p.resolve().parents:
             raise click.UsageError(f"--from {p} lies inside {session_dir}: replay into another session")
-
-
-def _watch_enter(stop):
-    def wait():
-        try:
-            sys.stdin.readline()
-        finally:
-            stop.stop.set()
-    threading.Thread(target=wait, daemon=True).start()
 
 
 @click.command("import")

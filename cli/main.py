@@ -9,6 +9,7 @@ import sys
 import click
 
 from reach import __version__
+from reach.cli.progress import install_logging
 from reach.core.errors import ReachError
 
 # name -> (module, attribute, one-line help). Help is here so `reach --help` imports nothing.
@@ -81,6 +82,7 @@ def main(argv=None):
     os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
+    install_logging()
     try:
         rv = cli.main(args=argv, prog_name="reach", standalone_mode=False)
     except click.exceptions.Exit as exc:

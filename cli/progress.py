@@ -1,18 +1,27 @@
-"""Progress of long work on stderr: a live bar with rate and time left on a terminal, plain
-lines (every 5 %, also with rate and time left) in logs and pipes.
+"""Progress and messages of long work on stderr: a live bar with rate and time left on a
+terminal, plain lines (every 5 %, also with rate and time left) in logs and pipes.
 
     with Progress(total=60, label="capture", unit="takes") as bar:
         for ...:
             bar.update(1)
 
-Library code never prints: it takes a callback (`on_step`, `progress`), and the command line
-passes `bar.update` (or `bar.set`).
+Library code never prints. It reports progress through reach.core.progress.Progress, which
+`StderrProgress` renders here, and messages through `logging.getLogger("reach")`, which
+`install_logging()` sends to stderr (beneath a running bar without breaking it). Both look
+up `sys.stderr` when they write, so a command run in-process with swapped streams writes to
+the streams of that run; `--json` output stays alone on stdout.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import sys
 import time
+from collections.abc import Iterator
+
+# The bars open now, innermost last: a log message is written beneath the innermost one.
+_OPEN_BARS: list = []
 
 
 def format_duration(seconds: float) -> str:
@@ -45,6 +54,7 @@ class Progress:
         self._last_step = -1
         self._note = ""
         self._open = True
+        _OPEN_BARS.append(self)
 
     # what is shown
     def rate(self) -> float:
@@ -121,6 +131,8 @@ class Progress:
         if not self._open:
             return
         self._open = False
+        if self in _OPEN_BARS:
+            _OPEN_BARS.remove(self)
         self._draw(final=True)
         if self.tty:
             self.stream.write("\n")
@@ -134,6 +146,86 @@ class Progress:
         return False
 
 
+class StderrProgress:
+    """reach.core.progress.Progress rendered on stderr: one bar per stretch of work, opened by
+    start() (so that a command refused before any work prints its one error line alone)."""
+
+    def __init__(self, stream=None, tty: bool | None = None, clock=None):
+        self._stream, self._tty, self._clock = stream, tty, clock
+        self.bar: Progress | None = None
+
+    def start(self, total: float, label: str, unit: str = "") -> None:
+        self.done()
+        self.bar = Progress(total, label, unit, stream=self._stream, tty=self._tty,
+                            **({"clock": self._clock} if self._clock else {}))
+
+    def advance(self, n: float = 1, note: str | None = None) -> None:
+        if self.bar is not None:
+            self.bar.update(n, note)
+
+    def done(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        self.bar = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.done()
+        return False
+
+
+class StderrHandler(logging.Handler):
+    """Log records as lines on the stderr of the moment (looked up at each record), warnings
+    as 'warning: ...', written beneath a running bar without breaking it."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            text = record.getMessage()
+            if record.levelno >= logging.WARNING and not text.startswith("warning: "):
+                text = f"warning: {text}"
+            stream = sys.stderr
+            while _OPEN_BARS and _OPEN_BARS[-1].stream is not stream:
+                _OPEN_BARS.pop()  # a bar of an earlier run's streams, never closed
+            if _OPEN_BARS:
+                _OPEN_BARS[-1].message(text)
+            else:
+                stream.write(text + "\n")
+                stream.flush()
+        except Exception:
+            self.handleError(record)
+
+
+def install_logging(level: int = logging.INFO) -> None:
+    """Send the "reach" logger's messages (info and above) to stderr; once per process."""
+    logger = logging.getLogger("reach")
+    logger.setLevel(level)
+    if not any(isinstance(h, StderrHandler) for h in logger.handlers):
+        logger.addHandler(StderrHandler())
+
+
+class _Collector(logging.Handler):
+    def __init__(self, into: list[str]):
+        super().__init__(logging.WARNING)
+        self.into = into
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.into.append(record.getMessage())
+
+
+@contextlib.contextmanager
+def collect_warnings() -> Iterator[list[str]]:
+    """The warnings the library logs while inside, as a list of their texts (for a --json
+    summary); they are shown on stderr as well."""
+    collected: list[str] = []
+    handler = _Collector(collected)
+    logger = logging.getLogger("reach")
+    logger.addHandler(handler)
+    try:
+        yield collected
+    finally:
+        logger.removeHandler(handler)
 
 
 class LazyProgress:
@@ -168,4 +260,5 @@ class LazyProgress:
             self.bar.close()
 
 
-__all__ = ["Progress", "LazyProgress", "format_duration"]
+__all__ = ["Progress", "LazyProgress", "StderrProgress", "StderrHandler", "install_logging", "collect_warnings",
+           "format_duration"]
