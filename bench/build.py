@@ -65,7 +65,7 @@ def _build_in_fresh_process(session_root: str, out: str) -> dict:
     seconds = time.perf_counter() - t0
     peak_mb, method = peak_rss_mb()
     return {"seconds": seconds, "peak_mb": peak_mb, "method": method, "used": len(result.used),
-            "exit_code": result.exit_code}
+            "outcome": result.outcome.value}
 
 
 def bench_build(workdir, n_takes: int = 600, seed: int = 0) -> dict:
@@ -85,6 +85,6 @@ def bench_build(workdir, n_takes: int = 600, seed: int = 0) -> dict:
     return {
         "build_600_s": round(child["seconds"], 3),
         "build_600_peak_mb": round(child["peak_mb"], 1),
-        "takes": n_takes, "takes_used": child["used"], "build_exit_code": child["exit_code"],
+        "takes": n_takes, "takes_used": child["used"], "build_outcome": child["outcome"],
         "source_frames": frames, "peak_memory_method": child["method"],
     }

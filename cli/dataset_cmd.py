@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import click
 
-from reach.capture.session import Session
-from reach.cli.progress import LazyProgress
+from reach.cli.exits import exit_code
+from reach.cli.progress import StderrProgress, collect_warnings
 from reach.core.fileio import to_json
 from reach.dataset.build import BuildOptions, check_session_numbers
 from reach.dataset.build import build_dataset as build
@@ -43,22 +43,19 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, test_fraction, seed,
     options.check()
     for p in sessions:  # before Session.open, so the message names the field
         check_session_numbers(p)
-    total = sum(len(Session.open(p).take_paths()) for p in sessions)
-    # Opened at the first take, so an input or --out refused before it is the only line.
-    bar = LazyProgress("Building", "takes", total)
-    try:
-        result = build(sessions, out, options, progress=bar.update, warn=bar.warn)
-    finally:
-        bar.close()
+    # The bar opens when the takes are read, so an input or --out refused before is the only line.
+    with StderrProgress() as bar, collect_warnings() as warnings:
+        result = build(sessions, out, options, progress=bar)
     for lo in result.left_out:
         click.echo(f"left out: {lo['session']}/{lo['take']}: {lo['reason']}", err=True)
-    summary = {"out": str(result.out) if result.out else None, "exit_code": result.exit_code,
+    code = exit_code(result.outcome)
+    summary = {"out": str(result.out) if result.out else None, "exit_code": code,
                "used": len(result.used), "left_out": result.left_out}
     if result.manifest:
         summary["splits"] = result.manifest["splits"]
         summary["sha256"] = result.manifest["outputs"]
     if as_json:
-        summary["warnings"] = result.warnings
+        summary["warnings"] = warnings
         click.echo(to_json(summary, indent=2, what="build-dataset --json summary"))
     elif result.out is None:
         click.echo(f"Error: {result.message}", err=True)
@@ -67,4 +64,4 @@ def build_dataset(ctx, sessions, out, frames, val_fraction, test_fraction, seed,
         click.echo(f"wrote {result.out}: {len(result.used)} takes used "
                    f"(train {m['splits']['train']}, val {m['splits']['val']}, test {m['splits']['test']}"
                    f"{', with mirror images' if mirror else ''}), {len(result.left_out)} left out")
-    ctx.exit(result.exit_code)
+    ctx.exit(code)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import click
 
-from reach.cli.progress import LazyProgress
+from reach.cli.exits import exit_code
+from reach.cli.progress import StderrProgress, collect_warnings
 from reach.core.errors import ReachError
 from reach.core.fileio import to_json
 from reach.denoise.api import denoise as run_denoise
@@ -72,18 +73,16 @@ def denoise(ctx, run, session, takes, out, method, params, mask, check_truth, th
     if method == "model" or check_truth:
         import torch
         torch.set_num_threads(threads)
-    bar = LazyProgress("Denoising", "takes")
-    try:
+    with StderrProgress() as bar, collect_warnings() as warnings:
         result = run_denoise(run, session, out=out, takes=takes, method=method, params=_param(params),
-                             mask=_frames(mask), check_truth=check_truth, progress=bar.set, warn=bar.warn)
-    finally:
-        bar.close()
-    summary = {"out": out, "method": method, "exit_code": result.exit_code, "written": result.written,
+                             mask=_frames(mask), check_truth=check_truth, progress=bar)
+    code = exit_code(result.outcome)
+    summary = {"out": out, "method": method, "exit_code": code, "written": result.written,
                "skipped": result.skipped}
     if result.truth is not None:
         summary.update(result.truth)
     if as_json:
-        summary["warnings"] = result.warnings
+        summary["warnings"] = warnings
         click.echo(to_json(summary, indent=2, what="denoise --json summary"))
     else:
         if out is not None:
@@ -91,7 +90,7 @@ def denoise(ctx, run, session, takes, out, method, params, mask, check_truth, th
                        f"{len(result.skipped)} skipped")
         if result.truth is not None:
             click.echo(_truth_table(result.truth))
-    ctx.exit(result.exit_code)
+    ctx.exit(code)
 
 
 def _truth_table(truth: dict) -> str:

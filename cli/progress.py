@@ -228,37 +228,5 @@ def collect_warnings() -> Iterator[list[str]]:
         logger.removeHandler(handler)
 
 
-class LazyProgress:
-    """A Progress opened only when the first step arrives, so that a command refused before
-    any work (a bad input, an --out it will not replace) prints its one error line alone.
-    `warn` prints a warning line without breaking the bar."""
-
-    def __init__(self, label: str, unit: str = "", total: float | None = None):
-        self.label, self.unit, self.total = label, unit, total
-        self.bar: Progress | None = None
-
-    def _open(self, total) -> Progress:
-        if self.bar is None:
-            self.bar = Progress(total if total is not None else self.total or 0, self.label, self.unit)
-        return self.bar
-
-    def update(self, n: float = 1) -> None:
-        self._open(None).update(n)
-
-    def set(self, done: float, total: float | None = None) -> None:
-        self._open(total).set(done)
-
-    def warn(self, text: str) -> None:
-        if self.bar is None:
-            sys.stderr.write(f"warning: {text}\n")
-            sys.stderr.flush()
-        else:
-            self.bar.message(f"warning: {text}")
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
-__all__ = ["Progress", "LazyProgress", "StderrProgress", "StderrHandler", "install_logging", "collect_warnings",
+__all__ = ["Progress", "StderrProgress", "StderrHandler", "install_logging", "collect_warnings",
            "format_duration"]

@@ -22,6 +22,7 @@ The replacement is serialised by a lock file beside DATASET (`.DATASET.lock`), w
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import shutil
@@ -41,13 +42,17 @@ from reach.core.errors import InputFormatError, ReachError, SessionError, TakeDa
 from reach.core.fileio import atomic_write_json, atomic_write_text, read_json_object, sha256_file
 from reach.core.geometry import rotation_between, unit_and_length
 from reach.core.locking import locked
+from reach.core.outcome import Outcome
 from reach.core.outputs import refuse_overlap
+from reach.core.progress import NULL_PROGRESS, Progress
 from reach.core.skeleton import FEET, JOINT_NAMES, N_JOINTS, PARENTS, hand_point, mirror_index
 from reach.dataset.card import dataset_card
 from reach.dataset.representation import a_to_r, r_to_a, reference_rotations
 from reach.dataset.segment import segment_and_resample
 from reach.label.propose import AutoConfig, choose_hands
 from reach.label.store import Label, LabelStore
+
+log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
 SOURCE_FPS = 30
@@ -124,13 +129,12 @@ class PreparedTake:
 
 @dataclass
 class BuildResult:
-    exit_code: int  # 0 all used, 3 some left out, 1 nothing written
+    outcome: Outcome  # COMPLETE all used, PARTIAL some left out, NOTHING nothing written
     out: Path | None
     used: list[str]
     left_out: list[dict]
     manifest: dict | None = None
     message: str = ""
-    warnings: list[str] = field(default_factory=list)
 
 
 # --- per take ------------------------------------------------------------------------------
@@ -286,7 +290,7 @@ def goal_range(goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --- the build -----------------------------------------------------------------------------
-def _gather(sessions: list[Session], options: BuildOptions, progress: Callable | None):
+def _gather(sessions: list[Session], options: BuildOptions, progress: Progress):
     prepared, left_out, inputs = [], [], []
     cleaning = {"frames": 0, "absent_frames": 0, "not_tracked_filled": 0, "inferred_kept": 0,
                 "swapped_frames_repaired": 0, "jumps_repaired": 0}
@@ -297,6 +301,7 @@ def _gather(sessions: list[Session], options: BuildOptions, progress: Callable |
         for path in s.take_paths():
             work.append((s, path, labels.get(path.stem, Label(path.stem)),
                          rejected_at_capture.get(path.stem)))
+    progress.start(len(work), "Building", "takes")
     for s, path, label, capture_rejection in work:
         entry = {"session": s.name, "take": path.stem}
         reason = None
@@ -330,8 +335,8 @@ def _gather(sessions: list[Session], options: BuildOptions, progress: Callable |
         inputs.append(entry)
         if reason is not None:
             left_out.append({"take": path.stem, "session": s.name, "reason": reason})
-        if progress:
-            progress(1)
+        progress.advance(1)
+    progress.done()
     return prepared, left_out, inputs, cleaning
 
 
@@ -356,18 +361,11 @@ def frames_bound(prepared: list[PreparedTake]) -> int:
 
 
 def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
-                  progress: Callable[[int], None] | None = None,
-                  warn: Callable[[str], None] | None = None) -> BuildResult:
-    """Build DATASET `out` from the sessions. Writes nothing when the result's exit code is 1.
-
-    `warn` receives each warning as it happens (a lowered --frames, a folder restored or
-    removed after a crash); the result's `warnings` lists them too."""
-    warnings: list[str] = []
-
-    def note(text: str) -> None:
-        warnings.append(text)
-        if warn:
-            warn(text)
+                  progress: Progress = NULL_PROGRESS) -> BuildResult:
+    """Build DATASET `out` from the sessions. Writes nothing when the result's outcome is
+    NOTHING. `progress` counts the takes read; each warning (a lowered --frames, a folder
+    restored or removed after a crash) goes to this module's logger as it happens."""
+    note = log.warning
 
     options.check()
     out = Path(out)
@@ -390,16 +388,16 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
     if prepared and options.frames > frames_bound(prepared):
         # Prepared again at the bound: resampling the resampled frames would blur them.
         options = replace(options, frames=frames_bound(prepared))
-        prepared, left_out, inputs, cleaning = _gather(sessions, options, None)
+        prepared, left_out, inputs, cleaning = _gather(sessions, options, NULL_PROGRESS)
     if options.frames != requested:
         note(f"--frames {requested} is more than the takes hold (the longest action segment "
              f"has {max(p.source_frames for p in prepared) if prepared else 0} frames; at most "
              f"{MAX_FRAMES}); using {options.frames}")
 
     if not prepared:
-        return BuildResult(1, None, [], left_out, message="no usable takes", warnings=warnings)
+        return BuildResult(Outcome.NOTHING, None, [], left_out, message="no usable takes")
     if options.strict and left_out:
-        return BuildResult(1, None, [], left_out, warnings=warnings,
+        return BuildResult(Outcome.NOTHING, None, [], left_out,
                            message=f"--strict: {len(left_out)} take(s) left out, nothing written")
 
     held_out = split_takes([p.key for p in prepared], options.val_fraction, options.seed,
@@ -459,7 +457,7 @@ def build_dataset(session_paths, out, options: BuildOptions = BuildOptions(),
     table = _takes_table(takes, split, pick, place, positions, relative)
     _write(out, table, manifest, takes, note)
     used = sorted({f"{p.session}/{p.take}" for p in takes})
-    return BuildResult(3 if left_out else 0, out, used, left_out, manifest, warnings=warnings)
+    return BuildResult(Outcome.PARTIAL if left_out else Outcome.COMPLETE, out, used, left_out, manifest)
 
 
 def _session_summary(s: Session) -> dict:

@@ -7,15 +7,16 @@
 
 Each take is read, checked and denoised on its own: a take that cannot be used (no label,
 damaged, rejected) is skipped with its reason and nothing is written for it; the others go
-on. result.exit_code is 0 when every take was denoised, 3 when some were skipped, 1 when none
-was (the command's exit status, as build-dataset's).
+on. result.outcome is COMPLETE when every take was denoised, PARTIAL when some were skipped,
+NOTHING when none was (the command maps it to its exit status, as build-dataset's). Skipped
+takes and goals outside the model's range are also logged as warnings as they happen.
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -26,6 +27,8 @@ from reach.capture.session import Session, normalise_take_id
 from reach.capture.takefile import read_take
 from reach.core.errors import InputFormatError, ReachError, SessionError, TakeDamagedError
 from reach.core.fileio import sha256_file
+from reach.core.outcome import Outcome
+from reach.core.progress import NULL_PROGRESS, Progress
 from reach.core.skeleton import JOINT_NAMES, PARENTS
 from reach.denoise import filters
 from reach.denoise.fit import FitParams, fit, params_dict
@@ -35,6 +38,8 @@ from reach.denoise.truth import GAP_LENGTHS, Tally, gap_rows, load_truth
 from reach.denoise.writer import open_output, write_take
 from reach.label.store import Label, LabelStore
 
+log = logging.getLogger(__name__)
+
 METHODS = ("model", "holt", "butterworth", "savgol")
 DEFAULT_FRAMES = 32      # the segment resolution when no model is loaded (filters alone)
 GOAL_MARGIN_M = 0.10     # a goal this far outside the model's training range gets a warning
@@ -42,10 +47,9 @@ GOAL_MARGIN_M = 0.10     # a goal this far outside the model's training range ge
 
 @dataclass
 class DenoiseResult:
-    exit_code: int
+    outcome: Outcome = Outcome.COMPLETE
     written: list[str] = field(default_factory=list)
     skipped: list[dict] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
     truth: dict | None = None
 
 
@@ -145,19 +149,14 @@ def provenance(session: Session, obs: Observation, method: str, params: dict, fi
 
 def denoise(run, session, out=None, takes=(), method: str = "model", params: dict | None = None,
             fit_params: FitParams = FitParams(), mask: tuple[int, int] | None = None, check_truth: bool = False,
-            progress: Callable[[int, int], None] | None = None,
-            warn: Callable[[str], None] | None = None) -> DenoiseResult:
+            progress: Progress = NULL_PROGRESS) -> DenoiseResult:
     """Denoise the takes (all when none named) of `session` with `method`, writing them to the
     new session `out` (nothing written when None) and, with check_truth, measuring every
-    method against the simulated truth. progress(done, total) follows the work."""
+    method against the simulated truth. `progress` follows the work."""
     if method not in METHODS:
         raise ReachError(f"unknown method {method!r} (one of {', '.join(METHODS)})")
-    result = DenoiseResult(0)
-
-    def note(text):
-        result.warnings.append(text)
-        if warn:
-            warn(text)
+    result = DenoiseResult()
+    note = log.warning
 
     def skip(tid, reason):
         result.skipped.append({"take": tid, "reason": reason})
@@ -184,15 +183,11 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
             raise SessionError(f"{source.root}: --check-truth needs simulated takes (takes/NNNN.truth.npz); none found")
     passes = (1 if output is not None else 0) + (len(METHODS) * (1 + len(GAP_LENGTHS)) if check_truth else 0)
     total = max(len(obs) * passes, 1)
-    done = [0]
 
     def tick(n):
-        done[0] += n
-        if progress:
-            progress(done[0], total)
+        progress.advance(n)
 
-    if progress:
-        progress(0, total)
+    progress.start(total, "Denoising", "takes")
     if output is not None:
         tracks, filled, fits = run_method(method, obs, model, filter_params, fit_params, progress=tick)
         used = params_dict(fit_params) if method == "model" else asdict(filter_params)
@@ -207,10 +202,11 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
                 skip(tid, str(exc))
     if check_truth:
         result.truth = measure_truth(source, obs_truth, model, fit_params, tick, mask=mask)
+    progress.done()
     if obs == [] or (output is not None and not result.written):
-        result.exit_code = 1
+        result.outcome = Outcome.NOTHING
     elif result.skipped:
-        result.exit_code = 3
+        result.outcome = Outcome.PARTIAL
     return result
 
 

@@ -15,6 +15,7 @@ from cli_helpers import reach, reach_json
 from reach.capture.session import Session
 from reach.capture.takefile import read_take, sidecar_path
 from reach.core.errors import TakeDamagedError
+from reach.core.outcome import Outcome
 from reach.core.skeleton import HAND_LEFT, HAND_RIGHT, JOINT_NAMES, PARENTS, bone_lengths
 from reach.dataset.build import BuildOptions, build_dataset
 from reach.label.store import Label, LabelStore
@@ -306,7 +307,7 @@ def test_reader_gives_the_splits_and_the_representations_agree(dataset, tmp_path
 
 def test_library_build_reports_without_writing(sessions, tmp_path):
     result = build_dataset([sessions[1]], tmp_path / "L", BuildOptions(frames=16, val_fraction=0.25, seed=3))
-    assert result.exit_code == 0 and result.manifest["splits"] == {"train": 5, "val": 2, "test": 1}
+    assert result.outcome is Outcome.COMPLETE and result.manifest["splits"] == {"train": 5, "val": 2, "test": 1}
     assert result.manifest["frames"] == 16 and len(result.used) == 8
 
 

@@ -13,6 +13,7 @@ import pytest
 from cli_helpers import FIXTURES, reach, reach_json
 
 from reach.capture.session import Session
+from reach.core.outcome import Outcome
 from reach.core.skeleton import INFERRED
 from reach.denoise.api import denoise
 from reach.denoise.fit import FitParams
@@ -50,7 +51,7 @@ def test_filter_api_writes_a_new_session_with_source_ids_labels_and_provenance(s
     out = tmp_path / "clean"
     result = denoise(tiny_run, session, out=out, method="butterworth")
     assert digest(session) == before  # the input is never rewritten
-    assert result.exit_code == 3  # 0007 has no label: skipped, the rest written
+    assert result.outcome is Outcome.PARTIAL  # 0007 has no label: skipped, the rest written
     assert [s["take"] for s in result.skipped] == ["0007"]
     assert "label" in result.skipped[0]["reason"]
     assert result.written == ["0001", "0002", "0003", "0004", "0005", "0006"]
@@ -78,7 +79,7 @@ def test_filter_api_writes_a_new_session_with_source_ids_labels_and_provenance(s
 def test_model_api_records_the_model_hash_and_fit_residual(session, tmp_path, tiny_run):
     out = tmp_path / "model"
     result = denoise(tiny_run, session, out=out, takes=["1", "0002"], fit_params=QUICK)
-    assert result.exit_code == 0 and result.written == ["0001", "0002"]
+    assert result.outcome is Outcome.COMPLETE and result.written == ["0001", "0002"]
     model_hash = hashlib.sha256((tiny_run / "model.pt").read_bytes()).hexdigest()
     for tid in result.written:
         prov = Session.open(out).read_take(tid).metadata["denoise"]
@@ -154,7 +155,7 @@ def test_damaged_take_is_skipped_and_the_rest_goes_on(session, tmp_path, tiny_ru
     assert not any((out / "takes").glob("0003.*"))
 
 
-def test_a_goal_far_outside_the_training_range_warns_and_is_recorded(session, tmp_path, tiny_run):
+def test_a_goal_far_outside_the_training_range_warns_and_is_recorded(session, tmp_path, tiny_run, caplog):
     store = LabelStore(session)
     from dataclasses import replace
     label = store.get("0002")
@@ -164,7 +165,8 @@ def test_a_goal_far_outside_the_training_range_warns_and_is_recorded(session, tm
     assert result.written == ["0002"]
     prov = Session.open(out).read_take("0002").metadata["denoise"]
     assert any(w.startswith("pick x") for w in prov["goal_out_of_range"])
-    assert any("0002" in w and "pick x" in w for w in result.warnings)
+    warnings = [r.getMessage() for r in caplog.records if r.name == "reach.denoise.api" and r.levelname == "WARNING"]
+    assert any("0002" in w and "pick x" in w for w in warnings)
 
 
 def test_a_model_of_another_skeleton_is_refused_in_one_line(session, tmp_path, tiny_run):
