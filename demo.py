@@ -7,25 +7,29 @@ already complete in the folder is not redone: a demo stopped part-way continues 
 from __future__ import annotations
 
 import json
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from reach.capture.operator import Operator, RecordOptions
 from reach.capture.protocol import make_protocol, write_protocol
-from reach.capture.recorder import record_take
 from reach.capture.session import Session
 from reach.capture.sim.actor import SimSource
 from reach.core.errors import ReachError
 from reach.core.fileio import atomic_write_json
+from reach.core.outcome import Outcome
+from reach.core.progress import NULL_PROGRESS, Progress
 from reach.dataset.build import BuildOptions, build_dataset
 from reach.label.propose import label_session, session_truth_errors
 from reach.label.store import LabelStore
 from reach.model.config import resolve
 from reach.model.evaluation.evaluate import EvalConfig, evaluate_run
-from reach.model.export import export
+from reach.model.export import export_samples, sample_pairs
 from reach.model.generate import load_model
 from reach.model.train import train
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -39,7 +43,7 @@ class DemoOptions:
     sample_pairs: int = 3
 
 
-def capture_stage(session_dir: Path, options: DemoOptions, log, progress=None) -> dict:
+def capture_stage(session_dir: Path, options: DemoOptions, progress: Progress = NULL_PROGRESS) -> dict:
 
     session = Session.create_or_open(session_dir, subject=f"sim-actor-{options.seed}", operator="reach demo",
                                      consent=False, sensor_kind="sim", protocol="protocol.csv")
@@ -48,10 +52,7 @@ def capture_stage(session_dir: Path, options: DemoOptions, log, progress=None) -
     done = {e.metadata.get("plan_index") for e in session.entries() if e.status == "complete"}
     source = SimSource(seed=options.seed)
     todo = [p for p in plans if p.index not in done]
-    for k, plan in enumerate(todo, 1):
-        record_take(session, source, plan, speed=None)
-        if progress:
-            progress(k, len(todo))
+    Operator(session, source, todo, RecordOptions(speed=None), progress=progress, announce=False).run()
     return {"takes": options.takes, "recorded_now": len(todo)}
 
 
@@ -67,27 +68,40 @@ def label_stage(session_dir: Path) -> dict:
 def build_stage(session_dir: Path, dataset_dir: Path, seed: int) -> dict:
 
     result = build_dataset([session_dir], dataset_dir, BuildOptions(seed=seed))
-    if result.exit_code == 1:
+    if result.outcome is Outcome.NOTHING:
         raise ReachError(f"{dataset_dir}: nothing usable to build a dataset from")
-    return {"used": len(result.used), "left_out": len(result.left_out), "exit_code": result.exit_code}
+    return {"used": len(result.used), "left_out": len(result.left_out), "outcome": result.outcome.value}
 
 
-def train_stage(dataset_dir: Path, run_dir: Path, options: DemoOptions, on_step=None, log=None) -> dict:
+def train_stage(dataset_dir: Path, run_dir: Path, options: DemoOptions, progress: Progress = NULL_PROGRESS) -> dict:
 
     overrides = {"seed": options.seed}
     if options.minutes is not None:
         overrides["time_limit_s"] = options.minutes * 60.0
     config = resolve(overrides=overrides)
     resume = (run_dir / "checkpoint.pt").exists() and not (run_dir / "model.pt").exists()
-    result = train(dataset_dir, run_dir, None if resume else config, resume=resume, on_step=on_step, log=log)
+    seen: list[int] = []  # the last iteration reported
+
+    def on_step(iteration, total, losses):
+        if not seen:
+            progress.start(total, "train", "iterations")
+            seen.append(0)
+        progress.advance(iteration - seen[0])
+        seen[0] = iteration
+
+    try:
+        result = train(dataset_dir, run_dir, None if resume else config, resume=resume, on_step=on_step,
+                       log=log.info)
+    finally:
+        progress.done()
     if result.interrupted:
         raise ReachError("training was interrupted; run `reach demo` again to continue it")
     return {"iterations": result.iteration, "seconds": round(result.seconds, 1)}
 
 
-def evaluate_stage(run_dir: Path, dataset_dir: Path, eval_dir: Path, seed: int, log) -> dict:
+def evaluate_stage(run_dir: Path, dataset_dir: Path, eval_dir: Path, seed: int) -> dict:
 
-    result = evaluate_run(run_dir, dataset_dir, eval_dir, EvalConfig(seed=seed), progress=log)
+    result = evaluate_run(run_dir, dataset_dir, eval_dir, EvalConfig(seed=seed), progress=log.info)
     return result.report
 
 
@@ -108,25 +122,23 @@ def samples_stage(run_dir: Path, dataset_dir: Path, samples_dir: Path, options: 
     rows = val.iloc[np.linspace(0, len(val) - 1, min(options.sample_pairs, len(val))).astype(int)]
     written = []
     for k, (_, row) in enumerate(rows.iterrows(), 1):
-        pick, place = np.asarray(row["pick"], float), np.asarray(row["place"], float)
-        positions = model.sample(pick, place, n=options.samples_per_pair, seed=options.seed + k)
-        n = len(positions)
+        pair = np.concatenate([np.asarray(row["pick"], float), np.asarray(row["place"], float)])
+        samples = sample_pairs(model, pair, options.samples_per_pair, seed=options.seed + k)
         for ext in (".png", ".gif"):
             path = samples_dir / f"pair{k}{ext}"
-            export(path, positions, np.tile(pick, (n, 1)), np.tile(place, (n, 1)), model.fps)
+            export_samples(path, samples, model)
             written.append(str(path))
     return written
 
 
-def run_demo(out, options: DemoOptions = DemoOptions(), log: Callable[[str], None] | None = None,
-             progress_factory=None) -> dict:
+def run_demo(out, options: DemoOptions | None = None, progress: Progress = NULL_PROGRESS) -> dict:
     """Capture, label, build, train, evaluate and render into `out`. Returns the summary.
 
-    `log` receives a line per stage (the library never prints); `progress_factory(stage)`
-    returns the step callback of "capture" (takes done, takes to do) or "train" (iteration,
-    iterations, losses), which `reach demo` turns into progress bars.
+    A line per stage goes to this module's logger (the library never prints); `progress`
+    follows the capture (takes) and the training (iterations), which `reach demo` draws as
+    progress bars.
     """
-    log = log or (lambda message: None)
+    options = options or DemoOptions()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"session": out / "session", "dataset": out / "dataset", "run": out / "run",
@@ -138,28 +150,26 @@ def run_demo(out, options: DemoOptions = DemoOptions(), log: Callable[[str], Non
         t0 = time.perf_counter()
         result = fn()
         stages[name] = {"seconds": round(time.perf_counter() - t0, 1), **(result if isinstance(result, dict) else {})}
-        log(f"[{name}] done in {stages[name]['seconds']} s")
+        log.info(f"[{name}] done in {stages[name]['seconds']} s")
         return result
 
-    log(f"[capture] simulating {options.takes} takes into {paths['session']}")
-    timed("capture", lambda: capture_stage(paths["session"], options, log,
-                                           progress_factory("capture") if progress_factory else None))
-    log("[label] proposing labels from the motion")
+    log.info(f"[capture] simulating {options.takes} takes into {paths['session']}")
+    timed("capture", lambda: capture_stage(paths["session"], options, progress))
+    log.info("[label] proposing labels from the motion")
     label = timed("label", lambda: label_stage(paths["session"]))
     check = label.get("truth_check") or {}
     if check.get("takes"):
-        log(f"[label] against the simulator's truth: median goal error {check['median_goal_error_cm']:.2f} cm, "
+        log.info(f"[label] against the simulator's truth: median goal error {check['median_goal_error_cm']:.2f} cm, "
             f"95th percentile {check['p95_goal_error_cm']:.2f} cm over {check['takes']} takes")
     if not (paths["dataset"] / "manifest.json").exists():
-        log(f"[dataset] building {paths['dataset']}")
+        log.info(f"[dataset] building {paths['dataset']}")
         timed("dataset", lambda: build_stage(paths["session"], paths["dataset"], options.seed))
     if not (paths["run"] / "model.pt").exists():
-        log(f"[train] training the fast preset into {paths['run']}")
-        on_step = progress_factory("train") if progress_factory else None
-        timed("train", lambda: train_stage(paths["dataset"], paths["run"], options, on_step, log))
-    log(f"[evaluate] measuring against held-out takes into {paths['evaluation']}")
+        log.info(f"[train] training the fast preset into {paths['run']}")
+        timed("train", lambda: train_stage(paths["dataset"], paths["run"], options, progress))
+    log.info(f"[evaluate] measuring against held-out takes into {paths['evaluation']}")
     report = timed("evaluate", lambda: evaluate_stage(paths["run"], paths["dataset"], paths["evaluation"],
-                                                      options.seed, log))
+                                                      options.seed))
     sample_files = samples_stage(paths["run"], paths["dataset"], paths["samples"], options)
     summary = {
         "out": str(out), "paths": {k: str(v) for k, v in paths.items()},

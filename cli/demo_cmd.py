@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from reach.cli.stage_progress import StageProgress
+from reach.cli.progress import StderrProgress
 from reach.demo import DemoOptions, run_demo
 
 
@@ -29,14 +29,8 @@ def demo(out, takes, minutes, seed, as_json):
     Every figure is measured on data from reach's own simulated actor, not on people.
     """
 
-    def progress_factory(stage):
-        if stage == "capture":
-            return lambda k, n: bars.step("capture", k, n, "takes")
-        return lambda iteration, total, losses: bars.step("train", iteration, total, "iterations")
-
-    with StageProgress() as bars:
-        summary = run_demo(out, DemoOptions(takes=takes, minutes=minutes, seed=seed),
-                           log=bars.message, progress_factory=progress_factory)
+    with StderrProgress() as bars:
+        summary = run_demo(out, DemoOptions(takes=takes, minutes=minutes, seed=seed), progress=bars)
     h = summary["headline"]
     lines = [
         "",

@@ -10,11 +10,10 @@ from reach.cli.progress import Progress
 from reach.core.checks import ValueRangeError, finite_number, position
 from reach.core.fileio import to_json
 from reach.core.outputs import refuse_overlap
-from reach.model.bvh import rest_offsets
 from reach.model.checkpoint import MODEL_FILE, RUN_FILES
 from reach.model.config import ABLATIONS, DEVICES, FLOAT_BOUNDS, LATENTS, PRESETS, check_setting, load_toml, resolve
 from reach.model.distributed import resolve_device
-from reach.model.export import FORMATS, MAX_PICTURED, bvh_paths, export
+from reach.model.export import FORMATS, MAX_PICTURED, bvh_paths, export_samples, interpolate_pair, sample_pairs
 from reach.model.generate import load_model
 from reach.model.goals_file import read_goals_csv
 from reach.model.train import train as run_training
@@ -235,27 +234,23 @@ def sample(run, pick, place, goals_file, n, seed, candidates, interpolate, seed_
     if goals_file is not None:
         pairs = read_goals_csv(goals_file)
         per_pair = n or 1
-        goals = np.repeat(pairs, per_pair, 0)
     else:
         per_pair = n or 8
-        goals = np.repeat(np.array([pick + place]), per_pair, 0)
-    for message in model.out_of_range(goals[::per_pair]):
+        pairs = np.array([pick + place])
+    for message in model.out_of_range(pairs):
         _err(f"warning: {message}")
     if out.suffix.lower() == ".bvh":  # one file per sample: none of them may be an input either
-        refuse_overlap([("--out", p) for p in bvh_paths(out, max(per_pair, 2) if interpolate else len(goals))],
-                       inputs)
+        count = max(per_pair, 2) if interpolate else len(pairs) * per_pair
+        refuse_overlap([("--out", p) for p in bvh_paths(out, count)], inputs)
     if interpolate:
         seed_b = seed + 1 if seed_b is None else seed_b
-        positions = model.interpolate(goals[0, :3], goals[0, 3:], seed, seed_b, max(per_pair, 2))
-        goals = np.repeat(goals[:1], len(positions), 0)
+        samples = interpolate_pair(model, pairs[0], seed, seed_b, max(per_pair, 2))
     else:
-        positions = model.sample(goals[:, :3], goals[:, 3:], n=len(goals), seed=seed, candidates=candidates)
+        samples = sample_pairs(model, pairs, per_pair, seed=seed, candidates=candidates)
+    positions = samples.positions
     if out.suffix.lower() in (".mp4", ".gif", ".webm", ".png") and len(positions) > MAX_PICTURED:
         _err(f"warning: drawing the first {MAX_PICTURED} of {len(positions)} samples")
-    goal_index = np.zeros(len(goals), np.int64) if interpolate else np.arange(len(goals)) // per_pair
-    files = export(out, positions, goals[:, :3], goals[:, 3:], model.fps,
-                   offsets=rest_offsets(model.bone_lengths, model.reference_rotations),
-                   extra={"seed": np.int64(seed), "goal_index": goal_index, "candidates": np.int64(candidates)})
+    files = export_samples(out, samples, model)
     summary = {"files": [str(f) for f in files], "samples": int(len(positions)), "frames": model.frames,
                "fps": model.fps}
     if as_json:

@@ -8,19 +8,23 @@
 
 Positions are checked finite before anything is written: a NaN reaching OpenCV surfaces as a
 screenful of overload signatures, and in the other formats as a file of NaN.
+
+`sample_pairs` draws the samples for goal pairs (`reach sample`, the demo's samples, the
+studio's generate route all go through it) and `export_samples` writes them.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from reach.core.checks import finite_array
-from reach.core.errors import ReachError
+from reach.core.errors import GoalError, ReachError
 from reach.core.fileio import atomic_path
 from reach.core.skeleton import JOINT_NAMES, PARENTS
-from reach.model.bvh import write_bvh
+from reach.model.bvh import rest_offsets, write_bvh
 from reach.viz.render import render_animation, render_strip
 
 FORMATS = (".npz", ".csv", ".parquet", ".bvh", ".mp4", ".gif", ".webm", ".png")
@@ -105,4 +109,59 @@ def export(path, positions, pick, place, fps: float, offsets=None, extra: dict |
     return [path]
 
 
-__all__ = ["export", "bvh_paths", "FORMATS", "MAX_PICTURED"]
+@dataclass
+class Samples:
+    """Sampled motions with the goals they were drawn for."""
+
+    positions: np.ndarray   # (m, frames, 25, 3) metres, body frame
+    goals: np.ndarray       # (m, 6) pick then place, metres, body frame
+    goal_index: np.ndarray  # (m,) which of the goal pairs asked for each sample is of
+    seed: int
+    candidates: int
+
+    @property
+    def pick(self) -> np.ndarray:
+        return self.goals[:, :3]
+
+    @property
+    def place(self) -> np.ndarray:
+        return self.goals[:, 3:]
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+
+def sample_pairs(model, goal_pairs, n: int, seed: int = 0, candidates: int = 1) -> Samples:
+    """`n` samples for each goal pair of `goal_pairs` ((k, 6) or one (6,) pair, metres in the
+    body frame), drawn in one batch from `seed`: sample i is for pair i // n and uses latent
+    code i (codes i * candidates ... with goal-checked sampling, see ReachModel.sample)."""
+    pairs = np.atleast_2d(np.asarray(goal_pairs, np.float64))
+    if pairs.ndim != 2 or pairs.shape[1] != 6 or not len(pairs):
+        raise GoalError(f"goal pairs must have shape (k, 6), pick then place, got {pairs.shape}")
+    if n < 1:
+        raise GoalError("n must be at least 1")
+    goals = np.repeat(pairs, n, 0)
+    positions = model.sample(goals[:, :3], goals[:, 3:], n=len(goals), seed=seed, candidates=candidates)
+    return Samples(positions, goals, np.arange(len(goals)) // n, int(seed), int(candidates))
+
+
+def interpolate_pair(model, goal_pair, seed_a: int, seed_b: int, steps: int) -> Samples:
+    """`steps` motions for one goal pair walking the latent space from seed_a's code to
+    seed_b's (ReachModel.interpolate)."""
+    pair = np.asarray(goal_pair, np.float64).reshape(6)
+    positions = model.interpolate(pair[:3], pair[3:], seed_a, seed_b, steps)
+    goals = np.repeat(pair[None], len(positions), 0)
+    return Samples(positions, goals, np.zeros(len(goals), np.int64), int(seed_a), 1)
+
+
+def export_samples(path, samples: Samples, model) -> list[Path]:
+    """Write `samples` of `model` to `path` (format by extension, see `export`), with the
+    model's rest offsets for BVH and the seed, goal index and candidates in the .npz."""
+    return export(path, samples.positions, samples.pick, samples.place, model.fps,
+                  offsets=rest_offsets(model.bone_lengths, model.reference_rotations),
+                  extra={"seed": np.int64(samples.seed), "goal_index": samples.goal_index,
+                         "candidates": np.int64(samples.candidates)})
+
+
+__all__ = ["export", "export_samples", "sample_pairs", "interpolate_pair", "Samples", "bvh_paths",
+           "FORMATS", "MAX_PICTURED"]

@@ -7,6 +7,7 @@ import numpy as np
 
 from reach.core.checks import finite_number, position
 from reach.core.errors import ReachError
+from reach.model.export import sample_pairs
 from reach.studio.catalogue import encode_arrays
 
 MAX_SAMPLES = 16
@@ -31,7 +32,7 @@ def parse_request(req) -> tuple[np.ndarray, np.ndarray, int, int]:
 def generate_message(model, dataset, pick, place, n: int, seed: int) -> bytes:
     """n samples at (pick, place), then up to NEAREST_REAL real takes, as one frames message
     whose bodies are the motions side by side (body frame, metres)."""
-    samples = model.sample(pick, place, n=n, seed=seed)  # (n, F, 25, 3)
+    samples = sample_pairs(model, np.concatenate([pick, place]), n, seed=seed).positions  # (n, F, 25, 3)
     motions = [m for m in samples]
     kinds = ["sample"] * n
     nearest = []

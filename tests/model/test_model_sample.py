@@ -12,6 +12,7 @@ from cli_helpers import reach, reach_json
 
 from reach.core.skeleton import JOINT_NAMES, PARENTS, bone_lengths
 from reach.model import bvh
+from reach.model.export import export_samples, sample_pairs
 from reach.model.generate import load_model
 
 PICK, PLACE = "0.2,-0.2,-0.4", "-0.2,0.4,-0.45"
@@ -94,6 +95,28 @@ def test_sample_command_candidates(tiny_run, tmp_path, model):  # noqa: F811
     proc = reach("sample", tiny_run, "--pick", PICK, "--place", PLACE, "--interpolate", "--candidates", "2",
                  "--out", tmp_path / "i.npz", check=False)
     assert proc.returncode == 2 and "--candidates" in proc.stderr and not (tmp_path / "i.npz").exists()
+
+
+def test_sample_pairs_draws_n_per_pair_from_one_seed_and_exports_them(model, tmp_path):
+    a = [0.2, -0.2, -0.4, -0.2, 0.4, -0.45]
+    b = [0.0, 0.3, -0.3, 0.1, 0.2, -0.5]
+    samples = sample_pairs(model, [a, b], 2, seed=7)
+    assert samples.positions.shape == (4, model.frames, 25, 3) and len(samples) == 4
+    assert samples.goal_index.tolist() == [0, 0, 1, 1]
+    np.testing.assert_array_equal(samples.goals, [a, a, b, b])
+    # Sample i uses latent code i of the seed: the first pair's two are the seed's first two codes,
+    # the second pair's come after them.
+    np.testing.assert_allclose(samples.positions[:2], model.sample(a[:3], a[3:], n=2, seed=7), atol=1e-6)
+    np.testing.assert_allclose(samples.positions[2:], model.sample(
+        np.array([a[:3], a[:3], b[:3], b[:3]]), np.array([a[3:], a[3:], b[3:], b[3:]]), n=4, seed=7)[2:], atol=1e-6)
+    # One pair given as a flat (6,) row is the same as a list of one.
+    np.testing.assert_array_equal(sample_pairs(model, a, 3, seed=1).positions,
+                                  sample_pairs(model, [a], 3, seed=1).positions)
+    files = export_samples(tmp_path / "s.npz", samples, model)
+    z = np.load(files[0])
+    np.testing.assert_array_equal(z["positions"], samples.positions)
+    assert z["goal_index"].tolist() == [0, 0, 1, 1] and int(z["seed"]) == 7 and int(z["candidates"]) == 1
+    np.testing.assert_allclose(z["pick"], [a[:3], a[:3], b[:3], b[:3]], atol=1e-6)
 
 
 def test_interpolation_ends_at_the_two_seeds(model):
