@@ -9,6 +9,7 @@ A staging folder left by a killed import is removed by the next import, which sa
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import tempfile
@@ -27,6 +28,9 @@ from reach.capture.takefile import TakeWriter
 from reach.core.errors import ReachError
 from reach.core.fileio import check_inside, read_input_bytes
 from reach.core.locking import LockTimeout, exclusive, lock_path, locked
+from reach.core.progress import NULL_PROGRESS, Progress
+
+log = logging.getLogger(__name__)
 
 FORMATS = ("ntu", "kinectreader")
 WRITE_THREADS = 2
@@ -80,20 +84,18 @@ def take_metadata(session: Session, path: Path, fmt: str, sha256: str) -> dict:
     return meta
 
 
-def import_files(session: Session, files: list, fmt: str, progress=None, log=None) -> list[dict]:
+def import_files(session: Session, files: list, fmt: str, progress: Progress = NULL_PROGRESS) -> list[dict]:
     """Import each file as one take. Returns [{"take", "file", "frames", "bodies"}, ...].
 
     Every file is parsed first (parse_files); a bad one raises InputFormatError (naming the
-    file and the line or frame) before anything is written. `progress`, if given, is called
-    with 1 after each file is parsed and again after each take is written: 2 * len(files)
-    steps in all, which suits `click.progressbar(length=2 * len(files))` and its `update`.
-    `log`, if given, is told (one line) about staging folders of killed imports that were
-    removed.
+    file and the line or frame) before anything is written. `progress` follows the files
+    read, then the takes written. Staging folders of killed imports that are removed are
+    logged (one line each).
     """
-    return import_parsed(session, parse_files(files, fmt, session.root, progress), fmt, progress, log)
+    return import_parsed(session, parse_files(files, fmt, session.root, progress), fmt, progress)
 
 
-def parse_files(files: list, fmt: str, session_root, progress=None) -> list[tuple]:
+def parse_files(files: list, fmt: str, session_root, progress: Progress = NULL_PROGRESS) -> list[tuple]:
     """Parse every file, refusing any that lies inside the session at `session_root`, which
     need not exist yet: a command checks its inputs before it creates the session."""
     _parser(fmt)  # an unknown format fails before any file is read
@@ -104,21 +106,26 @@ def parse_files(files: list, fmt: str, session_root, progress=None) -> list[tupl
             raise ReachError(f"{path}: lies inside the session {session_root}; import reads "
                              f"recordings made elsewhere, never the session's own files")
     parsed = []
+    progress.start(len(files), "Reading", "files")
     for path in files:
         recording, sha256 = parse_file(path, fmt)
         parsed.append((path, recording, sha256))
-        if progress:
-            progress(1)
+        progress.advance(1)
+    progress.done()
     return parsed
 
 
-def import_parsed(session: Session, parsed: list[tuple], fmt: str, progress=None, log=None) -> list[dict]:
+def import_parsed(session: Session, parsed: list[tuple], fmt: str,
+                  progress: Progress = NULL_PROGRESS) -> list[dict]:
     """Write files parse_files read as takes of `session` (all or nothing, see _write_takes)."""
     for removed in remove_leftover_staging(session):
-        if log:
-            log(f"removed {removed}, left by an import that was stopped before it finished "
-                f"(none of its takes had been moved in)")
-    return _write_takes(session, parsed, fmt, progress)
+        log.info(f"removed {removed}, left by an import that was stopped before it finished "
+                 f"(none of its takes had been moved in)")
+    progress.start(len(parsed), "Importing", "takes")
+    try:
+        return _write_takes(session, parsed, fmt, progress)
+    finally:
+        progress.done()
 
 
 def remove_leftover_staging(session: Session) -> list[Path]:
@@ -138,7 +145,7 @@ def remove_leftover_staging(session: Session) -> list[Path]:
     return removed
 
 
-def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dict]:
+def _write_takes(session: Session, parsed: list, fmt: str, progress: Progress) -> list[dict]:
     """Write the parsed files as takes, ids in file order, into a staging folder; move them
     into takes/ once all are whole. The id lock is held throughout, so the ids stay free.
 
@@ -160,7 +167,7 @@ def _write_takes(session: Session, parsed: list, fmt: str, progress) -> list[dic
     return results
 
 
-def _write_staged(session: Session, staging: Path, parsed: list, fmt: str, progress) -> list[dict]:
+def _write_staged(session: Session, staging: Path, parsed: list, fmt: str, progress: Progress) -> list[dict]:
     results: list[dict] = []
     pending: deque = deque()
 
@@ -169,8 +176,7 @@ def _write_staged(session: Session, staging: Path, parsed: list, fmt: str, progr
         take_id = future.result()
         results.append({"take": take_id, "file": str(path), "frames": recording.n_frames,
                         "bodies": len(recording.distinct_body_ids())})
-        if progress:
-            progress(1)
+        progress.advance(1)
 
     with ThreadPoolExecutor(max_workers=WRITE_THREADS) as pool:
         try:

@@ -256,7 +256,7 @@ def import_cmd(session_dir, files, fmt, subject, as_json):
     # no new, empty session behind.
     parsed = parse_files([Path(f) for f in files], fmt, session_dir)
     session = Session.create_or_open(session_dir, subject=subject, sensor_kind=f"import:{fmt}")
-    results = import_parsed(session, parsed, fmt, log=_err)
+    results = import_parsed(session, parsed, fmt)
     if as_json:
         click.echo(to_json(results, what="import results"))
     else:

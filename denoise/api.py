@@ -114,19 +114,18 @@ def _observations(session, paths, frames, mask, skip, note, model):
 
 
 def run_method(method: str, obs: list[Observation], model=None, params=None,
-               fit_params: FitParams = FitParams(), progress=None):
+               fit_params: FitParams = FitParams(), progress: Progress = NULL_PROGRESS):
     """Denoised tracks (F, 25, 3) and filled masks (F, 25) for the observations, and the fits
-    (model) or None per take."""
+    (model) or None per take; `progress` advances by one per take."""
     if method == "model":
-        fits = fit(model, obs, fit_params, progress=progress)
+        fits = fit(model, obs, fit_params, progress=progress.advance)
         done = [assemble(o, f.positions) for o, f in zip(obs, fits)]
         return [d[0] for d in done], [d[1] for d in done], fits
     params = params if params is not None else filters.make_params(method)
     tracks = []
     for o in obs:
         tracks.append(filters.apply(method, o.raw, o.valid, o.times, params, inferred=o.inferred))
-        if progress:
-            progress(1)
+        progress.advance(1)
     return tracks, [~o.valid for o in obs], [None] * len(obs)
 
 
@@ -183,13 +182,9 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
             raise SessionError(f"{source.root}: --check-truth needs simulated takes (takes/NNNN.truth.npz); none found")
     passes = (1 if output is not None else 0) + (len(METHODS) * (1 + len(GAP_LENGTHS)) if check_truth else 0)
     total = max(len(obs) * passes, 1)
-
-    def tick(n):
-        progress.advance(n)
-
     progress.start(total, "Denoising", "takes")
     if output is not None:
-        tracks, filled, fits = run_method(method, obs, model, filter_params, fit_params, progress=tick)
+        tracks, filled, fits = run_method(method, obs, model, filter_params, fit_params, progress=progress)
         used = params_dict(fit_params) if method == "model" else asdict(filter_params)
         if method == "model":
             used = {"fit": used, "assemble": asdict(AssembleParams()), "smoothing": asdict(filters.ButterworthParams())}
@@ -201,7 +196,7 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
             except ReachError as exc:
                 skip(tid, str(exc))
     if check_truth:
-        result.truth = measure_truth(source, obs_truth, model, fit_params, tick, mask=mask)
+        result.truth = measure_truth(source, obs_truth, model, fit_params, progress, mask=mask)
     progress.done()
     if obs == [] or (output is not None and not result.written):
         result.outcome = Outcome.NOTHING
@@ -210,8 +205,8 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
     return result
 
 
-def measure_truth(source: Session, obs: list[Observation], model, fit_params: FitParams, tick=None,
-                  mask=None) -> dict:
+def measure_truth(source: Session, obs: list[Observation], model, fit_params: FitParams,
+                  progress: Progress = NULL_PROGRESS, mask=None) -> dict:
     """Every method and raw on the observations, against their truth (see truth.py)."""
     truths = [load_truth(source.truth_path(o.take.path.stem)) for o in obs]
     keep = [i for i, (o, t) in enumerate(zip(obs, truths)) if t.shape == o.raw.shape]
@@ -221,7 +216,7 @@ def measure_truth(source: Session, obs: list[Observation], model, fit_params: Fi
     importlib.import_module("scipy.signal")  # loaded before any clock starts: each rate is its method's work alone
     for method in METHODS:
         t0 = time.perf_counter()
-        tracks, _, fits = run_method(method, obs, model, None, fit_params, progress=tick)
+        tracks, _, fits = run_method(method, obs, model, None, fit_params, progress=progress)
         timing[method] = len(obs) / max(time.perf_counter() - t0, 1e-9)
         for o, tr, truth in zip(obs, tracks, truths):
             tallies[method].add(tr, truth, o.valid, o.present)
@@ -239,7 +234,7 @@ def measure_truth(source: Session, obs: list[Observation], model, fit_params: Fi
             truth_m.append(truth)
             rows.append(slice(g[0], g[1] + 1))
         for method in METHODS:
-            tracks, _, _ = run_method(method, masked, model, None, fit_params, progress=tick)
+            tracks, _, _ = run_method(method, masked, model, None, fit_params, progress=progress)
             for tr, truth, r in zip(tracks, truth_m, rows):
                 tallies[method].add_gap(length, tr, truth, r)
     floor = fit(model, obs, fit_params, targets=truths)

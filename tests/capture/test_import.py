@@ -318,8 +318,20 @@ def test_bad_kinectreader_file_is_rejected_naming_file_and_place(case, tmp_path)
 def test_import_ntu_writes_one_complete_take_per_file(tmp_path):
     session = Session.create_or_open(tmp_path / "S")
     steps = []
-    results = import_files(session, [NTU_FIXTURE, NTU_FIXTURE], "ntu", progress=steps.append)
-    assert steps == [1, 1, 1, 1]
+
+    class Steps:  # a Progress keeping its calls
+        def start(self, total, label, unit=""):
+            steps.append(("start", total, label))
+
+        def advance(self, n=1, note=None):
+            steps.append(n)
+
+        def done(self):
+            steps.append("done")
+
+    results = import_files(session, [NTU_FIXTURE, NTU_FIXTURE], "ntu", progress=Steps())
+    # Each file read, then each take written.
+    assert steps == [("start", 2, "Reading"), 1, 1, "done", ("start", 2, "Importing"), 1, 1, "done"]
     assert results == [
         {"take": "0001", "file": str(NTU_FIXTURE), "frames": 8, "bodies": 2},
         {"take": "0002", "file": str(NTU_FIXTURE), "frames": 8, "bodies": 2},
