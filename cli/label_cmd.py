@@ -8,11 +8,13 @@ import click
 
 from reach.capture.protocol import check_goal
 from reach.capture.session import Session, normalise_take_id, now_iso
+from reach.cli.exits import exit_code
 from reach.cli.progress import Progress
 from reach.core.box import session_object
 from reach.core.checks import position
 from reach.core.errors import ReachError, TakeDamagedError
 from reach.core.fileio import to_json
+from reach.core.outcome import Outcome
 from reach.core.skeleton import HANDS
 from reach.label.marker_goals import NoColour, open_colour, session_has_colour, session_marker_source
 from reach.label.propose import label_session, session_marker_truth_errors, session_truth_errors
@@ -127,7 +129,7 @@ def auto(ctx, session, check_truth, redo, goals, as_json):
             result["check_truth_markers"] = markers
     # A damaged take is left out, not fatal: the others are labelled, and the exit status
     # says some were left out, as build-dataset's does.
-    code = 3 if summary["damaged"] else 0
+    code = exit_code(Outcome.PARTIAL if summary["damaged"] else Outcome.COMPLETE)
     if summary["damaged"]:
         click.echo(f"left out: {summary['damaged']} damaged take(s), unlabelled; the reasons are "
                    f"in `reach label list {s.root}`", err=True)
