@@ -7,15 +7,16 @@
 
 Each take is read, checked and denoised on its own: a take that cannot be used (no label,
 damaged, rejected) is skipped with its reason and nothing is written for it; the others go
-on. result.exit_code is 0 when every take was denoised, 3 when some were skipped, 1 when none
-was (the command's exit status, as build-dataset's).
+on. result.outcome is COMPLETE when every take was denoised, PARTIAL when some were skipped,
+NOTHING when none was (the command maps it to its exit status, as build-dataset's). Skipped
+takes and goals outside the model's range are also logged as warnings as they happen.
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -27,6 +28,8 @@ from reach.capture.takefile import read_take
 from reach.capture.truth import read_truth
 from reach.core.errors import InputFormatError, ReachError, SessionError, TakeDamagedError
 from reach.core.fileio import sha256_file
+from reach.core.outcome import Outcome
+from reach.core.progress import NULL_PROGRESS, Progress
 from reach.core.skeleton import JOINT_NAMES, PARENTS
 from reach.denoise import filters
 from reach.denoise.fit import FitParams, fit, params_dict
@@ -36,6 +39,8 @@ from reach.denoise.truth import GAP_LENGTHS, Tally, gap_rows
 from reach.denoise.writer import open_output, write_take
 from reach.label.store import Label, LabelStore
 
+log = logging.getLogger(__name__)
+
 METHODS = ("model", "holt", "butterworth", "savgol")
 DEFAULT_FRAMES = 32      # the segment resolution when no model is loaded (filters alone)
 GOAL_MARGIN_M = 0.10     # a goal this far outside the model's training range gets a warning
@@ -43,10 +48,9 @@ GOAL_MARGIN_M = 0.10     # a goal this far outside the model's training range ge
 
 @dataclass
 class DenoiseResult:
-    exit_code: int
+    outcome: Outcome = Outcome.COMPLETE
     written: list[str] = field(default_factory=list)
     skipped: list[dict] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
     truth: dict | None = None
 
 
@@ -111,19 +115,18 @@ def _observations(session, paths, frames, mask, skip, note, model):
 
 
 def run_method(method: str, obs: list[Observation], model=None, params=None,
-               fit_params: FitParams = FitParams(), progress=None):
+               fit_params: FitParams = FitParams(), progress: Progress = NULL_PROGRESS):
     """Denoised tracks (F, 25, 3) and filled masks (F, 25) for the observations, and the fits
-    (model) or None per take."""
+    (model) or None per take; `progress` advances by one per take."""
     if method == "model":
-        fits = fit(model, obs, fit_params, progress=progress)
+        fits = fit(model, obs, fit_params, progress=progress.advance)
         done = [assemble(o, f.positions) for o, f in zip(obs, fits)]
         return [d[0] for d in done], [d[1] for d in done], fits
     params = params if params is not None else filters.make_params(method)
     tracks = []
     for o in obs:
         tracks.append(filters.apply(method, o.raw, o.valid, o.times, params, inferred=o.inferred))
-        if progress:
-            progress(1)
+        progress.advance(1)
     return tracks, [~o.valid for o in obs], [None] * len(obs)
 
 
@@ -146,19 +149,14 @@ def provenance(session: Session, obs: Observation, method: str, params: dict, fi
 
 def denoise(run, session, out=None, takes=(), method: str = "model", params: dict | None = None,
             fit_params: FitParams = FitParams(), mask: tuple[int, int] | None = None, check_truth: bool = False,
-            progress: Callable[[int, int], None] | None = None,
-            warn: Callable[[str], None] | None = None) -> DenoiseResult:
+            progress: Progress = NULL_PROGRESS) -> DenoiseResult:
     """Denoise the takes (all when none named) of `session` with `method`, writing them to the
     new session `out` (nothing written when None) and, with check_truth, measuring every
-    method against the simulated truth. progress(done, total) follows the work."""
+    method against the simulated truth. `progress` follows the work."""
     if method not in METHODS:
         raise ReachError(f"unknown method {method!r} (one of {', '.join(METHODS)})")
-    result = DenoiseResult(0)
-
-    def note(text):
-        result.warnings.append(text)
-        if warn:
-            warn(text)
+    result = DenoiseResult()
+    note = log.warning
 
     def skip(tid, reason):
         result.skipped.append({"take": tid, "reason": reason})
@@ -185,17 +183,9 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
             raise SessionError(f"{source.root}: --check-truth needs simulated takes (takes/NNNN.truth.npz); none found")
     passes = (1 if output is not None else 0) + (len(METHODS) * (1 + len(GAP_LENGTHS)) if check_truth else 0)
     total = max(len(obs) * passes, 1)
-    done = [0]
-
-    def tick(n):
-        done[0] += n
-        if progress:
-            progress(done[0], total)
-
-    if progress:
-        progress(0, total)
+    progress.start(total, "Denoising", "takes")
     if output is not None:
-        tracks, filled, fits = run_method(method, obs, model, filter_params, fit_params, progress=tick)
+        tracks, filled, fits = run_method(method, obs, model, filter_params, fit_params, progress=progress)
         used = params_dict(fit_params) if method == "model" else asdict(filter_params)
         if method == "model":
             used = {"fit": used, "assemble": asdict(AssembleParams()), "smoothing": asdict(filters.ButterworthParams())}
@@ -207,16 +197,17 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
             except ReachError as exc:
                 skip(tid, str(exc))
     if check_truth:
-        result.truth = measure_truth(source, obs_truth, model, fit_params, tick, mask=mask)
+        result.truth = measure_truth(source, obs_truth, model, fit_params, progress, mask=mask)
+    progress.done()
     if obs == [] or (output is not None and not result.written):
-        result.exit_code = 1
+        result.outcome = Outcome.NOTHING
     elif result.skipped:
-        result.exit_code = 3
+        result.outcome = Outcome.PARTIAL
     return result
 
 
-def measure_truth(source: Session, obs: list[Observation], model, fit_params: FitParams, tick=None,
-                  mask=None) -> dict:
+def measure_truth(source: Session, obs: list[Observation], model, fit_params: FitParams,
+                  progress: Progress = NULL_PROGRESS, mask=None) -> dict:
     """Every method and raw on the observations, against their truth (see truth.py)."""
     truths = [read_truth(source.truth_path(o.take.path.stem)).positions.astype(np.float64) for o in obs]
     keep = [i for i, (o, t) in enumerate(zip(obs, truths)) if t.shape == o.raw.shape]
@@ -226,7 +217,7 @@ def measure_truth(source: Session, obs: list[Observation], model, fit_params: Fi
     importlib.import_module("scipy.signal")  # loaded before any clock starts: each rate is its method's work alone
     for method in METHODS:
         t0 = time.perf_counter()
-        tracks, _, fits = run_method(method, obs, model, None, fit_params, progress=tick)
+        tracks, _, fits = run_method(method, obs, model, None, fit_params, progress=progress)
         timing[method] = len(obs) / max(time.perf_counter() - t0, 1e-9)
         for o, tr, truth in zip(obs, tracks, truths):
             tallies[method].add(tr, truth, o.valid, o.present)
@@ -244,7 +235,7 @@ def measure_truth(source: Session, obs: list[Observation], model, fit_params: Fi
             truth_m.append(truth)
             rows.append(slice(g[0], g[1] + 1))
         for method in METHODS:
-            tracks, _, _ = run_method(method, masked, model, None, fit_params, progress=tick)
+            tracks, _, _ = run_method(method, masked, model, None, fit_params, progress=progress)
             for tr, truth, r in zip(tracks, truth_m, rows):
                 tallies[method].add_gap(length, tr, truth, r)
     floor = fit(model, obs, fit_params, targets=truths)

@@ -7,7 +7,8 @@ import numpy as np
 
 from reach.core.checks import finite_number, position
 from reach.core.errors import ReachError
-from reach.core.goals import GoalPair, Goals
+from reach.core.goals import GoalPair
+from reach.model.export import sample_pairs
 from reach.studio.catalogue import encode_arrays
 
 MAX_SAMPLES = 16
@@ -33,8 +34,8 @@ def parse_request(req) -> tuple[GoalPair, int, int]:
 def generate_message(model, dataset, goal: GoalPair, n: int, seed: int) -> bytes:
     """n samples at the goal pair (body frame), then up to NEAREST_REAL real takes, as one frames
     message whose bodies are the motions side by side (body frame, metres)."""
-    goals = Goals.of([goal]).require("body", "the studio's goals").repeat(n)
-    samples = model.sample_goals(goals, seed=seed)  # (n, F, 25, 3)
+    samples = sample_pairs(model, goal.require("body", "the studio's goals") if hasattr(goal, "require") else goal,
+                           n, seed=seed).positions  # (n, F, 25, 3)
     pick, place = goal.pick, goal.place
     motions = [m for m in samples]
     kinds = ["sample"] * n
