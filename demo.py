@@ -19,8 +19,9 @@ from reach.capture.sim.actor import SimSource
 from reach.core.errors import ReachError
 from reach.core.fileio import atomic_write_json
 from reach.dataset.build import BuildOptions, build_dataset
-from reach.label.propose import label_session, session_truth_errors
+from reach.label.propose import label_session
 from reach.label.store import LabelStore
+from reach.label.truth import session_truth_errors
 from reach.model.config import resolve
 from reach.model.evaluation.evaluate import EvalConfig, evaluate_run
 from reach.model.export import export

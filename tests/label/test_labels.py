@@ -19,8 +19,9 @@ from reach.capture.session import Session
 from reach.capture.takefile import TakeWriter, read_take
 from reach.core.frames import Body, BodyFrame, TakePlan
 from reach.core.skeleton import JOINT, NOT_TRACKED, TRACKED
-from reach.label.propose import label_session, load_truth, propose
+from reach.label.propose import label_session, propose
 from reach.label.store import Label, LabelStore
+from reach.label.truth import load_truth
 from reach.viz.render import PICK_RGB, PLACE_RGB
 
 
@@ -263,8 +264,8 @@ def test_cleaning_repairs_swaps_jumps_and_gaps(tmp_path):
     def damage(frames):
         def fn(i, joints, states):
             if 30 <= i < 34:  # left and right arms exchanged for 4 frames
-                for l, r in arm:
-                    joints[[l, r]] = joints[[r, l]]
+                for left, right in arm:
+                    joints[[left, right]] = joints[[right, left]]
             if 50 <= i < 54:  # a foot recorded 40 cm off
                 joints[JOINT["FootLeft"]] += (0.4, 0.0, -0.1)
             if 60 <= i < 63:  # a thumb not tracked: its position is meaningless

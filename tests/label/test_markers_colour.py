@@ -12,7 +12,7 @@ from cli_helpers import reach, reach_json
 pytest.importorskip("reach.capture.colour")
 
 from reach.capture.session import Session  # noqa: E402
-from reach.label.propose import load_truth  # noqa: E402
+from reach.label.truth import load_truth  # noqa: E402
 
 
 def test_label_auto_show_and_export_from_the_colour_stream(tmp_path):

@@ -15,8 +15,9 @@ from reach.bench.markers import simulated_detections
 from reach.capture.session import Session
 from reach.capture.sim.camera import KINECT_V2_COLOUR
 from reach.core.box import session_object
-from reach.label.propose import label_session, load_truth
+from reach.label.propose import label_session
 from reach.label.store import LabelStore
+from reach.label.truth import load_truth
 from reach.markers.pose import marker_goals
 
 

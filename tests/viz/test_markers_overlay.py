@@ -17,8 +17,8 @@ from cli_helpers import reach
 from reach.capture.session import Session
 from reach.capture.sim.camera import KINECT_V2_COLOUR, Lighting, object_track, render_colour
 from reach.core.box import ObjectDescription
-from reach.label.propose import load_truth
 from reach.label.store import Label
+from reach.label.truth import load_truth
 from reach.markers.detect import Detector
 from reach.viz.overlay import draw_overlay, frame_box, write_video
 from reach.viz.preview import draw_take
