@@ -6,18 +6,18 @@ from pathlib import Path
 
 import click
 
-from reach.capture.protocol import check_goal
-from reach.capture.session import Session, normalise_take_id, now_iso
+from reach.capture.session import Session, normalise_take_id
 from reach.cli.progress import Progress
 from reach.core.box import session_object
-from reach.core.checks import position
 from reach.core.errors import ReachError, TakeDamagedError
 from reach.core.fileio import to_json
 from reach.core.skeleton import HANDS
+from reach.label.decide import BadChange, Change, decide
 from reach.label.marker_goals import NoColour, open_colour, session_has_colour, session_marker_source
-from reach.label.propose import label_session, session_marker_truth_errors, session_truth_errors
-from reach.label.review import check_not_input, label_rows, relabel, review_queue, session_inputs
-from reach.label.store import LabelStore, StaleLabel, check_frames, labeller_name, with_changes
+from reach.label.propose import label_session
+from reach.label.review import check_not_input, label_rows, review_queue, session_inputs
+from reach.label.store import LabelStore, StaleLabel, labeller_name
+from reach.label.truth import session_marker_truth_errors, session_truth_errors
 from reach.viz.preview import check_format, draw_take
 
 
@@ -25,16 +25,22 @@ def _session(path):
     return Session.open(path)
 
 
-def _vec3(text: str, name: str):
+def _vec3(text: str | None, name: str):
+    if text is None:
+        return None
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
         vals = []
     if len(vals) != 3:
         raise click.BadParameter(f"expected X,Y,Z in metres, got {text!r}", param_hint=name)
-    position(vals, f"{name} {text}")
-    check_goal(vals, name, text)
     return tuple(vals)
+
+
+# The option of `label set` that gives each field of a label change, for its refusals.
+SET_OPTIONS = {"status": "--confirm/--reject", "reason": "--reject", "pick_frame": "--pick-frame",
+               "place_frame": "--place-frame", "pick": "--pick", "place": "--place",
+               "segment": "--segment", "hands": "--hands", "add_note": "--note"}
 
 
 def _show_warnings(holder) -> None:
@@ -172,10 +178,10 @@ def auto(ctx, session, check_truth, redo, goals, as_json):
 @click.option("--pick", "pick_xyz", help="Pick goal X,Y,Z (metres, camera space).")
 @click.option("--place", "place_xyz", help="Place goal X,Y,Z (metres, camera space).")
 @click.option("--segment", "segment_text", help="Action segment START:END (frames).")
-@click.option("--hands", type=click.Choice(HANDS), help="The hand(s) that carried the object.")
+@click.option("--hands", metavar="|".join(HANDS), help="The hand(s) that carried the object: left, right or both.")
 @click.option("--confirm", is_flag=True, help="Confirm the label (the current proposal if nothing else is given).")
-@click.option("--reject", "reject_reason", metavar="REASON", help="Reject the take, with the reason.")
-@click.option("--note", help="Add a note to the label.")
+@click.option("--reject", "reject_reason", metavar="REASON", help="Reject the take, with the reason (one line).")
+@click.option("--note", help="Add a note to the label (one line).")
 @click.option("--by", "by", help="Who is labelling (a pseudonym; default $REACH_LABELLER or the login name).")
 @click.option("--expect-version", type=click.IntRange(min=0),
               help="Refuse the change unless the label is still at this version (as `label list "
@@ -193,43 +199,20 @@ def set_cmd(session, take, pick_frame, place_frame, pick_xyz, place_xyz, segment
     s = _session(session)
     tid = normalise_take_id(take)
     s.take_path(tid)
-    if (pick_frame is None) != (place_frame is None):
-        raise click.UsageError("give both --pick-frame and --place-frame")
-    if (pick_xyz is None) != (place_xyz is None):
-        raise click.UsageError("give both --pick and --place")
-    if confirm and reject_reason:
+    if confirm and reject_reason is not None:
         raise click.UsageError("--confirm and --reject exclude each other")
-    pick = _vec3(pick_xyz, "--pick") if pick_xyz else None
-    place = _vec3(place_xyz, "--place") if place_xyz else None
-    segment = _segment(segment_text)
+    change = Change(status="rejected" if reject_reason is not None else ("confirmed" if confirm else None),
+                    reason=reject_reason, pick_frame=pick_frame, place_frame=place_frame,
+                    pick=_vec3(pick_xyz, "--pick"), place=_vec3(place_xyz, "--place"),
+                    segment=_segment(segment_text), hands=hands, add_note=note)
     store = LabelStore(s.root)
-    old = store.get(tid)
-    _show_warnings(store)
-    if expect_version is not None and expect_version != old.version:
-        raise StaleLabel(tid, expect_version, old)
-    new = old
-    by = labeller_name(by)
-    relabelled = pick_frame is not None or pick is not None or bool(hands) or bool(segment)
-    if relabelled:
-        new = relabel(s, tid, old, pick_frame, place_frame, pick, place, segment, hands)
-    if reject_reason:
-        new = with_changes(new, status="rejected", reason=reject_reason, review=False)
-    elif confirm or relabelled:
-        if new.pick_frame is None:
-            raise ReachError(f"take {tid}: nothing to confirm, give --pick-frame/--place-frame "
-                             "or --pick/--place")
-        new = with_changes(new, status="confirmed", review=False, reason="")
-    if note:
-        new = with_changes(new, notes="; ".join(n for n in (new.notes, note) if n))
-    if new == old:
-        click.echo(f"unchanged: {_describe(old)}")
-        return
-    new = with_changes(new, labelled_by=by, labelled_at=now_iso())
-    if new.status in ("auto", "confirmed"):
-        check_frames(new, s.read_take(tid).n_frames)
-    # Compare-and-set against the version read above: a change made meanwhile is refused.
-    stored = store.apply([new], "set", by, expected_version=old.version)
-    click.echo(_describe(stored[0] if stored else new))
+    try:
+        decided = decide(store, tid, change, labeller_name(by), expect_version, action="set")
+    except BadChange as exc:
+        raise ReachError(f"{SET_OPTIONS[exc.field]}: {exc}" if exc.field in SET_OPTIONS else str(exc)) from None
+    finally:
+        _show_warnings(store)
+    click.echo(_describe(decided.label) if decided.changed else f"unchanged: {_describe(decided.label)}")
 
 
 @label.command("list")
@@ -309,34 +292,25 @@ def review(session, all_, previews, by):
             if answer in ("s", "skip", ""):
                 break
             if answer in ("c", "confirm"):
-                if lab.pick_frame is None:
-                    click.echo("  no proposal to confirm: type the frames as P,Q")
-                    continue
-                new = with_changes(lab, status="confirmed", review=False, labelled_by=by,
-                                   labelled_at=now_iso())
+                change = Change(status="confirmed")
             elif answer in ("r", "reject"):
-                reason = click.prompt("  reason").strip()
-                if not reason:
-                    click.echo("  a rejection needs a reason")
-                    continue
-                new = with_changes(lab, status="rejected", reason=reason, review=False,
-                                   labelled_by=by, labelled_at=now_iso())
+                change = Change(status="rejected", reason=click.prompt("  reason"))
             else:
                 try:
                     pf, qf = (int(v) for v in answer.replace(" ", "").split(","))
-                    new = relabel(s, tid, lab, pf, qf, take=take)
-                except (ValueError, ReachError) as exc:
-                    msg = str(exc) if isinstance(exc, ReachError) else f"not understood: {answer!r}"
-                    click.echo(f"  {msg}")
+                except ValueError:
+                    click.echo(f"  not understood: {answer!r}")
                     continue
-                new = with_changes(new, status="confirmed", review=False, reason="",
-                                   labelled_by=by, labelled_at=now_iso())
+                change = Change(pick_frame=pf, place_frame=qf)
             try:
-                stored = store.apply([new], "review", by, expected_version=lab.version)
+                decided = decide(store, tid, change, by, lab.version, action="review")
             except StaleLabel as exc:
                 click.echo(f"  not saved: {exc}")
                 break
-            click.echo(f"  -> {_describe(stored[0] if stored else new)}")
+            except ReachError as exc:
+                click.echo(f"  {exc}")
+                continue
+            click.echo(f"  -> {_describe(decided.label)}")
             done += 1
             break
     click.echo(f"review finished: {done} decided")

@@ -1,8 +1,6 @@
-"""Labelling a session's takes by hand: a person's frames or goals turned into a full label,
-the rows `reach label list` shows, and the queue `reach label review` works through.
-
-The command line (cli/label_cmd.py) only parses, prompts and prints; what a label becomes is
-decided here, so the browser studio can share it.
+"""Labelling a session's takes by hand: the rows `reach label list` shows, the queue `reach
+label review` works through, and the files a label command reads (which its outputs must not
+replace). What a person's change makes of a label is decided in label/decide.py.
 """
 
 from __future__ import annotations
@@ -10,36 +8,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from reach.capture.takefile import read_metadata, sidecar_path
-from reach.core.errors import ReachError, TakeDamagedError
+from reach.core.errors import TakeDamagedError
 from reach.core.outputs import refuse_overlap
-from reach.label.propose import frames_from_goals, label_from_frames
-from reach.label.store import HUMAN_STATUSES, Label, LabelStore, check_frames, with_changes
-
-
-def relabel(session, take_id: str, old: Label, pick_frame: int | None = None,
-            place_frame: int | None = None, pick=None, place=None,
-            segment: tuple[int, int] | None = None, hands: str | None = None, take=None) -> Label:
-    """`old` with a person's frames, goals, segment or hands, the rest measured from the take:
-    from frames the goals are the hands' positions there, from goals the frames are where the
-    hands came nearest them. Raises ReachError when the frames do not fit the take."""
-
-    take = take if take is not None else session.read_take(take_id)
-    hands = hands or old.hands
-    if pick_frame is None and pick is not None:
-        pick_frame, place_frame, hands = frames_from_goals(take, pick, place, hands)
-    if pick_frame is None:
-        pick_frame, place_frame = old.pick_frame, old.place_frame
-    if pick_frame is None:
-        raise ReachError(f"take {take_id}: has no frames yet; give --pick-frame/--place-frame "
-                         "or --pick/--place")
-    check_frames(with_changes(old, pick_frame=pick_frame, place_frame=place_frame,
-                              segment=segment), take.n_frames)
-    measured = label_from_frames(take, pick_frame, place_frame, hands, segment)
-    return with_changes(
-        old, pick_frame=measured.pick_frame, place_frame=measured.place_frame,
-        pick=tuple(pick) if pick is not None else tuple(float(v) for v in measured.pick),
-        place=tuple(place) if place is not None else tuple(float(v) for v in measured.place),
-        segment=measured.segment, hands=measured.hands, confidence=None, goal_source="manual")
+from reach.label.store import HUMAN_STATUSES, Label, LabelStore
 
 
 def label_rows(session, store: LabelStore | None = None) -> list[dict]:
