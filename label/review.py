@@ -50,12 +50,12 @@ def review_queue(session, labels: dict[str, Label], everything: bool = False) ->
 
 
 def session_inputs(session, take_id: str | None = None) -> list[Path]:
-    """The files a label command reads: the session file, the labels and their log, and the
-    take's stream and sidecar (or every take's, without an id)."""
+    """The files a label command reads: the session file, the labels, their log and their
+    columns version, and the take's stream and sidecar (or every take's, without an id)."""
 
     store = LabelStore(session.root)
     takes = ([session.take_path(take_id)] if take_id is not None else session.take_paths())
-    return [session.root / "session.json", store.path, store.log_path,
+    return [session.root / "session.json", store.path, store.log_path, store.format_path,
             *takes, *(sidecar_path(t) for t in takes)]
 
 

@@ -1,11 +1,18 @@
-"""The label store: SESSION/labels.csv (the current label of every take) and
-SESSION/labels.log.jsonl (every change ever made, old and new row, so no label is lost).
+"""The label store: SESSION/labels.csv (the current label of every take),
+SESSION/labels.log.jsonl (every change ever made, old and new row, so no label is lost) and
+SESSION/labels.json (which version of the columns the CSV holds).
 
-The CSV is the readable, diffable state; it is rewritten atomically on every change, after the
-change has been appended (and synced) to the log. A take without a row is unlabeled. Frame
-numbers index the take's recorded frames; goals are camera space, metres. Each label carries a
-`version`, bumped by every change, so an editor can say which version its change is based on
-and have a stale one refused (compare-and-set); files written before versions read as 0.
+The CSV is the readable, diffable state, a plain spreadsheet; it is rewritten atomically on
+every change, after the change has been appended (and synced) to the log. A take without a row
+is unlabeled. Frame numbers index the take's recorded frames; goals are camera space, metres.
+Each label carries a `version`, bumped by every change, so an editor can say which version its
+change is based on and have a stale one refused (compare-and-set); files written before
+versions read as 0.
+
+The column set is versioned (COLUMNS_VERSION, recorded in labels.json and in every log record);
+`upgrade_row` is the one place a row of an older version becomes a row of the current columns.
+A session written before labels.json is version 1. A file of a newer version than this reach
+knows is refused, never read as if it were the current one.
 """
 
 from __future__ import annotations
@@ -20,12 +27,25 @@ from pathlib import Path
 from reach.capture.session import normalise_take_id, now_iso
 from reach.core.checks import MAX_POSITION_M, ValueRangeError, finite_number, position
 from reach.core.errors import InputFormatError, ReachError
-from reach.core.fileio import append_line, atomic_write_text, check_inside, open_regular, parse_json_strict, to_json
+from reach.core.fileio import (
+    append_line,
+    atomic_write_json,
+    atomic_write_text,
+    check_inside,
+    open_regular,
+    parse_json_strict,
+    read_json_object,
+    to_json,
+)
 from reach.core.locking import locked
 from reach.core.skeleton import HANDS
 
 LABELS_FILE = "labels.csv"
 LOG_FILE = "labels.log.jsonl"
+FORMAT_FILE = "labels.json"
+# The version of labels.csv's columns: bumped on every change to the column set or to what a
+# column holds, with the step from the previous version added to `upgrade_row`.
+COLUMNS_VERSION = 1
 STATUSES = ("unlabeled", "auto", "confirmed", "rejected")
 COLUMNS = [
     "take", "status", "pick_frame", "place_frame", "pick_x", "pick_y", "pick_z",
@@ -91,8 +111,8 @@ class Label:
             "labelled_at": self.labelled_at, "review": "true" if self.review else "false",
             "confidence": num(self.confidence, ".3f"), "reason": self.reason, "notes": self.notes,
             "version": str(self.version),
-            **{f"marker_pick_{a}": num(v, ".5f") for a, v in zip("xyz", mpick)},
-            **{f"marker_place_{a}": num(v, ".5f") for a, v in zip("xyz", mplace)},
+            **{f"marker_pick_{a}": num(v, ".5f") for a, v in zip("xyz", mpick, strict=True)},
+            **{f"marker_place_{a}": num(v, ".5f") for a, v in zip("xyz", mplace, strict=True)},
             "goal_source": self.goal_source,
         }
 
@@ -112,8 +132,10 @@ class Label:
 
     @classmethod
     def from_row(cls, row: dict[str, str], path, where: str) -> Label:
+        """The label of a row in the current columns (`upgrade_row` makes one of an older
+        row)."""
         def text(key):
-            return (row.get(key) or "").strip()
+            return row[key].strip()
 
         def integer(key):
             v = text(key)
@@ -177,6 +199,22 @@ class Label:
         )
 
 
+def upgrade_row(row: dict, version: int, path, where: str) -> dict[str, str]:
+    """A row of labels.csv (or of the log) written with the columns of `version`, as a row of
+    the current columns: the one place an older layout maps to the new.
+
+    Version 1 is the column set of COLUMNS. Files written before labels.json existed are
+    version 1 too, and their rows may lack the columns added during it (version, the marker
+    goals, goal_source), which read as empty; columns this reach does not know are dropped.
+    A later version adds its step here, applied to the rows of every older one."""
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise InputFormatError(path, where, f"columns version must be a whole number 1 or more, not {version!r}")
+    if version > COLUMNS_VERSION:
+        raise InputFormatError(path, where, f"written with labels columns version {version}, newer than "
+                               f"this reach reads (up to {COLUMNS_VERSION}); use a newer reach")
+    return {c: "" if row.get(c) is None else str(row[c]) for c in COLUMNS}
+
+
 # Labels a process has read, by labels.csv path: (signature of both files, labels, warnings,
 # whether the log ends in a torn line). Labels are frozen, so sharing them is safe.
 _LOAD_CACHE: dict[str, tuple] = {}
@@ -209,6 +247,7 @@ class LabelStore:
         self.root = Path(session_root)
         self.path = self.root / LABELS_FILE
         self.log_path = self.root / LOG_FILE
+        self.format_path = self.root / FORMAT_FILE
         self.warnings: list[str] = []
         self._log_ends_open = False  # the log's last line lacks its newline (a torn append)
 
@@ -220,10 +259,29 @@ class LabelStore:
         return locked(self.path, what="labels being changed")
 
     # --- reading ------------------------------------------------------------------------
+    def columns_version(self) -> int:
+        """The version of the columns labels.csv holds: labels.json's, or 1 for a session
+        written before labels.json. A damaged labels.json, or one of a newer version than
+        this reach knows, is an InputFormatError."""
+        if not self.format_path.exists() and not self.format_path.is_symlink():
+            return 1
+        check_inside(self.format_path, self.root)
+        info = read_json_object(self.format_path)
+        version = info.get("columns_version")
+        if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+            raise InputFormatError(self.format_path, "columns_version",
+                                   f"must be a whole number 1 or more, not {version!r}")
+        if version > COLUMNS_VERSION:
+            raise InputFormatError(self.format_path, "columns_version",
+                                   f"{version}: the labels were written by a newer reach (this one reads "
+                                   f"columns up to version {COLUMNS_VERSION}); use a newer reach")
+        return version
+
     def _read_csv(self) -> dict[str, Label]:
         if not self.path.exists() and not self.path.is_symlink():
             return {}
         check_inside(self.path, self.root)
+        version = self.columns_version()
         try:
             with open_regular(self.path, "labels file") as f:
                 text = f.read().decode("utf-8")
@@ -243,7 +301,7 @@ class LabelStore:
                 raise InputFormatError(self.path, where, "more fields than the header has")
             if not any((v or "").strip() for v in row.values()):
                 continue
-            label = Label.from_row(row, self.path, where)
+            label = Label.from_row(upgrade_row(row, version, self.path, where), self.path, where)
             if label.take in labels:
                 raise InputFormatError(self.path, where, f"take {label.take} appears twice")
             labels[label.take] = label
@@ -267,7 +325,7 @@ class LabelStore:
                 rec = parse_json_strict(line.decode("utf-8"))
                 if not isinstance(rec, dict) or not isinstance(rec.get("new"), dict):
                     raise ValueError("not a label record")
-                Label.from_row(rec["new"], self.log_path, f"line {n}")
+                self._logged(rec, n)
             except (ValueError, UnicodeDecodeError, ReachError) as exc:
                 self._warn(f"{self.log_path}: line {n}: skipped, not a whole label record "
                            f"(a torn or damaged line: {str(exc)[:80]})")
@@ -275,6 +333,13 @@ class LabelStore:
             rec["_line"] = n
             records.append(rec)
         return records
+
+    def _logged(self, rec: dict, line: int) -> Label:
+        """The label a log record stored (its row in the columns version the record names;
+        records written before versions are version 1)."""
+        where = f"line {line}"
+        row = upgrade_row(rec["new"], rec.get("columns_version", 1), self.log_path, where)
+        return Label.from_row(row, self.log_path, where)
 
     def _replayed(self, labels: dict[str, Label], records: list[dict]) -> list[Label]:
         """The labels the log holds that the CSV lacks: each take's last logged label where
@@ -284,7 +349,7 @@ class LabelStore:
             last[normalise_take_id(rec["new"]["take"])] = rec
         missing = []
         for tid, rec in last.items():
-            logged = Label.from_row(rec["new"], self.log_path, f"line {rec['_line']}")
+            logged = self._logged(rec, rec["_line"])
             have = labels.get(tid)
             if have is None or logged.version > have.version or (
                     logged.version == have.version == 0 and logged != have):
@@ -321,7 +386,7 @@ class LabelStore:
                 if missing:
                     self._write(labels)
                     self._warn(f"{self.path}: lacked {len(missing)} change(s) recorded in "
-                               f"{self.log_path.name} (takes {', '.join(l.take for l in missing)}); "
+                               f"{self.log_path.name} (takes {', '.join(lab.take for lab in missing)}); "
                                "replayed them from the log")
         except OSError as exc:  # a read-only session: replay in memory only
             missing = self._replayed(labels, self._read_log())
@@ -340,7 +405,7 @@ class LabelStore:
             except OSError:
                 return None
             return st.st_ino, st.st_size, st.st_mtime_ns
-        return stamp(self.path), stamp(self.log_path)
+        return stamp(self.path), stamp(self.log_path), stamp(self.format_path)
 
     def get(self, take_id) -> Label:
         tid = normalise_take_id(take_id)
@@ -376,6 +441,7 @@ class LabelStore:
                     continue
                 new = replace(new, version=current.version + 1)
                 records.append({"at": at, "action": action, "by": by, "take": tid,
+                                "columns_version": COLUMNS_VERSION,
                                 "old": None if old is None else old.to_row(), "new": new.to_row()})
                 labels[tid] = new
                 changed.append(new)
@@ -391,6 +457,8 @@ class LabelStore:
             return changed
 
     def _write(self, labels: dict[str, Label]) -> None:
+        """labels.csv rewritten in the current columns, labels.json first saying so."""
+        self._write_format()
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
         w.writeheader()
@@ -398,6 +466,17 @@ class LabelStore:
             w.writerow(labels[tid].to_row())
         check_inside(self.path, self.root)
         atomic_write_text(self.path, buf.getvalue())
+
+    def _write_format(self) -> None:
+        """labels.json saying the CSV holds the current columns (written only when it says
+        otherwise; one that is damaged or of a newer version is refused, not replaced)."""
+        info = {"format": "reach labels", "columns_version": COLUMNS_VERSION, "columns": COLUMNS}
+        if self.format_path.exists() or self.format_path.is_symlink():
+            self.columns_version()
+            if read_json_object(self.format_path) == info:
+                return
+        check_inside(self.format_path, self.root)
+        atomic_write_json(self.format_path, info)
 
     def propose(self, proposals: list[Label], by: str = "auto",
                 based_on: dict[str, int] | None = None) -> list[Label]:
@@ -430,11 +509,24 @@ class LabelStore:
 
 def check_label(label: Label) -> None:
     """Refuse a label that could not be stored and read back: a take id that is not one, a
-    non-finite or far-off goal, a confidence outside 0..1."""
+    status or hands the file does not allow, text that is not UTF-8, a non-finite or far-off
+    goal, a confidence outside 0..1."""
     normalise_take_id(label.take)
     if label.take != normalise_take_id(label.take):
         raise ReachError(f"take id {label.take!r} is not in its normal form "
                          f"({normalise_take_id(label.take)})")
+    if label.status not in STATUSES:
+        raise ReachError(f"take {label.take}: status must be one of {', '.join(STATUSES)}, not {label.status!r}")
+    if label.hands not in (None, *HANDS):
+        raise ReachError(f"take {label.take}: hands must be left, right or both, not {label.hands!r}")
+    for name in ("reason", "notes", "labelled_by", "labelled_at"):
+        value = getattr(label, name)
+        if not isinstance(value, str):
+            raise ReachError(f"take {label.take}: {name} must be text, not {type(value).__name__}")
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            raise ReachError(f"take {label.take}: {name} is not valid UTF-8 text (a lone surrogate)") from None
     for name, goal in (("pick", label.pick), ("place", label.place),
                        ("marker pick", label.marker_pick), ("marker place", label.marker_place)):
         if goal is not None:
