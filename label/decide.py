@@ -232,8 +232,10 @@ def decide(store: LabelStore, take, change: Change, by: str, expected_version: i
     `take` is the take's id; `by` who decides (a pseudonym), `action` what the log calls the
     change (set, review, studio). With `expected_version` the change is refused (StaleLabel,
     nothing written) unless the label is still at that version; without, unless it is still at
-    the version read here. Raises BadChange for a bad field, before anything is read or
-    written; ReachError when the take is missing or the frames do not fit it."""
+    the version read here. Raises BadChange for a bad field before anything is read or
+    written (the two rules that need the current label, an empty reason for a rejected one and
+    notes grown past MAX_NOTES, after it is read, still before anything is written), and
+    ReachError when the take is missing or the frames do not fit it."""
 
     tid = normalise_take_id(take)
     checked = check_change(tid, change)
