@@ -1,2 +1,2 @@
-"""Labelling takes: the label store, the one label decision, the automatic proposal, review
-and the marker goals."""
+"""Labelling takes: the label store, the one label decision, the automatic proposal, review,
+the checks against simulated truth and the marker goals."""
