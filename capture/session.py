@@ -264,6 +264,11 @@ class Session:
         return self.takes_dir / f"{normalise_take_id(take_id)}.truth.npz"
 
 
+def open_session(path) -> Session:
+    """An existing session folder, checked (SessionError, one line, where it is none)."""
+    return Session.open(path)
+
+
 def normalise_take_id(take_id, where: str | None = None) -> str:
     """A take id as its file stem (4 digits or more). `where` names the file and field an id
     came from, for the message when it is not one."""

@@ -23,6 +23,7 @@ from reach.core.box import session_object
 from reach.core.errors import ReachError
 from reach.core.fileio import to_json
 from reach.core.frames import TakePlan
+from reach.markers.detect import detect_markers
 
 
 def _err(msg: str) -> None:
@@ -134,9 +135,7 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
     source = make_source(kind, seed, from_spec, colour=record_colour)
     # Markers are found on the full-resolution frame while recording (in the colour worker,
     # off the skeleton path), so that goals from markers keep the accuracy they need.
-    detector = None
-    if record_colour:
-        from reach.markers.detect import detect_markers as detector
+    detector = detect_markers if record_colour else None
     if kind == "replay":
         _refuse_replay_into_itself(source.paths, session_dir)
         plans = source.plans()

@@ -15,8 +15,8 @@ from reach.core.fileio import to_json
 from reach.core.outcome import Outcome
 from reach.core.skeleton import HANDS
 from reach.label.decide import BadChange, Change, decide
-from reach.label.marker_goals import NoColour, open_colour, session_has_colour, session_marker_source
-from reach.label.propose import label_session
+from reach.label.marker_goals import NoColour, open_colour
+from reach.label.propose import propose_labels
 from reach.label.review import check_not_input, label_rows, review_queue, session_inputs
 from reach.label.store import LabelStore, StaleLabel, labeller_name
 from reach.label.truth import session_marker_truth_errors, session_truth_errors
@@ -110,20 +110,12 @@ def auto(ctx, session, check_truth, redo, goals, as_json):
     """
 
     s = _session(session)
-    store = LabelStore(s.root)
-    n = len(s.take_paths())
-    source, notes = None, []
-    if goals is None:
-        goals = "both" if session_has_colour(s) else "hands"
-    if goals != "hands":
-        source = session_marker_source(s, session_object(s), notes)
-    with Progress(n, "Labelling", "takes") as bar:
-        summary = label_session(s, store, redo=redo, progress=bar.update, goals=goals,
-                                marker_source=source)
-    _show_warnings(store)
-    for text in summary["warnings"] + notes:
+    with Progress(len(s.take_paths()), "Labelling", "takes") as bar:
+        result = propose_labels(s, goals=goals, redo=redo, progress=bar.update)
+    for text in result.pop("store_warnings") + result["warnings"]:
         click.echo(f"warning: {text}", err=True)
-    result = {"session": s.name, "goals": goals, **summary}
+    summary = result
+    store = LabelStore(s.root)
     if check_truth:
         truth = session_truth_errors(s, store)
         if not truth.get("takes"):

@@ -21,12 +21,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from reach.capture.clean import CleanConfig, CleanTrack, UnusableTake, clean_track
-from reach.capture.session import normalise_take_id, now_iso
+from reach.capture.session import Session, normalise_take_id, now_iso
 from reach.capture.takefile import Take, read_take
 from reach.core.box import session_object
 from reach.core.errors import ReachError, TakeDamagedError
 from reach.core.skeleton import HAND_CLOSED, HAND_LEFT, HAND_RIGHT, JOINT, hand_point
-from reach.label.store import Label
+from reach.label.marker_goals import session_has_colour, session_marker_source
+from reach.label.store import Label, LabelStore
 
 SHOULDER_LEFT, SHOULDER_RIGHT = JOINT["ShoulderLeft"], JOINT["ShoulderRight"]
 MOTION_JOINTS = tuple(JOINT[n] for n in ("Head", "SpineShoulder", "SpineBase", "HandLeft", "HandRight"))
@@ -573,3 +574,25 @@ def apply_marker_goals(label: Label, goals, obj, mode: str = "both") -> Label:
                                f"(over the box's half-diagonal + 3 cm, {limit * 100:.0f} cm)")
     return replace(label, review=review, reason="; ".join(reasons),
                    goal_source="markers" if goals.found else "hands", **changes)
+
+
+def propose_labels(session, *, goals: str | None = None, redo: bool = False,
+                   config: AutoConfig = AutoConfig(), progress=None, by: str = "auto") -> dict:
+    """Propose labels for a session (a folder or an open Session): what `reach label auto` does.
+
+    `goals` None chooses by what was recorded: "both" (hand and marker goals) where the session
+    has colour streams, else "hands". Returns label_session's counts with the session's name,
+    the goal mode and every warning (marker notes included); the store's own warnings (a torn
+    log line, a replayed change) are in `store_warnings`."""
+    s = session if isinstance(session, Session) else Session.open(session)
+    store = LabelStore(s.root)
+    if goals is None:
+        goals = "both" if session_has_colour(s) else "hands"
+    if goals not in GOAL_MODES:
+        raise ReachError(f"goals must be one of {', '.join(GOAL_MODES)}, not {goals!r}")
+    notes: list[str] = []
+    source = session_marker_source(s, session_object(s), notes) if goals != "hands" else None
+    summary = label_session(s, store, config, redo=redo, progress=progress, by=by, goals=goals,
+                            marker_source=source)
+    summary["warnings"] = [*summary["warnings"], *notes]
+    return {"session": s.name, "goals": goals, **summary, "store_warnings": list(store.warnings)}
