@@ -46,7 +46,7 @@ def plot_take(path: Path, title: str, times: np.ndarray, tracks: dict[str, np.nd
         lo, hi = np.percentile(finite, 0.5) - 0.02, np.percentile(finite, 99.5) + 0.02
 
         def py(v):
-            return int(bottom - (v - lo) / max(hi - lo, 1e-9) * (bottom - top))
+            return int(bottom - (v - lo) / max(hi - lo, 1e-9) * (bottom - top))  # noqa: B023 (used within this iteration)
 
         cv2.rectangle(img, (left, top), (right, bottom), (200, 200, 200), 1)
         cv2.putText(img, label, (left + 4, top + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
@@ -92,8 +92,14 @@ def main(argv=None) -> int:
         truth = read_truth(session.truth_path(tid)).positions.astype(np.float64)
         raw = np.where(o.valid[..., None], o.raw, np.nan)
         suffix = f"-mask{mask[0]}-{mask[1]}" if mask else ""
-        plot_take(out / f"take{tid}{suffix}.png", f"take {tid} ({o.hands} hand){' masked ' + args.mask if mask else ''}",
-                  o.times, {"raw": raw, "butterworth": b, "model": m, "truth": truth}, o.hands, mask)
+        plot_take(
+            out / f"take{tid}{suffix}.png",
+            f"take {tid} ({o.hands} hand){' masked ' + args.mask if mask else ''}",
+            o.times,
+            {"raw": raw, "butterworth": b, "model": m, "truth": truth},
+            o.hands,
+            mask,
+        )
         print(out / f"take{tid}{suffix}.png")
     return 0
 

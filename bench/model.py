@@ -112,7 +112,7 @@ def _products_alone(fn, repeats: int = 5) -> tuple[float, int]:
     total = 0.0
     for (m, k, n), count in counts.items():
         a, b, out = torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)
-        total += count * _best_time(lambda: torch.mm(a, b, out=out), repeats)
+        total += count * _best_time(lambda: torch.mm(a, b, out=out), repeats)  # noqa: B023 (used within this iteration)
     return total, len(log.shapes)
 
 

@@ -81,9 +81,9 @@ def bench_studio(workdir, n_takes: int = 600, openings: int = 10) -> dict:
             list_s = time.perf_counter() - started
             rss_mb, peak_mb = _rss_mb(proc.pid)
             other = page.evaluate("[...document.querySelectorAll('#takes tbody tr')].map(r => r.dataset.key)"
-                                  ".find(k => k !== %s)" % json.dumps(long_key))
+                                  f".find(k => k !== {json.dumps(long_key)})")
             times = []
-            for i in range(openings):
+            for _i in range(openings):
                 for key in (other, long_key):
                     page.click(f"#takes tr[data-key='{key}']")
                     page.wait_for_function(f"__studio.key === {json.dumps(key)} && __studio.firstFrameMs !== null")

@@ -77,7 +77,7 @@ def parse_kinectreader_csv(data: bytes, path) -> KinectReaderRecording:
         number = i + 1
 
         def fail(message, joint=None):
-            where = f"line {number}" + (f" (joint {joint} {JOINT_NAMES[joint]})"
+            where = f"line {number}" + (f" (joint {joint} {JOINT_NAMES[joint]})"  # noqa: B023 (used within this iteration)
                                         if joint is not None else "")
             raise InputFormatError(path, where, message)
 

@@ -65,7 +65,7 @@ class Session:
         new session together both end up in it, and neither replaces the other's file."""
         s = cls(root)
         if (s.root / SESSION_FILE).exists():
-            s.info  # validates
+            _ = s.info  # read and checked
             return s
         if s.root.exists() and not s.root.is_dir():
             raise SessionError(f"{s.root}: exists and is not a folder")
@@ -74,7 +74,7 @@ class Session:
         s.root.mkdir(parents=True, exist_ok=True)
         with locked(s.root / SESSION_FILE):
             if (s.root / SESSION_FILE).exists():  # another process created it meanwhile
-                s.info
+                _ = s.info  # read and checked
                 return s
             if s._foreign_entries():
                 raise SessionError(f"{s.root}: folder exists and is not a reach session (no {SESSION_FILE})")
@@ -109,7 +109,7 @@ class Session:
         s = cls(root)
         if not (s.root / SESSION_FILE).exists():
             raise SessionError(f"{s.root}: not a reach session (no {SESSION_FILE})")
-        s.info
+        _ = s.info  # read and checked
         return s
 
     @property

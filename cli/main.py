@@ -21,8 +21,16 @@ COMMANDS = {
     "strip-colour": ("reach.cli.colour_cmd", "strip_colour_cmd", "Remove a session's colour video before sharing it."),
     "label": ("reach.cli.label_cmd", "label", "Propose, review, correct and show take labels."),
     "markers": ("reach.cli.markers_cmd", "markers", "Print the object's ArUco markers at true size."),
-    "export-video": ("reach.cli.markers_cmd", "export_video", "Write a take's colour video with the skeleton and box drawn over it."),
-    "build-dataset": ("reach.cli.dataset_cmd", "build_dataset", "Clean, resample and convert labelled takes into a dataset."),
+    "export-video": (
+        "reach.cli.markers_cmd",
+        "export_video",
+        "Write a take's colour video with the skeleton and box drawn over it.",
+    ),
+    "build-dataset": (
+        "reach.cli.dataset_cmd",
+        "build_dataset",
+        "Clean, resample and convert labelled takes into a dataset.",
+    ),
     "train": ("reach.cli.model_cmd", "train", "Train the goal-conditioned WGAN on a dataset."),
     "sample": ("reach.cli.model_cmd", "sample", "Generate motions for goal pairs and export them."),
     "evaluate": ("reach.cli.evaluate_cmd", "evaluate", "Measure a trained model against held-out takes."),

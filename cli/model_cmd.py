@@ -99,8 +99,28 @@ def _minutes(ctx, param, value):
               help="TOML file of settings (top level or a [train] table); command-line options win.")
 @click.option("--resume", is_flag=True, help="Continue RUN from its checkpoint with its saved configuration.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary alone on stdout.")
-def train(dataset, out, preset, latent, ablation, iterations, batch_size, n_critic, lr, goal_weight, ema_decay, seed, device,
-          checkpoint_every, threads, eval_every, minutes, config_file, resume, as_json):
+def train(
+    dataset,
+    out,
+    preset,
+    latent,
+    ablation,
+    iterations,
+    batch_size,
+    n_critic,
+    lr,
+    goal_weight,
+    ema_decay,
+    seed,
+    device,
+    checkpoint_every,
+    threads,
+    eval_every,
+    minutes,
+    config_file,
+    resume,
+    as_json,
+):
     """Train the goal-conditioned WGAN on DATASET (a folder from `reach build-dataset`).
 
     Progress goes to stderr, a metrics line per --eval-every iterations to RUN/metrics.jsonl

@@ -103,8 +103,11 @@ def _cleaned(take, tid, raw, states, present, valid, times) -> np.ndarray:
     track; falls back to gap filling alone when cleaning refuses the take."""
     try:
         masked = _with_track(take, tid, raw, states, present)
-        return clean_track(masked, tracking_id=tid, config=CleanConfig(max_missing_fraction=0.95, max_jump_fraction=0.95,
-                                                      max_swapped_fraction=0.95)).positions
+        return clean_track(
+            masked,
+            tracking_id=tid,
+            config=CleanConfig(max_missing_fraction=0.95, max_jump_fraction=0.95, max_swapped_fraction=0.95),
+        ).positions
     except UnusableTake:
         return fill_missing(raw, valid, times)
 

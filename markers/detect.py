@@ -22,13 +22,13 @@ The result is a plain dict (JSON-able) so the colour writer can store it beside 
 
 from __future__ import annotations
 
-from reach.core.lazy import lazy_module
-
-cv2 = lazy_module("cv2")
 import numpy as np
 
 from reach.core.box import DICTIONARY
 from reach.core.errors import ReachError
+from reach.core.lazy import lazy_module
+
+cv2 = lazy_module("cv2")
 
 REFINE = "apriltag"
 SMALL_MARKER_PX = 35.0

@@ -12,14 +12,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from reach.core.lazy import lazy_module
-
-cv2 = lazy_module("cv2")
 import numpy as np
 
 from reach.core.box import ObjectDescription
 from reach.core.camera import CameraModel
+from reach.core.lazy import lazy_module
 from reach.markers.detect import check_detection
+
+cv2 = lazy_module("cv2")
 
 REST_TOLERANCE_M = 0.04  # a measurement further than this from the resting place has moved
 REST_MIN_S = 0.3  # the box must be seen still this long to count as resting

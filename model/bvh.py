@@ -165,8 +165,19 @@ def write_bvh(path, positions, frame_time: float, offsets=None, joint_names=JOIN
         for c in ordered:
             emit(c, depth + 1)
         if not ordered:
-            tip = _unit(off[j]) * END_SITE_M * UNITS_PER_METRE if rest_len[j] > 0 else np.array([0, END_SITE_M * UNITS_PER_METRE, 0])
-            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {tip[0]:.6f} {tip[1]:.6f} {tip[2]:.6f}", f"{pad}  }}"])
+            tip = (
+                _unit(off[j]) * END_SITE_M * UNITS_PER_METRE
+                if rest_len[j] > 0
+                else np.array([0, END_SITE_M * UNITS_PER_METRE, 0])
+            )
+            lines.extend(
+                [
+                    f"{pad}  End Site",
+                    f"{pad}  {{",
+                    f"{pad}    OFFSET {tip[0]:.6f} {tip[1]:.6f} {tip[2]:.6f}",
+                    f"{pad}  }}",
+                ]
+            )
         lines.append(f"{pad}}}")
 
     emit(0, 0)

@@ -59,5 +59,7 @@ class DatasetView:
     def nearest(self, pick, place, k: int = 2) -> list[int]:
         """Rows of the k takes whose goal pair is nearest (pick and place distance summed)."""
         a = self.arrays
-        d = np.linalg.norm(a["pick"] - np.asarray(pick), axis=1) + np.linalg.norm(a["place"] - np.asarray(place), axis=1)
+        d = np.linalg.norm(a["pick"] - np.asarray(pick), axis=1) + np.linalg.norm(
+            a["place"] - np.asarray(place), axis=1
+        )
         return [int(i) for i in np.argsort(d, kind="stable")[:k]]

@@ -11,19 +11,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from reach.core.lazy import lazy_module
-
-cv2 = lazy_module("cv2")
 import numpy as np
 
 from reach.core.box import ObjectDescription
 from reach.core.camera import CameraModel
 from reach.core.errors import ReachError
 from reach.core.fileio import atomic_path
+from reach.core.lazy import lazy_module
 from reach.core.skeleton import BONES
 from reach.markers.detect import Detector, check_detection
 from reach.markers.pose import BoxPose, box_pose
 from reach.viz.render import PICK_RGB, PLACE_RGB
+
+cv2 = lazy_module("cv2")
 
 VIDEO_CODECS = {".mp4": "mp4v", ".avi": "MJPG"}
 _SKELETON_BGR = (240, 240, 240)

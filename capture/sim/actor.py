@@ -590,9 +590,11 @@ class SimSource:
             s_rest, hang_rest = _keyframe_arm(dims, rest, side)
             s1, s2 = _keyframe_arm(dims, k1, side)[0], _keyframe_arm(dims, k2, side)[0]
             via = [
-                bump_vec(bumps[0], k1.object_yaw) + _clearance(hang_rest, p1, (s_rest + s1) / 2, need, forward(k1.object_yaw)),
+                bump_vec(bumps[0], k1.object_yaw)
+                + _clearance(hang_rest, p1, (s_rest + s1) / 2, need, forward(k1.object_yaw)),
                 bump_vec(bumps[1], obj_yaw) + _clearance(p1, p2, (s1 + s2) / 2, need, forward(k2.object_yaw)),
-                bump_vec(bumps[2], k2.object_yaw) + _clearance(p2, hang_rest, (s2 + s_rest) / 2, need, forward(home.yaw)),
+                bump_vec(bumps[2], k2.object_yaw)
+                + _clearance(p2, hang_rest, (s2 + s_rest) / 2, need, forward(home.yaw)),
             ]
             for u, v in zip((u_reach, u_carry, u_back), via):
                 target = target + smooth_bump(u)[:, None] * v

@@ -406,7 +406,9 @@ def forward_kinematics(d: BodyDims, p: Pose) -> np.ndarray:
     rel = rate_limited(np.clip(continuous_angle(gaze_yaw - trunk_yaw), -1.2, 1.2), HEAD_YAW_RATE / KINECT_FPS)
     head_yaw = trunk_yaw + rel
     pitch = np.clip(gaze_pitch, -0.7, 1.2)
-    neck_dir = _bone_dir(0.75 * p.flex + 0.15 * pitch, forward(trunk_yaw + 0.3 * rel), 0.6 * p.lean, leftward(trunk_yaw))
+    neck_dir = _bone_dir(
+        0.75 * p.flex + 0.15 * pitch, forward(trunk_yaw + 0.3 * rel), 0.6 * p.lean, leftward(trunk_yaw)
+    )
     neck = t.spine_shoulder + d.neck * neck_dir
     head_tilt = np.clip(0.35 * p.flex + 0.55 * pitch, -0.6, 1.6) + 0.12
     head = neck + d.head * _bone_dir(head_tilt, forward(head_yaw), 0.4 * p.lean, leftward(head_yaw))

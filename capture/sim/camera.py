@@ -18,15 +18,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-from reach.core.lazy import lazy_module
-
-cv2 = lazy_module("cv2")
 import numpy as np
 
 from reach.capture.colour import nominal_kinect2_camera
 from reach.core.box import ObjectDescription
 from reach.core.camera import CameraModel
+from reach.core.lazy import lazy_module
 from reach.core.skeleton import BONES, JOINT, hand_point
+
+cv2 = lazy_module("cv2")
 
 # The Kinect v2 colour camera as the simulator sees it: the one nominal model of
 # capture/colour.py (1920x1080, about 84 degrees across, 5.2 cm beside the depth camera).

@@ -84,8 +84,8 @@ def walker_pose(rng, d: BodyDims, t, x_c: float, t_mid: float, direction: float,
         offset = phase0 + lag * cycle
 
         def landing(k):
-            t_land = k * cycle + offset + 0.4 * cycle
-            xz = np.array([x_c + direction * speed * (t_land - t_mid), z]) + 0.3 * stride * fwd + side * 0.09 * left
+            t_land = k * cycle + offset + 0.4 * cycle  # noqa: B023 (used within this iteration)
+            xz = np.array([x_c + direction * speed * (t_land - t_mid), z]) + 0.3 * stride * fwd + side * 0.09 * left  # noqa: B023 (used within this iteration)
             return np.array([xz[0], foot_y, xz[1]])
 
         first = int(np.floor((t[0] - offset) / cycle)) - 1

@@ -3,7 +3,8 @@
 Variants, all with the same iterations (generator steps), each trained with --seeds training
 seeds (default 3) so that every figure is a mean with its spread over seeds:
 - default: the full model with reach's default (fast) training preset;
-- paper: the full model with `--preset paper`, the paper preset (what the paper states, its open choices filled as model/config.py says);
+- paper: the full model with `--preset paper`, the paper preset (what the paper states, its open
+  choices filled as model/config.py says);
 - no-coord, absolute-root, absolute-positions: the paper's three ablations (Fig. Ablation),
   each on the base preset (the default unless told otherwise), so that each differs from
   `default` in the one thing the paper took away.
@@ -395,4 +396,14 @@ def _versus(default: dict | None, paper: dict | None) -> str:
             f"APD {fmt(paper['apd']['generated'])} against {fmt(default['apd']['generated'])}.")
 
 
-__all__ = ["Variant", "variants", "VARIANT_NAMES", "Claim", "CLAIMS", "verdict", "run_ablation", "AblationResult", "lookup"]
+__all__ = [
+    "Variant",
+    "variants",
+    "VARIANT_NAMES",
+    "Claim",
+    "CLAIMS",
+    "verdict",
+    "run_ablation",
+    "AblationResult",
+    "lookup",
+]

@@ -37,7 +37,7 @@ from reach.model.generate import load_model
 SAMPLES_PER_GOAL = 4
 
 
-@dataclass
+@dataclass(frozen=True)
 class EvalConfig:
     samples: int | None = None   # generated motions for the per-sample measures
                                  # (None: SAMPLES_PER_GOAL per held-out take)

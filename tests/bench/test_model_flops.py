@@ -17,7 +17,9 @@ def test_train_and_sample_figures_are_consistent():
     train = flops.train_figures(batch_size=8, n_critic=1, repeats=1)
     assert train["train_gflops"] > 0 and train["matmul_gflops"] > 0
     assert train["train_ratio"] == pytest.approx(train["train_gflops"] / train["matmul_gflops"])
-    assert train["train_gflop_per_iteration"] * 1e9 / train["train_seconds_per_iteration"] / 1e9 == pytest.approx(train["train_gflops"])
+    assert train["train_gflop_per_iteration"] * 1e9 / train["train_seconds_per_iteration"] / 1e9 == pytest.approx(
+        train["train_gflops"]
+    )
     sample = flops.sample_figures(batch_size=16, batches=1, repeats=1)
     assert sample["sample_motions_per_s"] > 0
     assert sample["sample_ratio"] == pytest.approx(sample["sample_gflops"] / sample["matmul_gflops"])

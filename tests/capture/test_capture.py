@@ -37,7 +37,7 @@ def test_sim_capture_gives_complete_takes_with_goals(sim_session):
 
 def test_text_info_lists_each_take(sim_session):
     out = reach("info", sim_session).stdout.splitlines()
-    assert len([l for l in out if l.startswith("000")]) == 5 and "complete" in out[1]
+    assert len([row for row in out if row.startswith("000")]) == 5 and "complete" in out[1]
 
 
 def test_replay_records_identical_frames(sim_session, tmp_path):
@@ -81,7 +81,7 @@ def test_protocol_goals_become_planned_goals(tmp_path):
 
 def test_grid_protocol_covers_cells(tmp_path):
     reach("protocol", "make", tmp_path / "g.csv", "--takes", 30, "--grid", "2,1,1")
-    rows = [l.split(",") for l in (tmp_path / "g.csv").read_text().splitlines()[1:]]
+    rows = [row.split(",") for row in (tmp_path / "g.csv").read_text().splitlines()[1:]]
     pick_left = {float(r[1]) < 0 for r in rows}
     assert pick_left == {True, False}
     bad = reach("protocol", "make", tmp_path / "h.csv", "--takes", 3, "--grid", "2,x", check=False)

@@ -417,7 +417,7 @@ def test_real_kinectreader_files_import_with_their_measured_figures(tmp_path):
     session = Session.create_or_open(tmp_path / "S")
     results = import_files(session, [REAL_KINECT / name for name, *_ in REAL], "kinectreader")
     assert [r["frames"] for r in results] == [213, 172, 190]
-    for (name, frames, inferred, long_gaps), result in zip(REAL, results):
+    for (_name, frames, inferred, long_gaps), result in zip(REAL, results):
         take = session.read_take(result["take"])
         assert take.n_frames == frames and take.body_ids() == [TRACKING_ID]
         _, states, _, present = take.track(TRACKING_ID)

@@ -40,7 +40,7 @@ def test_real_recordings_measure_as_their_readme_says(tmp_path):
     s = tmp_path / "R"
     reach("import", s, *[REAL / f for f, *_ in REAL_FIGURES], "--format", "kinectreader")
     out = reach_json("info", s, "--quality", "--json")
-    for take, (name, frames, gaps, inferred) in zip(out["takes"], REAL_FIGURES):
+    for take, (_name, frames, gaps, inferred) in zip(out["takes"], REAL_FIGURES):
         assert take["frames"] == frames
         assert take["gaps_over_50ms"] == gaps
         assert take["inferred_fraction"] == pytest.approx(inferred / (frames * 25), abs=1e-6)

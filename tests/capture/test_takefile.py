@@ -104,10 +104,13 @@ def test_import_command_does_not_import_pandas(tmp_path):
     import subprocess
     import sys
     fixture = __import__("pathlib").Path(__file__).resolve().parents[2] / "fixtures" / "ntu"
-    code = ("import sys; from reach.cli.main import main\n"
-            "sys.argv = ['reach', 'import', %r, *%r, '--format', 'ntu']\n"
-            "try:\n    main()\nexcept SystemExit:\n    pass\n"
-            "print('pandas' in sys.modules, file=sys.stderr)" % (str(tmp_path / "S"), [str(p) for p in fixture.glob("*.skeleton")]))
+    files = [str(p) for p in fixture.glob("*.skeleton")]
+    code = (
+        "import sys; from reach.cli.main import main\n"
+        f"sys.argv = ['reach', 'import', {str(tmp_path / 'S')!r}, *{files!r}, '--format', 'ntu']\n"
+        "try:\n    main()\nexcept SystemExit:\n    pass\n"
+        "print('pandas' in sys.modules, file=sys.stderr)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.stderr.strip().splitlines()[-1] == "False", out.stderr
 
@@ -116,9 +119,9 @@ def test_recording_does_not_import_pandas(tmp_path):
     import subprocess
     import sys
     code = (
-        "import sys; from reach.bench.capture import bench_capture; bench_capture(200, %r);"
+        f"import sys; from reach.bench.capture import bench_capture; bench_capture(200, {str(tmp_path)!r});"
         "from reach.capture.session import Session; import glob;"
-        "print('pandas' in sys.modules)" % str(tmp_path))
+        "print('pandas' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

@@ -189,7 +189,7 @@ def test_a_non_finite_or_far_goal_in_labels_is_refused_naming_the_cell(session, 
     out = tmp_path / "D"
     proc = reach("build-dataset", session, "--out", out, check=False)
     assert proc.returncode == 1, proc.stderr
-    [line] = [l for l in proc.stderr.splitlines() if l.startswith("Error")]
+    [line] = [text for text in proc.stderr.splitlines() if text.startswith("Error")]
     assert "labels.csv: line 3" in line and "pick" in line, line
     assert not out.exists()
 

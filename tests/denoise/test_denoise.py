@@ -65,7 +65,9 @@ def test_filter_api_writes_a_new_session_with_source_ids_labels_and_provenance(s
         np.testing.assert_array_equal(take.timestamps, source.timestamps)
         prov = take.metadata["denoise"]
         assert prov["source"]["take"] == tid and prov["source"]["session"] == "lab1"
-        assert prov["source"]["sha256"] == hashlib.sha256((session / "takes" / f"{tid}.arrows").read_bytes()).hexdigest()
+        assert (
+            prov["source"]["sha256"] == hashlib.sha256((session / "takes" / f"{tid}.arrows").read_bytes()).hexdigest()
+        )
         assert prov["method"] == "butterworth" and prov["parameters"]["cutoff_hz"] == 6.0
         joints = take.joints.reshape(-1, 25, 3)
         assert np.isfinite(joints).all() and len(joints) == take.n_frames  # every frame, every joint

@@ -69,7 +69,8 @@ def test_edges_have_no_inward_or_outward_bias_under_blur():
             start = true + rng.uniform(-0.4, 0.4, (4, 2))  # a detector's rough corners
             got = edge_corners(_render(true, rng, blur_px=blur), start)
             assert got is not None
-            perimeter = lambda c: np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).sum()
+            def perimeter(c):
+                return np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).sum()
             scale.append(perimeter(got) / perimeter(true) - 1)
         assert abs(np.mean(scale)) < 5e-4, f"blur {blur}: size off by {np.mean(scale) * 100:.3f} %"
 

@@ -37,7 +37,14 @@ def _fk(path) -> np.ndarray:
 def test_rotations_and_position_channels_reproduce_positions(motion, tmp_path):
     positions, lengths, rots = motion
     info = bvh.write_bvh(tmp_path / "a.bvh", positions, 0.1, bvh.rest_offsets(lengths, rots))
-    assert info["position_channels"] == ["HipLeft", "HipRight", "ShoulderLeft", "ShoulderRight", "ThumbLeft", "ThumbRight"]
+    assert info["position_channels"] == [
+        "HipLeft",
+        "HipRight",
+        "ShoulderLeft",
+        "ShoulderRight",
+        "ThumbLeft",
+        "ThumbRight",
+    ]
     assert not info["lengths_vary"]
     b = bvh.read_bvh(tmp_path / "a.bvh")
     assert sorted(b.names) == sorted(JOINT_NAMES) and b.frames == 32 and b.frame_time == pytest.approx(0.1)

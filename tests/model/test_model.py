@@ -99,7 +99,11 @@ def test_paper_sizes():
                                   np.ones(75), np.zeros(75), np.ones(75), -np.ones(6), np.ones(6)))
     assert g.dense.out_features == 600 * 4
     # (input channels with the coord code, output channels, frames out) per level
-    assert [(m.weight.shape[0], m.c_out, m.code.shape[0]) for m in g.convs] == [(603, 300, 8), (303, 150, 16), (153, 75, 32)]
+    assert [(m.weight.shape[0], m.c_out, m.code.shape[0]) for m in g.convs] == [
+        (603, 300, 8),
+        (303, 150, 16),
+        (153, 75, 32),
+    ]
     c = Critic(32)
     assert [(m.weight.shape[0], m.c_out, m.stride) for m in c.convs] == [
         (84, 84, 2), (84, 162, 1), (162, 162, 2), (162, 324, 1), (324, 324, 2)]
@@ -124,7 +128,9 @@ def _motion_reaching(pick, place, t_pick=10, t_place=20, frames=32):
     p = np.zeros((frames, 25, 3))
     p[:, HAND_LEFT] = [5, 5, 5]  # far away: the right hand does the work
     p[:, HAND_RIGHT] = np.where(np.arange(frames)[:, None] < (t_pick + t_place) // 2, pick, place)
-    p[:, HAND_RIGHT] += 0.03 * np.abs(np.arange(frames) - np.where(np.arange(frames) < 15, t_pick, t_place))[:, None] * [1, 0, 0]
+    p[:, HAND_RIGHT] += (
+        0.03 * np.abs(np.arange(frames) - np.where(np.arange(frames) < 15, t_pick, t_place))[:, None] * [1, 0, 0]
+    )
     return p
 
 
@@ -269,7 +275,9 @@ def test_dataset_errors_name_file_and_place(tmp_path):
         D.load(folder)
     manifest["frames"] = 24  # a multiple of 8, but not what the rows hold
     (folder / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(InputFormatError, match=r"takes.parquet: row 0, column positions: expected 1800 values, got 1200"):
+    with pytest.raises(
+        InputFormatError, match=r"takes.parquet: row 0, column positions: expected 1800 values, got 1200"
+    ):
         D.load(folder)
 
 
@@ -317,7 +325,7 @@ def test_generator_sampling_path_equals_decode_of_raw_and_follows_weight_changes
     g.double()
     z, goals = torch.randn(6, 200, dtype=torch.float64), torch.rand(6, 6, dtype=torch.float64) * 2 - 1
     optimiser = torch.optim.Adam(g.parameters(), lr=0.01, fused=True)  # training's; it bumps no versions
-    for step in range(2):
+    for _step in range(2):
         reference = g.space.decode(g.raw(z, goals))
         with torch.inference_mode():
             sampled = g(z, goals)

@@ -59,7 +59,7 @@ def _assert_same_gradients(module: nn.Module, reference: nn.Module):
     expected = _grads_in_reference_layout(module)
     for name, p in reference.named_parameters():
         assert p.grad is not None and p.grad.abs().max() > 0, name
-        torch.testing.assert_close(p.grad, expected[name], **TOL, msg=lambda text: f"{name}: {text}")
+        torch.testing.assert_close(p.grad, expected[name], **TOL, msg=lambda text: f"{name}: {text}")  # noqa: B023 (used within this iteration)
 
 
 # --- the reference against hand-written expectations ----------------------------------------

@@ -194,7 +194,9 @@ def test_a_diverging_loss_stops_training_and_keeps_the_last_good_checkpoint(mode
     monkeypatch.setattr(train_module.Stepper, "iteration", poisoned)
     run = tmp_path / "RUN"
     config = resolve(overrides=dict(iterations=20, batch_size=8, eval_every=100, checkpoint_every=5, threads=1))
-    with pytest.raises(train_module.TrainingDiverged, match=r"diverged at iteration 8: .*keeps iteration 5.*no model.pt"):
+    with pytest.raises(
+        train_module.TrainingDiverged, match=r"diverged at iteration 8: .*keeps iteration 5.*no model.pt"
+    ):
         train_module.train(model_dataset, run, config)
     assert not (run / "model.pt").exists()
     kept = ckpt.load(run / "checkpoint.pt", ckpt.CHECKPOINT_FORMAT)  # loading checks every number is finite
@@ -249,7 +251,10 @@ def test_a_failed_write_is_one_line_and_keeps_the_previous_file(tmp_path):
     assert target.read_bytes() == b"previous"
     assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]  # no temporary file left
     full = ckpt.write_error(target, OSError(28, "No space left on device"))
-    assert str(full) == f"{target}: no space left on the device holding {tmp_path}; the previous file, if any, is untouched"
+    assert (
+        str(full)
+        == f"{target}: no space left on the device holding {tmp_path}; the previous file, if any, is untouched"
+    )
 
 
 def test_export_refuses_non_finite_positions_in_one_line(tmp_path):

@@ -72,7 +72,9 @@ def test_goal_checked_sampling_returns_the_best_of_its_own_draws(model):
     places = np.array([[-0.2, 0.4, -0.45], [0.2, -0.1, -0.35], [0.25, 0.2, -0.4]])
     chosen = model.sample(picks, places, n=3, seed=4, candidates=5)
     assert chosen.shape == (3, model.frames, 25, 3)
-    drawn = model.sample(np.repeat(picks, 5, 0), np.repeat(places, 5, 0), n=15, seed=4).reshape(3, 5, model.frames, 25, 3)
+    drawn = model.sample(np.repeat(picks, 5, 0), np.repeat(places, 5, 0), n=15, seed=4).reshape(
+        3, 5, model.frames, 25, 3
+    )
     for i in range(3):
         scores = strict_goal_score(drawn[i], np.tile(picks[i], (5, 1)), np.tile(places[i], (5, 1)))
         best = int(np.argmin(scores))
@@ -130,7 +132,9 @@ def test_interpolation_ends_at_the_two_seeds(model):
 def test_sample_writes_every_format(tiny_run, tmp_path, model):  # noqa: F811
     out = tmp_path / "out"
     for ext in ("npz", "csv", "parquet", "bvh", "mp4", "gif", "webm", "png"):
-        reach("sample", tiny_run, "--pick", PICK, "--place", PLACE, "--n", "3", "--seed", "5", "--out", out / f"s.{ext}")
+        reach(
+            "sample", tiny_run, "--pick", PICK, "--place", PLACE, "--n", "3", "--seed", "5", "--out", out / f"s.{ext}"
+        )
     z = np.load(out / "s.npz")
     pos = z["positions"]
     assert pos.shape == (3, model.frames, 25, 3)
@@ -172,7 +176,10 @@ def test_sample_writes_every_format(tiny_run, tmp_path, model):  # noqa: F811
 def test_goals_outside_the_training_range_warn_with_the_range(tiny_run, tmp_path, model):  # noqa: F811
     proc = reach("sample", tiny_run, "--pick", "0.2,-0.2,-0.4", "--place", "-0.2,3.0,-0.45", "--n", "1",
                  "--out", tmp_path / "far.npz")
-    assert f"place y +3.000 m is outside the training range [{model.goal_min[4]:+.3f}, {model.goal_max[4]:+.3f}] m" in proc.stderr
+    assert (
+        f"place y +3.000 m is outside the training range [{model.goal_min[4]:+.3f}, {model.goal_max[4]:+.3f}] m"
+        in proc.stderr
+    )
     assert proc.stdout.strip() == str(tmp_path / "far.npz")
 
 
@@ -186,11 +193,15 @@ def test_goals_file_and_bad_input(tiny_run, tmp_path):  # noqa: F811
     assert list(z["goal_index"]) == [0, 0, 1, 1]
     goals.write_text("pick_x,pick_y,pick_z,place_x,place_y,place_z\n0.2,-0.2,oops,-0.2,0.4,-0.45\n")
     proc = reach("sample", tiny_run, "--goals", goals, "--out", tmp_path / "h.npz", check=False)
-    assert proc.returncode == 1 and f"Error: {goals}: line 2: pick_z (metres) must be a number, not 'oops'" in proc.stderr
+    assert (
+        proc.returncode == 1 and f"Error: {goals}: line 2: pick_z (metres) must be a number, not 'oops'" in proc.stderr
+    )
     assert not (tmp_path / "h.npz").exists()
     proc = reach("sample", tiny_run, "--pick", "1,2", "--place", PLACE, "--out", tmp_path / "x.npz", check=False)
     assert proc.returncode == 2 and "expected X,Y,Z" in proc.stderr
-    proc = reach("sample", tmp_path / "nothing", "--pick", PICK, "--place", PLACE, "--out", tmp_path / "x.npz", check=False)
+    proc = reach(
+        "sample", tmp_path / "nothing", "--pick", PICK, "--place", PLACE, "--out", tmp_path / "x.npz", check=False
+    )
     assert proc.returncode == 1 and "nothing: no such file" in proc.stderr
 
 

@@ -60,7 +60,18 @@ def test_train_50_iterations_leaves_model_metrics_and_checkpoint(model_dataset, 
 
 
 def test_ctrl_c_or_kill_then_resume_equals_an_uninterrupted_run(model_dataset, tmp_path):  # noqa: F811
-    args = ["--iterations", "40", "--batch-size", "8", "--eval-every", "2", "--checkpoint-every", "1000", "--threads", "1"]
+    args = [
+        "--iterations",
+        "40",
+        "--batch-size",
+        "8",
+        "--eval-every",
+        "2",
+        "--checkpoint-every",
+        "1000",
+        "--threads",
+        "1",
+    ]
     whole = tmp_path / "whole"
     reach("train", model_dataset, "--out", whole, *args)
 

@@ -134,7 +134,11 @@ def test_page_lists_takes_plays_and_edits_by_keys(session, browser):
         studio.stop()
 
     rows = labels(session)
-    assert (rows["0001"]["pick_frame"], rows["0001"]["place_frame"], rows["0001"]["status"]) == ("30", "70", "confirmed")
+    assert (rows["0001"]["pick_frame"], rows["0001"]["place_frame"], rows["0001"]["status"]) == (
+        "30",
+        "70",
+        "confirmed",
+    )
     assert rows["0003"]["status"] == "rejected" and rows["0003"]["reason"] == "object dropped"
     new = log_records(session)[len(before):]
     assert rows["0005"]["status"] == "confirmed"

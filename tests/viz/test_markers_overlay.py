@@ -51,7 +51,7 @@ class RenderedStream:
         self.n_frames = len(ts)
         self.detector = Detector()
 
-    @lru_cache(maxsize=8)
+    @lru_cache(maxsize=8)  # noqa: B019  (one stand-in per test: the cache goes with it)
     def frame(self, i):
         t = self.track
         return render_colour(KINECT_V2_COLOUR, self.positions[i], (t.centres[i], t.rotations[i], None),

@@ -53,7 +53,7 @@ def test_png_markers_measure_their_printed_size(tmp_path, dpi):
     squares = black_squares(grey)
     assert len(squares) == 5  # the default box: markers on five faces
     want_px = 0.15 / 0.0254 * dpi  # a 15 cm square at this DPI
-    for x, y, w, h in squares:
+    for _x, _y, w, h in squares:
         assert abs(w - want_px) <= 1 and abs(h - want_px) <= 1, (w, h, want_px)
     # The rulers: 10 cm from the first tick's left edge to the last tick's right edge, less
     # one line width (0.2 mm, at least a pixel).

@@ -148,7 +148,9 @@ def test_noise_shows_as_jitter_and_bone_error_not_as_goal_failure(data):
     clean = evaluate.evaluate(ReplayModel(data), data, FAST).report
     noisy = evaluate.evaluate(ReplayModel(data, noise=0.01), data, FAST).report
     assert noisy["jitter"]["generated"] > 5 * clean["jitter"]["generated"]
-    assert noisy["extra"]["high_frequency_energy"]["generated"] > 2 * clean["extra"]["high_frequency_energy"]["generated"]
+    assert (
+        noisy["extra"]["high_frequency_energy"]["generated"] > 2 * clean["extra"]["high_frequency_energy"]["generated"]
+    )
     assert 0.01 < noisy["bone_length_error"] < 0.2
     assert noisy["success_10cm"]["both"] == 1.0
     assert noisy["apd"]["generated"] > 0
@@ -207,7 +209,9 @@ def test_bad_datasets_name_the_file(tmp_path, data):
     manifest = json.loads((root / "manifest.json").read_text())
     manifest["frames"] = 16
     (root / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(InputFormatError, match=r"takes.parquet: row 0, column positions: expected 1200 values, got 2400"):
+    with pytest.raises(
+        InputFormatError, match=r"takes.parquet: row 0, column positions: expected 1200 values, got 2400"
+    ):
         evaluate.read_dataset(root)
     pq.write_table(pq.read_table(root / "takes.parquet").drop(["floor_y"]), root / "takes.parquet")
     with pytest.raises(InputFormatError, match=r"takes.parquet"):
@@ -278,7 +282,10 @@ def test_ablation_study_measures_each_claim(data, tmp_path):
     assert not table["full_model_learned"] and "has not learned" in report
     assert "jerk and foot-sliding losses are switched off" in report
     assert table["settings"]["seeds"] == 2 and table["spread"]["default"]["jitter generated (m/s^3)"]["std"] >= 0
-    assert "| measure | default | paper | no-coord | absolute-root | absolute-positions |" in (out / "table.md").read_text()
+    assert (
+        "| measure | default | paper | no-coord | absolute-root | absolute-positions |"
+        in (out / "table.md").read_text()
+    )
     for name in table["variants"]:
         assert (out / "strips" / f"{name}.png").stat().st_size > 1000
         assert (out / "runs" / name / "seed-1" / "evaluation" / "report.json").exists()
@@ -302,7 +309,10 @@ def test_ablation_study_of_named_variants_trains_only_those(data, tmp_path):
     assert [c["variant"] for c in result.claims] == ["absolute-root"]
     assert not (out / "runs" / "paper").exists()
     assert "not run in this study" in (out / "report.md").read_text()
-    for names, message in ((["no-coord"], "must include default"), (["default", "sideways"], "unknown variant sideways")):
+    for names, message in (
+        (["no-coord"], "must include default"),
+        (["default", "sideways"], "unknown variant sideways"),
+    ):
         with pytest.raises(ReachError, match=message):
             ablate.run_ablation(data.path, tmp_path / "other", iterations=3, train_fn=train_fn, names=names)
     assert not (tmp_path / "other").exists() and len(trained) == 2
@@ -452,7 +462,10 @@ def test_simulated_data_is_said_so_and_its_truth_is_resampled_like_the_takes(sim
     assert np.allclose(data.truth_fps, data.held_out.fps[rows])
     # The sensor's noise shows as jitter the noise-free truth does not have.
     from reach.model import measures
-    assert measures.jitter(data.truth, data.truth_fps) < measures.jitter(data.held_out.positions[rows], data.held_out.fps[rows])
+
+    assert measures.jitter(data.truth, data.truth_fps) < measures.jitter(
+        data.held_out.positions[rows], data.held_out.fps[rows]
+    )
     report = evaluate.evaluate(ReplayModel(data), data, FAST).report
     assert set(report["jitter"]) == {"generated", "real", "truth"}
     assert report["data"]["kind"] == "simulated" and "simulator" in report["data"]["statement"]
