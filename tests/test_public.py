@@ -3,6 +3,7 @@ loaded the first time it is used (torch only with the model functions)."""
 
 from __future__ import annotations
 
+import inspect
 import subprocess
 import sys
 
@@ -26,8 +27,9 @@ def test_import_reach_loads_nothing_heavy():
 
 
 def test_the_data_functions_need_no_torch_until_a_model_function_is_called():
-    assert "torch" not in _modules_after("reach.open_session; reach.build_dataset; reach.propose_labels")
-    assert "torch" in _modules_after("reach.load_model")
+    looked_up = "reach.open_session; reach.build_dataset; reach.propose_labels; reach.load_model; reach.train"
+    assert "torch" not in _modules_after(looked_up)
+    assert "torch" in _modules_after("try:\n    reach.load_model('/nowhere/model.pt')\nexcept Exception:\n    pass")
 
 
 def test_every_public_name_is_its_stages_function():
@@ -36,7 +38,9 @@ def test_every_public_name_is_its_stages_function():
     from reach.model.generate import load_model
 
     assert sorted(NAMES) == sorted(n for n in reach.__all__ if n != "__version__")
-    assert (reach.open_session, reach.build_dataset, reach.load_model) == (open_session, build_dataset, load_model)
+    assert (reach.open_session, reach.build_dataset) == (open_session, build_dataset)
+    assert reach.load_model.__wrapped__ is load_model
+    assert inspect.signature(reach.load_model) == inspect.signature(load_model)
     assert all(callable(getattr(reach, name)) for name in NAMES)
     with pytest.raises(AttributeError, match="no attribute 'compare'"):
         reach.compare  # noqa: B018  (not built yet: the look-up must fail, not return None)
@@ -51,3 +55,12 @@ def test_open_session_reads_a_session_and_refuses_a_folder_that_is_none(tmp_path
     assert len(session.take_paths()) == 7
     with pytest.raises(SessionError, match="not a reach session"):
         reach.open_session(tmp_path)
+
+
+def test_the_model_functions_work_through_the_face(tiny_run):
+    from reach.model.generate import load_model
+
+    model = reach.load_model(tiny_run / "model.pt")
+    direct = load_model(tiny_run / "model.pt")
+    pick, place = [0.3, -0.5, -0.4], [-0.3, -0.4, -0.5]
+    assert (model.sample(pick, place, n=2, seed=3) == direct.sample(pick, place, n=2, seed=3)).all()
