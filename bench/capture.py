@@ -15,7 +15,7 @@ from reach.capture.recorder import record_take
 from reach.capture.replay import ReplaySource
 from reach.capture.session import Session
 from reach.capture.sim.actor import SimSource
-from reach.core.frames import Body, BodyFrame, ColourImage, TakePlan
+from reach.core.frames import Body, ColourImage, SensorFrame, TakePlan
 
 
 class _MemorySource:
@@ -41,11 +41,11 @@ class _MemorySource:
         return nominal_kinect2_camera()
 
 
-def _frames(n: int, seed: int = 0) -> list[BodyFrame]:
+def _frames(n: int, seed: int = 0) -> list[SensorFrame]:
     rng = np.random.default_rng(seed)
     joints = rng.normal(size=(n, 25, 3)).astype(np.float32)
     states = np.full(25, 2, np.int8)
-    return [BodyFrame(i * 333_333, [Body(72057594037931101, joints[i], states, 3, 1, 2, 1)],
+    return [SensorFrame(i * 333_333, [Body(72057594037931101, joints[i], states, 3, 1, 2, 1)],
                       (0.0, 1.0, 0.0, 0.8)) for i in range(n)]
 
 
@@ -72,7 +72,7 @@ def bench_capture(frames: int = 30_000, workdir=None) -> dict:
     }
 
 
-def _with_colour(frames: list[BodyFrame], seed: int = 0) -> list[BodyFrame]:
+def _with_colour(frames: list[SensorFrame], seed: int = 0) -> list[SensorFrame]:
     """The same frames, each carrying a 1920x1080 colour frame (one image shared by all: a
     sensor hands over a new buffer each time, which costs the recorder nothing more). The
     image is a synthetic scene, shaded walls and floor with sensor-like noise (sd 4 levels),
@@ -82,7 +82,7 @@ def _with_colour(frames: list[BodyFrame], seed: int = 0) -> list[BodyFrame]:
     scene = np.stack([90 + 60 * x / 1920, 110 + 50 * y / 1080, 140 - 40 * (y > 700)], axis=-1)
     scene[300:800, 800:1000] = (40, 60, 160)  # a figure-sized block
     image = np.clip(scene + rng.normal(0, 4, scene.shape), 0, 255).astype(np.uint8)
-    return [BodyFrame(f.timestamp, f.bodies, f.floor, ColourImage(f.timestamp, 0, image)) for f in frames]
+    return [SensorFrame(f.timestamp, f.bodies, f.floor, ColourImage(f.timestamp, 0, image)) for f in frames]
 
 
 def bench_colour(frames: int = 30_000, paced_s: float = 5.0, workdir=None) -> dict:

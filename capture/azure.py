@@ -25,7 +25,7 @@ import numpy as np
 
 from reach.capture.colour import ColourError, check_camera
 from reach.core.errors import ReachError
-from reach.core.frames import Body, BodyFrame, ColourImage, TakePlan
+from reach.core.frames import Body, ColourImage, SensorFrame, TakePlan
 from reach.core.skeleton import INFERRED, N_JOINTS, NOT_TRACKED, TRACKED
 
 AZURE_TO_V2 = (0, 1, 3, 26, 5, 6, 7, 8, 12, 13, 14, 15, 18, 19, 20, 21,
@@ -148,7 +148,7 @@ class AzureSource:
                 conf = [CONFIDENCE_TO_STATE.get(int(j.confidence_level), NOT_TRACKED) for j in body.joints]
                 states = np.array([conf[a] for a in AZURE_TO_V2], np.int8)
                 bodies.append(Body(int(body.id), azure_to_v2(mm, self.tilt_deg), states))
-            yield BodyFrame(usec * 10, bodies, None, colour)
+            yield SensorFrame(usec * 10, bodies, None, colour)
 
     def stop(self) -> None:
         self._stop.set()

@@ -23,7 +23,7 @@ import numpy as np
 
 from reach.capture.colour import CV_TO_KINECT, ColourError, check_camera
 from reach.core.errors import ReachError
-from reach.core.frames import Body, BodyFrame, ColourImage, TakePlan
+from reach.core.frames import Body, ColourImage, SensorFrame, TakePlan
 from reach.core.skeleton import N_JOINTS
 
 FRAME_TICKS = 333_333  # 30 Hz in 100-ns ticks
@@ -192,7 +192,7 @@ class Kinect2Source:
                 floor = (float(fcp.x), float(fcp.y), float(fcp.z), float(fcp.w))
                 if floor == (0.0, 0.0, 0.0, 0.0):
                     floor = None
-            yield BodyFrame(rel, bodies, floor, colour)
+            yield SensorFrame(rel, bodies, floor, colour)
             colour = None
 
     def stop(self) -> None:

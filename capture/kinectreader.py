@@ -20,7 +20,7 @@ from reach.capture.ntu import UTF8_BOM, check_text, float32_message, parse_integ
 from reach.capture.plausibility import too_large_for_float32
 from reach.core.errors import InputFormatError
 from reach.core.fileio import read_input_bytes
-from reach.core.frames import Body, BodyFrame
+from reach.core.frames import Body, SensorFrame
 from reach.core.skeleton import JOINT_NAMES, N_JOINTS, NOT_TRACKED
 
 TRACKING_ID = 1
@@ -49,10 +49,10 @@ class KinectReaderRecording:
         return (rows, np.full(len(rows), TRACKING_ID, np.int64), self.joints[rows],
                 self.states[rows], np.zeros((len(rows), 4), np.int8))
 
-    def frames(self) -> Iterator[BodyFrame]:
+    def frames(self) -> Iterator[SensorFrame]:
         for f in range(self.n_frames):
             bodies = [Body(TRACKING_ID, self.joints[f], self.states[f])] if self.present[f] else []
-            yield BodyFrame(timestamp=int(self.timestamps[f]), bodies=bodies)
+            yield SensorFrame(timestamp=int(self.timestamps[f]), bodies=bodies)
 
 
 def read_kinectreader_csv(path) -> KinectReaderRecording:

@@ -33,7 +33,7 @@ from reach.capture import arrowbuf
 from reach.capture.plausibility import too_large_for_float32
 from reach.core.errors import InputFormatError
 from reach.core.fileio import read_input_bytes
-from reach.core.frames import Body, BodyFrame
+from reach.core.frames import Body, SensorFrame
 from reach.core.skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
 
 # 30 Hz nominal; NTU files carry no timestamps.
@@ -75,14 +75,14 @@ class NtuRecording:
         """(row_frame, tracking_id, joints, states, hands) for TakeWriter.write_block."""
         return self.body_frame, self.body_ids, self.joints, self.states, self.hands
 
-    def frames(self) -> Iterator[BodyFrame]:
+    def frames(self) -> Iterator[SensorFrame]:
         starts = np.searchsorted(self.body_frame, np.arange(self.n_frames + 1))
         ids = self.body_ids.tolist()
         hands = self.hands.tolist()
         for f in range(self.n_frames):
             bodies = [Body(ids[r], self.joints[r], self.states[r], *hands[r])
                       for r in range(starts[f], starts[f + 1])]
-            yield BodyFrame(timestamp=f * TICKS_PER_FRAME, bodies=bodies)
+            yield SensorFrame(timestamp=f * TICKS_PER_FRAME, bodies=bodies)
 
 
 def ntu_file_code(name: str) -> dict | None:

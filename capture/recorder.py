@@ -14,7 +14,7 @@ from reach.capture.colour import DEFAULT_SIZE, ColourError, ColourWriter, check_
 from reach.capture.session import Session, now_iso
 from reach.capture.truth import SimTruth, write_truth
 from reach.core.errors import ReachError
-from reach.core.frames import TICKS_PER_SECOND, BodyFrame, TakePlan
+from reach.core.frames import TICKS_PER_SECOND, SensorFrame, TakePlan
 from reach.core.locking import exclusive, lock_path
 
 
@@ -52,7 +52,7 @@ def record_take(
     speed: float | None = 1.0,
     duration_s: float | None = None,
     signal: StopSignal | None = None,
-    on_frame: Callable[[int, BodyFrame], None] | None = None,
+    on_frame: Callable[[int, SensorFrame], None] | None = None,
     flush_interval_s: float = 0.25,
     colour: bool = False,
     colour_size: tuple[int, int] | None = None,

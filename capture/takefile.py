@@ -24,7 +24,7 @@ from reach import __version__
 from reach.capture import arrowbuf
 from reach.core.errors import InputFormatError, ReachError, TakeDamagedError
 from reach.core.fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
-from reach.core.frames import TICKS_PER_SECOND, Body, BodyFrame
+from reach.core.frames import TICKS_PER_SECOND, Body, SensorFrame
 from reach.core.skeleton import N_JOINTS, NOT_TRACKED
 
 FORMAT_VERSION = 1
@@ -122,7 +122,7 @@ class TakeWriter:
         self._frame, self._ts, self._wall, self._tid = [], [], [], []
         self._joints, self._states, self._hands, self._floor = [], [], [], []
 
-    def write(self, frame: BodyFrame, wall_time_ns: int | None = None) -> None:
+    def write(self, frame: SensorFrame, wall_time_ns: int | None = None) -> None:
         wall = time.time_ns() if wall_time_ns is None else wall_time_ns
         index = self.frames
         bodies = frame.bodies or (None,)
@@ -378,7 +378,7 @@ class Take:
                 for r in range(starts[f], starts[f + 1])
             ]
             floor = tuple(float(v) for v in self.floor[f]) if has_floor[f] else None
-            yield BodyFrame(int(self.timestamps[f]), bodies, floor)
+            yield SensorFrame(int(self.timestamps[f]), bodies, floor)
 
 
 def read_metadata(path) -> dict:

@@ -1,4 +1,6 @@
-"""Typed records of what a body-tracking source yields: one BodyFrame per sensor frame."""
+"""Typed records of what a body-tracking source yields: one SensorFrame per sensor frame (the
+bodies it tracked at one instant). Not to be confused with the body frame of reference,
+reach.core.bodyframe.BodyFrame."""
 
 from __future__ import annotations
 
@@ -36,7 +38,7 @@ class ColourImage:
     """One colour camera frame as the source delivered it, at full sensor resolution.
 
     The colour camera runs on its own clock: `device_timestamp` is its time in 100-ns ticks
-    (the same unit as BodyFrame.timestamp, not necessarily the same instant), `host_time_ns`
+    (the same unit as SensorFrame.timestamp, not necessarily the same instant), `host_time_ns`
     when the host received it, for lining the two streams up. A replayed frame also carries
     the JPEG and detections it was stored with, so replaying stores it unchanged."""
 
@@ -48,7 +50,7 @@ class ColourImage:
 
 
 @dataclass
-class BodyFrame:
+class SensorFrame:
     """One sensor frame: its RelativeTime (100-ns ticks), bodies, and floor plane if known.
     `colour`: the colour frame that arrived with it, when the source delivers colour."""
 
@@ -82,7 +84,7 @@ class Source(Protocol):
 
     kind: str
 
-    def frames(self, plan: TakePlan) -> Iterator[BodyFrame]: ...
+    def frames(self, plan: TakePlan) -> Iterator[SensorFrame]: ...
 
     def stop(self) -> None: ...
 

@@ -59,7 +59,7 @@ from reach.capture.sim.walker import passer_bodies
 from reach.core.box import ObjectDescription, held_box_in_frame
 from reach.core.camera import CameraModel
 from reach.core.errors import GoalError
-from reach.core.frames import TICKS_PER_SECOND, Body, BodyFrame, ColourImage, TakePlan
+from reach.core.frames import TICKS_PER_SECOND, Body, ColourImage, SensorFrame, TakePlan
 from reach.core.skeleton import (
     HAND_CLOSED,
     HAND_LEFT,
@@ -84,7 +84,7 @@ COLOUR_VIEW_TRIES = 200
 
 @dataclass
 class SimulatedTake:
-    frames: list[BodyFrame]  # what the sensor reports, noise and glitches included
+    frames: list[SensorFrame]  # what the sensor reports, noise and glitches included
     truth: dict
 
 
@@ -312,7 +312,7 @@ class SimSource:
     def stop(self) -> None:
         self._stop = True
 
-    def frames(self, plan: TakePlan) -> Iterator[BodyFrame]:
+    def frames(self, plan: TakePlan) -> Iterator[SensorFrame]:
         self._stop = False
         take = self.simulate(plan)
         self.last_truth = take.truth
@@ -324,7 +324,7 @@ class SimSource:
     def colour_camera(self) -> dict | None:
         return nominal_kinect2_camera() if self.colour else None
 
-    def with_colour(self, take: SimulatedTake) -> Iterator[BodyFrame]:
+    def with_colour(self, take: SimulatedTake) -> Iterator[SensorFrame]:
         """The take's frames, each given its colour view as it is delivered (never all at once:
         a take of full-resolution frames would not fit in memory). The renderer is found
         here, before the recorder opens the take, so a missing one writes nothing."""
@@ -616,7 +616,7 @@ class SimSource:
 
     # -- what the sensor reports
 
-    def _sensor_frames(self, rng, truth_pos, ticks, t, hand_state, quiet, turned) -> list[BodyFrame]:
+    def _sensor_frames(self, rng, truth_pos, ticks, t, hand_state, quiet, turned) -> list[SensorFrame]:
         floor = self.floor_plane
         n = len(ticks)
         if self.noise:
@@ -635,6 +635,6 @@ class SimSource:
             bodies = [actor]
             for other in others.get(i, []):
                 bodies.insert(0 if passer_first else len(bodies), other)
-            frames.append(BodyFrame(int(ticks[i]), bodies, floor))
+            frames.append(SensorFrame(int(ticks[i]), bodies, floor))
         return frames
 

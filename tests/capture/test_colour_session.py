@@ -12,7 +12,7 @@ from cli_helpers import reach, reach_json
 from reach.capture.colour import ColourWriter, nominal_kinect2_camera
 from reach.capture.recorder import record_take
 from reach.capture.session import Session
-from reach.core.frames import Body, BodyFrame, ColourImage, TakePlan
+from reach.core.frames import Body, ColourImage, SensorFrame, TakePlan
 
 OFFSET_TICKS = 400_000  # the test camera's clock runs 40 ms ahead of the skeleton's
 
@@ -35,7 +35,7 @@ class OffsetColourSource:
             if i % self.every == 0:
                 colour = ColourImage(ts + OFFSET_TICKS, time.time_ns(), np.full((90, 160, 3), i, np.uint8))
             body = Body(5, rng.normal(size=(25, 3)) + [0, 0, 2.5], np.full(25, 2))
-            yield BodyFrame(ts, [body], None, colour)
+            yield SensorFrame(ts, [body], None, colour)
             time.sleep(0.002)
 
     def stop(self):

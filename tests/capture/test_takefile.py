@@ -8,7 +8,7 @@ import pytest
 from reach.capture.session import Session
 from reach.capture.takefile import TakeWriter, read_take, sidecar_path
 from reach.core.errors import ReachError, SessionError, TakeDamagedError
-from reach.core.frames import TICKS_PER_SECOND, Body, BodyFrame
+from reach.core.frames import TICKS_PER_SECOND, Body, SensorFrame
 from reach.core.skeleton import BONES, CHILDREN, JOINT_NAMES, N_JOINTS, PARENTS, TOPOLOGICAL_ORDER, mirror_index
 
 BIG_ID = 72057594037931101  # NTU-style ids differ only in their last digits
@@ -20,7 +20,7 @@ def _frames(n=60, seed=0):
     for i in range(n):
         bodies = [Body(BIG_ID + k, rng.normal(size=(25, 3)).astype(np.float32),
                        rng.integers(0, 3, 25), 3, 1, 2, 0) for k in range(i % 3)]
-        out.append(BodyFrame(10_000_000 + i * 333_333, bodies, (0.01, 0.99, 0.0, 0.8) if i % 4 else None))
+        out.append(SensorFrame(10_000_000 + i * 333_333, bodies, (0.01, 0.99, 0.0, 0.8) if i % 4 else None))
     return out
 
 
@@ -211,7 +211,7 @@ def test_session_ids_are_never_reused(tmp_path):
 def _take_at(tmp_path, ticks, name="0001"):
     """A take of one body whose frames carry the given timestamps (100-ns ticks)."""
     body = Body(BIG_ID, np.zeros((25, 3), np.float32), np.full(25, 2))
-    _write(tmp_path / f"{name}.arrows", [BodyFrame(int(t), [body]) for t in ticks])
+    _write(tmp_path / f"{name}.arrows", [SensorFrame(int(t), [body]) for t in ticks])
     return read_take(tmp_path / f"{name}.arrows")
 
 

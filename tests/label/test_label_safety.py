@@ -14,7 +14,7 @@ from cli_helpers import FIXTURES, reach, reach_json
 
 from reach.capture.session import Session
 from reach.capture.takefile import TakeWriter, read_take, sidecar_path
-from reach.core.frames import BodyFrame
+from reach.core.frames import SensorFrame
 from reach.label.propose import label_session
 from reach.label.store import LabelStore
 
@@ -31,7 +31,7 @@ def rewrite_take(src, dst, embedded_id, timestamps=None):
     w = TakeWriter(dst, {**take.metadata, "take_id": embedded_id})
     for i, f in enumerate(take.iter_frames()):
         ts = f.timestamp if timestamps is None else int(timestamps[i])
-        w.write(BodyFrame(ts, f.bodies, f.floor), int(take.wall_time_ns[i]))
+        w.write(SensorFrame(ts, f.bodies, f.floor), int(take.wall_time_ns[i]))
     w.close()
 
 

@@ -17,7 +17,7 @@ from cli_helpers import FIXTURES, reach, reach_json
 from reach.capture.clean import clean_track, select_actor
 from reach.capture.session import Session
 from reach.capture.takefile import TakeWriter, read_take
-from reach.core.frames import Body, BodyFrame, TakePlan
+from reach.core.frames import Body, SensorFrame, TakePlan
 from reach.core.skeleton import JOINT, NOT_TRACKED, TRACKED
 from reach.label.propose import label_session, propose
 from reach.label.store import Label, LabelStore
@@ -241,7 +241,7 @@ def _sim_take(tmp_path, name="t.arrows", damage=None, extra_body=None, seed=4):
         bodies = list(f.bodies)
         if extra_body is not None:
             bodies.append(extra_body(f))
-        w.write(BodyFrame(f.timestamp, bodies, f.floor), 0)
+        w.write(SensorFrame(f.timestamp, bodies, f.floor), 0)
     w.close()
     return read_take(tmp_path / name), truth
 
@@ -252,7 +252,7 @@ def _edit(frames, fn):
         b = f.bodies[0]
         joints, states = b.joints.copy(), b.states.copy()
         fn(i, joints, states)
-        out.append(BodyFrame(f.timestamp, [Body(b.tracking_id, joints, states, b.hand_left_state,
+        out.append(SensorFrame(f.timestamp, [Body(b.tracking_id, joints, states, b.hand_left_state,
                                                 b.hand_left_confidence, b.hand_right_state,
                                                 b.hand_right_confidence)], f.floor))
     return out

@@ -5,7 +5,7 @@ from cli_helpers import reach
 
 from reach.capture.session import Session
 from reach.capture.takefile import TakeWriter
-from reach.core.frames import Body, BodyFrame
+from reach.core.frames import Body, SensorFrame
 
 
 def _session_with_one_frame_take(root):
@@ -14,7 +14,7 @@ def _session_with_one_frame_take(root):
     w = TakeWriter(path, {"take_id": take_id, "source": "test"}, flush_interval_s=0.0)
     joints = np.zeros((25, 3), np.float32)
     joints[:, 2] = 2.5
-    w.write(BodyFrame(10_000_000, [Body(7, joints, np.full(25, 2))], (0.0, 1.0, 0.0, 1.0)))
+    w.write(SensorFrame(10_000_000, [Body(7, joints, np.full(25, 2))], (0.0, 1.0, 0.0, 1.0)))
     w.close()
     return s, take_id
 
