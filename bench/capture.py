@@ -15,7 +15,7 @@ from reach.capture.recorder import record_take
 from reach.capture.replay import ReplaySource
 from reach.capture.session import Session
 from reach.capture.sim.actor import SimSource
-from reach.core.frames import Body, ColourImage, SensorFrame, TakePlan
+from reach.core.frames import TICKS_PER_FRAME, Body, ColourImage, SensorFrame, TakePlan
 
 
 class _MemorySource:
@@ -45,7 +45,7 @@ def _frames(n: int, seed: int = 0) -> list[SensorFrame]:
     rng = np.random.default_rng(seed)
     joints = rng.normal(size=(n, 25, 3)).astype(np.float32)
     states = np.full(25, 2, np.int8)
-    return [SensorFrame(i * 333_333, [Body(72057594037931101, joints[i], states, 3, 1, 2, 1)],
+    return [SensorFrame(i * TICKS_PER_FRAME, [Body(72057594037931101, joints[i], states, 3, 1, 2, 1)],
                       (0.0, 1.0, 0.0, 0.8)) for i in range(n)]
 
 

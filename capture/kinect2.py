@@ -23,10 +23,10 @@ import numpy as np
 
 from reach.capture.colour import CV_TO_KINECT, ColourError, check_camera
 from reach.core.errors import ReachError
-from reach.core.frames import Body, ColourImage, SensorFrame, TakePlan
+from reach.core.frames import TICKS_PER_FRAME, Body, ColourImage, SensorFrame, TakePlan
 from reach.core.skeleton import N_JOINTS
 
-FRAME_TICKS = 333_333  # 30 Hz in 100-ns ticks
+FRAME_TICKS = TICKS_PER_FRAME  # one frame at 30 Hz in 100-ns ticks
 COLOUR_SIZE = (1920, 1080)
 
 

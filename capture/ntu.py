@@ -33,11 +33,8 @@ from reach.capture import arrowbuf
 from reach.capture.plausibility import too_large_for_float32
 from reach.core.errors import InputFormatError
 from reach.core.fileio import read_input_bytes
-from reach.core.frames import Body, SensorFrame
+from reach.core.frames import TICKS_PER_FRAME, Body, SensorFrame  # NTU files carry no timestamps: nominal rate
 from reach.core.skeleton import JOINT_NAMES, MAX_BODIES, N_JOINTS
-
-# 30 Hz nominal; NTU files carry no timestamps.
-TICKS_PER_FRAME = 333_333
 
 BODY_FIELDS = ("bodyID", "clipedEdges", "handLeftConfidence", "handLeftState",
                "handRightConfidence", "handRightState", "isRestricted", "leanX", "leanY",

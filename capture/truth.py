@@ -157,4 +157,20 @@ def read_truth(path) -> SimTruth:
         raise InputFormatError(path, None, f"not a readable truth file ({detail})") from None
 
 
-__all__ = ["SimTruth", "write_truth", "read_truth"]
+def truth_goals(path) -> dict | None:
+    """The goals a take's truth file records, for listings (`reach info`): the hand's pick and
+    place and, where recorded, the box's own resting places, rounded to 0.01 mm. None where the
+    take has no truth file or it cannot be read: an unreadable truth file is not the take's
+    damage, it shows as no truth."""
+    if not Path(path).exists():
+        return None
+    try:
+        truth = read_truth(path)
+    except InputFormatError:
+        return None
+    goals = {"pick": truth.pick, "place": truth.place, "object_pick": truth.object_pick,
+             "object_place": truth.object_place}
+    return {k: [round(float(v), 5) for v in g] for k, g in goals.items() if g is not None}
+
+
+__all__ = ["SimTruth", "write_truth", "read_truth", "truth_goals"]

@@ -18,6 +18,7 @@ from reach.capture.session import SESSION_FILE, Session
 from reach.capture.sources import KINDS as SOURCE_KINDS
 from reach.capture.sources import LIVE_KINDS, make_source
 from reach.capture.takefile import read_take, sidecar_path
+from reach.capture.truth import truth_goals
 from reach.cli.progress import StderrProgress
 from reach.core.box import session_object
 from reach.core.errors import ReachError
@@ -264,24 +265,6 @@ def import_cmd(session_dir, files, fmt, subject, as_json):
         _err(f"Imported {len(results)} file(s) into {session_dir}.")
 
 
-def _truth_goals(session, take_id):
-    import zipfile
-
-    import numpy as np
-
-    path = session.truth_path(take_id)
-    if not path.exists():
-        return None
-    try:
-        with np.load(path) as z:
-            # The hand's goals, and (in newer truth files) the box's own resting places.
-            keys = [k for k in ("pick", "place", "object_pick", "object_place") if k in z.files]
-            out = {k: [round(float(v), 5) for v in z[k]] for k in keys}
-            return out if "pick" in out and "place" in out else None
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
-        return None  # an unreadable truth file is not the take's damage; it shows as no truth
-
-
 @click.command()
 @click.argument("session_dir", metavar="SESSION", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output on stdout.")
@@ -307,7 +290,7 @@ def info(session_dir, as_json, quality, verify):
         takes.append({
             "id": e.take_id, "frames": e.frames, "duration_s": e.duration_s, "bodies": e.bodies,
             "status": e.status, "source": e.source, "planned": e.metadata.get("planned"),
-            "truth": _truth_goals(session, e.take_id),
+            "truth": truth_goals(session.truth_path(e.take_id)),
             **({"error": e.error} if e.error else {}),
             **({"notes": e.notes} if e.notes else {}),
         })

@@ -10,9 +10,11 @@ from typing import Protocol
 
 import numpy as np
 
-from reach.core.skeleton import HAND_UNKNOWN, N_JOINTS
+from reach.core.skeleton import HAND_UNKNOWN, KINECT_FPS, N_JOINTS
 
 TICKS_PER_SECOND = 10_000_000  # Kinect RelativeTime is in 100-ns ticks.
+# One frame at the sensor's nominal rate, in those ticks (333 333 at 30 Hz).
+TICKS_PER_FRAME = round(TICKS_PER_SECOND / KINECT_FPS)
 
 
 @dataclass

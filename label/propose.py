@@ -25,7 +25,7 @@ from reach.capture.session import Session, normalise_take_id, now_iso
 from reach.capture.takefile import Take, read_take
 from reach.core.box import session_object
 from reach.core.errors import ReachError, TakeDamagedError
-from reach.core.skeleton import HAND_CLOSED, HAND_LEFT, HAND_RIGHT, JOINT, hand_point
+from reach.core.skeleton import HAND_CLOSED, HAND_LEFT, HAND_RIGHT, JOINT, KINECT_FPS, hand_point
 from reach.label.marker_goals import session_has_colour, session_marker_source
 from reach.label.store import Label, LabelStore
 
@@ -258,7 +258,7 @@ def kinematic_times(take: Take) -> tuple[np.ndarray, int]:
     if not stuck:
         return times, 0
     steps = np.diff(times)
-    dt = float(np.median(steps[steps > 0])) if (steps > 0).any() else 1 / 30
+    dt = 1 / take.fps if (steps > 0).any() else 1 / KINECT_FPS
     return np.arange(len(times)) * dt, stuck
 
 

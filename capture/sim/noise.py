@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reach.core.frames import TICKS_PER_FRAME
 from reach.core.geometry import rotate_about
 from reach.core.skeleton import INFERRED, JOINT, JOINT_NAMES, KINECT_FPS, N_JOINTS, NOT_TRACKED, PARENTS, TRACKED
 
@@ -110,7 +111,7 @@ def frame_times(rng: np.random.Generator, n: int, offset_ticks: int, noise: bool
     """RelativeTime of n consecutive sensor frames (100-ns ticks). Real v2 frame intervals
     are not uniform: they alternate near 32.9 and 34.1 ms around a 33.3 ms mean."""
     if not noise:
-        return offset_ticks + 333_333 * np.arange(n, dtype=np.int64)
+        return offset_ticks + TICKS_PER_FRAME * np.arange(n, dtype=np.int64)
     long_ = rng.random(n - 1) < 1 / 3
     gaps = np.where(long_, rng.normal(340_720, 60, n - 1), rng.normal(329_800, 300, n - 1))
     return offset_ticks + np.concatenate([[0], np.cumsum(np.round(gaps).astype(np.int64))])

@@ -88,3 +88,16 @@ def test_the_writer_refuses_what_the_reader_would(simulated, tmp_path):
     bad = dict(simulated, positions=np.full_like(np.asarray(simulated["positions"]), np.nan))
     with pytest.raises(InputFormatError, match="the simulator: positions: holds a non-finite number"):
         SimTruth.from_arrays(bad, "the simulator")
+
+
+def test_truth_goals_for_listings(simulated, tmp_path):
+    from reach.capture.truth import truth_goals
+
+    path = tmp_path / "0001.truth.npz"
+    assert truth_goals(path) is None  # no truth file
+    write_truth(path, SimTruth.from_arrays(simulated, "the simulator"))
+    goals = truth_goals(path)
+    assert goals["pick"] == [round(float(v), 5) for v in simulated["pick"]]
+    assert set(goals) >= {"pick", "place"}
+    path.write_bytes(b"not a zip")
+    assert truth_goals(path) is None  # unreadable: shown as no truth, not a damaged take
