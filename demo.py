@@ -81,20 +81,7 @@ def train_stage(dataset_dir: Path, run_dir: Path, options: DemoOptions, progress
         overrides["time_limit_s"] = options.minutes * 60.0
     config = resolve(overrides=overrides)
     resume = (run_dir / "checkpoint.pt").exists() and not (run_dir / "model.pt").exists()
-    seen: list[int] = []  # the last iteration reported
-
-    def on_step(iteration, total, losses):
-        if not seen:
-            progress.start(total, "train", "iterations")
-            seen.append(0)
-        progress.advance(iteration - seen[0])
-        seen[0] = iteration
-
-    try:
-        result = train(dataset_dir, run_dir, None if resume else config, resume=resume, on_step=on_step,
-                       log=log.info)
-    finally:
-        progress.done()
+    result = train(dataset_dir, run_dir, None if resume else config, resume=resume, progress=progress)
     if result.interrupted:
         raise ReachError("training was interrupted; run `reach demo` again to continue it")
     return {"iterations": result.iteration, "seconds": round(result.seconds, 1)}
@@ -102,7 +89,7 @@ def train_stage(dataset_dir: Path, run_dir: Path, options: DemoOptions, progress
 
 def evaluate_stage(run_dir: Path, dataset_dir: Path, eval_dir: Path, seed: int) -> dict:
 
-    result = evaluate_run(run_dir, dataset_dir, eval_dir, EvalConfig(seed=seed), progress=log.info)
+    result = evaluate_run(run_dir, dataset_dir, eval_dir, EvalConfig(seed=seed))
     return result.report
 
 

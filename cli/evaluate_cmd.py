@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from reach.cli.stage_progress import StageProgress
+from reach.cli.progress import StderrProgress
 from reach.core.outputs import refuse_overlap
 from reach.model.checkpoint import CONFIG_FILE, RUN_FILES
 from reach.model.evaluation.ablate import run_ablation
@@ -17,10 +17,6 @@ from reach.viz.charts import fmt
 
 _SESSIONS_HELP = ("A folder holding the dataset's input sessions (or a session itself); needed "
                   "only when they lie neither beside the dataset nor in the current folder. Repeatable.")
-
-
-def _err(message: str) -> None:
-    click.echo(message, err=True)
 
 
 def _headline(r: dict) -> list[str]:
@@ -86,7 +82,7 @@ def evaluate(run, dataset, samples, seed, seeds, candidates, split, as_json, out
     refuse_overlap([("--out", out)], [("the dataset", measured),
                                       *((f"the run's {name}", run / name) for name in RUN_FILES)])
     config = EvalConfig(samples=samples, seed=seed, seeds=seeds, candidates=candidates)
-    result = evaluate_run(run, dataset, out, config, progress=_err, search=search, split=split)
+    result = evaluate_run(run, dataset, out, config, search=search, split=split)
     if as_json:
         click.echo(json.dumps(result.report, indent=2))
     else:
@@ -121,10 +117,8 @@ def ablate(dataset, out, iterations, seed, seeds, base_preset, names, search):
     losses are off for every variant, since they target the judged measures."""
 
     # One bar per variant's training; the study's own lines go beneath it.
-    with StageProgress() as bars:
-        result = run_ablation(dataset, out, iterations, seed, base_preset, progress=bars.message,
-                              on_step=lambda variant, i, n, losses: bars.step(f"  {variant}", i, n, "iterations"),
-                              search=search, seeds=seeds,
+    with StderrProgress() as bar:
+        result = run_ablation(dataset, out, iterations, seed, base_preset, progress=bar, search=search, seeds=seeds,
                               names=None if names is None else [n.strip() for n in names.split(",") if n.strip()])
     click.echo((out / "table.md").read_text(), nl=False)
     for c in result.claims:

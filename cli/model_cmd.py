@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import click
 
-from reach.cli.progress import Progress
+from reach.cli.progress import StderrProgress
 from reach.core.checks import ValueRangeError, finite_number, position
 from reach.core.fileio import to_json
 from reach.core.goals import GoalPair, Goals
 from reach.core.outputs import refuse_overlap
 from reach.model.checkpoint import MODEL_FILE, RUN_FILES
 from reach.model.config import ABLATIONS, DEVICES, FLOAT_BOUNDS, LATENTS, PRESETS, check_setting, load_toml, resolve
-from reach.model.distributed import resolve_device
+from reach.model.distributed import is_main_process, resolve_device
 from reach.model.export import FORMATS, MAX_PICTURED, bvh_paths, export_samples, interpolate_pair, sample_pairs
 from reach.model.generate import load_model
 from reach.model.goals_file import read_goals_csv
@@ -22,21 +23,6 @@ from reach.model.train import train as run_training
 
 def _err(message: str) -> None:
     click.echo(message, err=True)
-
-
-def _fmt_losses(losses: dict) -> str:
-    keys = [("loss_d", "D"), ("loss_g", "G"), ("wasserstein", "W"), ("goal_loss_m", "goal")]
-    return " ".join(f"{label} {losses[k]:+.3f}" for k, label in keys if k in losses)
-
-
-def _metrics_line(m: dict) -> str:
-    parts = [f"it {m['iteration']}", f"D {m['loss_d']:+.3f}", f"G {m['loss_g']:+.3f}",
-             f"critic train {m['critic_train']:+.2f}"]
-    if "critic_val" in m:
-        parts.append(f"held-out {m['critic_val']:+.2f}")
-    parts.append(f"goal error pick {m['goal_error_pick_cm']:.1f} cm, place {m['goal_error_place_cm']:.1f} cm, "
-                 f"both within 10 cm {m['goal_success_both']:.0%}")
-    return "  ".join(parts)
 
 
 def _setting(name: str):
@@ -129,27 +115,10 @@ def train(dataset, out, preset, latent, ablation, iterations, batch_size, n_crit
     else:
         config = resolve(load_toml(config_file) if config_file else {}, {**overrides, **LATENTS.get(latent, {})})
 
-    state = {"bar": None, "i0": 0}
-
-    def on_step(i, total, losses):
-        if state["bar"] is None:  # the first step of this process: a resumed run starts part-way
-            state["i0"] = i - 1
-            label = "training" if i == 1 else f"training from iteration {i - 1}"
-            state["bar"] = Progress(total - state["i0"], label, "it")
-        state["bar"].set(i - state["i0"], _fmt_losses(losses))
-
-    def note(message):
-        if state["bar"] is not None:
-            state["bar"].message(message)
-        else:
-            _err(message)
-
-    try:
-        result = run_training(dataset, out, config, resume=resume, on_step=on_step,
-                              on_metrics=lambda m: note(_metrics_line(m)), log=note)
-    finally:
-        if state["bar"] is not None:
-            state["bar"].close()
+    if not is_main_process():  # the other ranks under torchrun: rank 0 reports
+        logging.getLogger("reach").setLevel(logging.ERROR)
+    with StderrProgress() as bar:
+        result = run_training(dataset, out, config, resume=resume, progress=bar)
     if not result.main:  # the other ranks under torchrun: rank 0 reports
         if result.interrupted:
             raise click.exceptions.Exit(130)

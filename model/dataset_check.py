@@ -10,12 +10,14 @@ by its reader (reach.dataset.manifest): they come from JSON, where 1e999 reads a
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+import logging
 from pathlib import Path
 
 from reach.core.errors import InputFormatError
 from reach.core.fileio import open_regular
 from reach.dataset.manifest import MANIFEST_FILE, Manifest
+
+log = logging.getLogger(__name__)
 
 
 def _sha256(path: Path) -> str:
@@ -26,14 +28,14 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def verify_dataset(dataset, log: Callable[[str], None] | None = None) -> Manifest:
+def verify_dataset(dataset) -> Manifest:
     """The dataset's manifest (read and checked by reach.dataset.manifest: its duration and
     frame rate finite and plausible), after checking that every output file it lists is
     there with the listed sha256.
 
     A manifest without an "outputs" listing (an older or hand-made dataset) has nothing to
-    verify the files against: takes.parquet must still be a regular file, and `log` says
-    that its bytes were not verified."""
+    verify the files against: takes.parquet must still be a regular file, and a warning to
+    this module's logger says that its bytes were not verified."""
     dataset = Path(dataset)
     mpath = dataset / MANIFEST_FILE
     manifest = Manifest.read(dataset, ("mean_duration_s",))
@@ -54,9 +56,8 @@ def verify_dataset(dataset, log: Callable[[str], None] | None = None) -> Manifes
         if not takes.exists():
             raise InputFormatError(takes, None, "no such file")
         open_regular(takes, "dataset file").close()
-        if log:
-            log(f"warning: {mpath} lists no output hashes (an older or hand-made dataset); "
-                "takes.parquet is read unverified")
+        log.warning(f"{mpath} lists no output hashes (an older or hand-made dataset); "
+                    "takes.parquet is read unverified")
     return manifest
 
 

@@ -21,11 +21,11 @@ import contextlib
 import copy
 import hashlib
 import json
+import logging
 import math
 import random
 import signal
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +36,7 @@ from reach.core.errors import ReachError
 from reach.core.fileio import append_line, atomic_path, atomic_write_json, to_json
 from reach.core.locking import exclusive
 from reach.core.outputs import refuse_overlap
+from reach.core.progress import NULL_PROGRESS, Progress
 from reach.model import checkpoint as ckpt
 from reach.model import distributed
 from reach.model.checkpoint import CHECKPOINT_FILE, CONFIG_FILE, METRICS_FILE, MODEL_FILE, RUN_FILES
@@ -45,6 +46,8 @@ from reach.model.dataset_check import verify_dataset
 from reach.model.goals import soft_goal_loss, training_goal_metrics
 from reach.model.losses import critic_loss, foot_slide_loss, generator_adversarial_loss, jerk_moment_loss, moment_loss
 from reach.model.networks import build
+
+log = logging.getLogger(__name__)
 
 EVAL_SEED_OFFSET = 7919  # evaluation latents never share a stream with training draws
 
@@ -268,18 +271,39 @@ def _weights_digest(*modules) -> str:
     return h.hexdigest()
 
 
+def _quiet(message: str) -> None:
+    """What the other ranks under torchrun say: nothing (rank 0 reports)."""
+
+
+def _losses_note(losses: dict) -> str:
+    """A generator step's losses, short enough to sit beside a progress bar."""
+    keys = [("loss_d", "D"), ("loss_g", "G"), ("wasserstein", "W"), ("goal_loss_m", "goal")]
+    return " ".join(f"{label} {losses[k]:+.3f}" for k, label in keys if k in losses)
+
+
+def _metrics_line(m: dict) -> str:
+    """An evaluation's record (a line of metrics.jsonl) as one line for a person."""
+    parts = [f"it {m['iteration']}", f"D {m['loss_d']:+.3f}", f"G {m['loss_g']:+.3f}",
+             f"critic train {m['critic_train']:+.2f}"]
+    if "critic_val" in m:
+        parts.append(f"held-out {m['critic_val']:+.2f}")
+    parts.append(f"goal error pick {m['goal_error_pick_cm']:.1f} cm, place {m['goal_error_place_cm']:.1f} cm, "
+                 f"both within 10 cm {m['goal_success_both']:.0%}")
+    return "  ".join(parts)
+
+
 def train(dataset, out, config: TrainConfig | None = None, resume: bool = False,
-          on_step: Callable[[int, int, dict], None] | None = None,
-          on_metrics: Callable[[dict], None] | None = None,
-          log: Callable[[str], None] | None = None) -> TrainResult:
+          progress: Progress = NULL_PROGRESS) -> TrainResult:
     """Train (or, with resume, continue) a run in `out` on the dataset folder `dataset`.
 
-    on_step(iteration, total, losses) is called after every generator step, on_metrics(record)
-    after every evaluation, log(message) for notices; all on the main rank only.
+    `progress` counts the generator steps this call makes (its note: the step's losses); each
+    evaluation's metrics line and every notice go to this module's logger. Both on the main
+    rank only.
     """
     out = Path(out)
     main = distributed.is_main_process()
-    log = log if log and main else (lambda message: None)
+    if not main:
+        progress = NULL_PROGRESS
     started = time.perf_counter()
     refuse_overlap([(f"run file {name}", out / name) for name in RUN_FILES], [("the dataset", Path(dataset))])
     # The other ranks under torchrun share rank 0's folder; rank 0 holds the lock for them.
@@ -294,17 +318,19 @@ def train(dataset, out, config: TrainConfig | None = None, resume: bool = False,
             config = (config or TrainConfig()).validate()
             if (out / CHECKPOINT_FILE).exists() or (out / MODEL_FILE).exists():
                 raise ReachError(f"{out} already holds a run; pass --resume to continue it, or choose another --out")
-        verify_dataset(dataset, log)
+        verify_dataset(dataset)
 
         ranks, device = distributed.setup(config.device)
         try:
-            return _train(dataset, out, config, saved, ranks, device, started, on_step, on_metrics, log)
+            return _train(dataset, out, config, saved, ranks, device, started, progress)
         finally:
+            progress.done()
             distributed.teardown(ranks)
 
 
-def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metrics, log) -> TrainResult:
+def _train(dataset, out, config, saved, ranks, device, started, progress: Progress) -> TrainResult:
     main = ranks.main
+    note = log.info if main else _quiet
     torch.set_num_threads(config.threads or distributed.cpu_threads(ranks))
     torch.set_flush_denormal(True)  # denormal floats slow CPU arithmetic by orders of magnitude
     data = load(dataset)
@@ -346,7 +372,7 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
         if len(states) == ranks.world:
             ckpt.set_rng_state(states[ranks.rank], draws)
         else:
-            log(f"resuming on {ranks.world} processes a run checkpointed on {len(states)}: "
+            note(f"resuming on {ranks.world} processes a run checkpointed on {len(states)}: "
                 "random streams restart, so the result will differ from an uninterrupted run")
         start = int(saved["iteration"])
         if main:
@@ -425,6 +451,9 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
             fraction = max(fraction, (time.perf_counter() - budget_start) / config.time_limit_s)
         return min(fraction, 1.0)
 
+    if iteration < config.iterations:
+        progress.start(config.iterations - start, "training" if start == 0 else f"training from iteration {start}",
+                       "it")
     with _StopFlag() as stop:
         while iteration < config.iterations and not out_of_time:
             lr = config.lr * (1 - (1 - config.lr_decay) * done_fraction(iteration))
@@ -437,9 +466,8 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
                 out_of_time = distributed.any_rank(
                     time.perf_counter() - budget_start >= config.time_limit_s, ranks, device)
                 if out_of_time and main:
-                    log(f"time budget of {config.time_limit_s:.0f} s reached at iteration {iteration}")
-            if main and on_step:
-                on_step(iteration, config.iterations, losses)
+                    note(f"time budget of {config.time_limit_s:.0f} s reached at iteration {iteration}")
+            progress.advance(1, note=_losses_note(losses))
             if main and (iteration % config.eval_every == 0 or iteration == config.iterations or out_of_time):
                 last_metrics = evaluate(iteration, losses)
                 bad = sorted(k for k, v in last_metrics.items() if isinstance(v, float) and not math.isfinite(v))
@@ -447,28 +475,27 @@ def _train(dataset, out, config, saved, ranks, device, started, on_step, on_metr
                     raise diverged(iteration, ", ".join(bad))
                 append_line(out / METRICS_FILE, to_json(last_metrics, what=str(out / METRICS_FILE)), root=out,
                             sync=False)
-                if on_metrics:
-                    on_metrics(last_metrics)
+                note(_metrics_line(last_metrics))
             stopping = distributed.any_rank(stop.requested, ranks, device)
             if (stopping or out_of_time or iteration % config.checkpoint_every == 0
                     or iteration == config.iterations):
                 write_checkpoint(iteration)
             if stopping and iteration < config.iterations and not out_of_time:
                 interrupted = True
-                log(f"interrupted: checkpoint at iteration {iteration} in {out / CHECKPOINT_FILE}; "
+                note(f"interrupted: checkpoint at iteration {iteration} in {out / CHECKPOINT_FILE}; "
                     f"continue with --resume")
                 break
 
     if ranks.distributed:
         digests = distributed.gather(_weights_digest(generator, critic), ranks)
         if main:
-            log(f"weights after {iteration} iterations on {ranks.world} processes: "
+            note(f"weights after {iteration} iterations on {ranks.world} processes: "
                 + ("identical on every rank" if len(set(digests)) == 1 else "DIFFER between ranks"))
             if last_metrics is not None:
                 last_metrics["weights_sha256_by_rank"] = digests
     if not interrupted and main:
         if saved is not None and start >= config.iterations:
-            log(f"the run had already finished {config.iterations} iterations; model.pt rewritten")
+            note(f"the run had already finished {config.iterations} iterations; model.pt rewritten")
         ckpt.save(out / MODEL_FILE, ckpt.model_payload(shipped.state_dict(), config.to_dict(), data, iteration))
     return TrainResult(out, iteration, interrupted, time.perf_counter() - started, last_metrics, main)
 

@@ -26,8 +26,8 @@ compared with the full model of the same preset:
 from __future__ import annotations
 
 import json
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -35,6 +35,7 @@ import numpy as np
 
 from reach.core.errors import ReachError
 from reach.core.fileio import atomic_write_json, atomic_write_text
+from reach.core.progress import NULL_PROGRESS, Progress
 from reach.model.config import resolve
 from reach.model.evaluation.evaluate import (
     EvalConfig,
@@ -51,6 +52,8 @@ from reach.model.generate import load_model
 from reach.model.train import train
 from reach.viz.charts import fmt
 from reach.viz.render import render_strip
+
+log = logging.getLogger(__name__)
 
 ABLATIONS = ("no-coord", "absolute-root", "absolute-positions")
 JUDGED_LOSSES_OFF = {"smooth_weight": 0.0, "foot_weight": 0.0}
@@ -179,14 +182,15 @@ class AblationResult:
 
 
 def _train_default(dataset, run_dir: Path, variant: Variant, iterations: int | None, seed: int,
-                   on_step, settings: dict | None = None) -> float:
-    """Train one variant with reach.model.train; seconds spent. `settings` are training
-    settings shared by every variant (e.g. a smaller batch); the variant's own win."""
+                   progress: Progress, settings: dict | None = None) -> float:
+    """Train one variant with reach.model.train, its steps counted by `progress`; seconds
+    spent. `settings` are training settings shared by every variant (e.g. a smaller batch);
+    the variant's own win."""
 
     overrides = {**(settings or {}), "preset": variant.preset, "ablation": variant.ablation,
                  "seed": seed, "iterations": iterations}
     started = time.perf_counter()
-    train(dataset, run_dir, resolve(overrides=overrides), on_step=on_step)
+    train(dataset, run_dir, resolve(overrides=overrides), progress=progress)
     return time.perf_counter() - started
 
 
@@ -207,7 +211,7 @@ def _finished(run_dir: Path, variant: Variant, iterations: int | None, seed: int
 
 def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
                  base_preset: str = "fast", eval_config: EvalConfig | None = None,
-                 progress: Callable[[str], None] | None = None, on_step=None,
+                 progress: Progress = NULL_PROGRESS,
                  train_fn=_train_default, load_fn=_load_default, search=(),
                  settings: dict | None = None, seeds: int = DEFAULT_SEEDS, names=None) -> AblationResult:
     """Train every variant with `seeds` training seeds (seed, seed + 1, ...), evaluate each
@@ -217,12 +221,12 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
     A run that already lies finished with the same settings is evaluated again, not retrained,
     so an interrupted study continues where it stopped. `names` keeps only those variants
     (`default` among them), e.g. to leave out the paper preset where it cannot learn in the time.
+    `progress` counts each variant's training steps; a line per run goes to this module's logger.
     """
     if seeds < 1:
         raise ReachError("ablate: --seeds must be at least 1")
     chosen = variants(base_preset, names)
     out = Path(out)
-    say = progress or (lambda message: None)
     settings = {**(JUDGED_LOSSES_OFF if base_preset == "fast" else {}), **(settings or {})}
     eval_config = replace(eval_config or EvalConfig(), seed=seed)
     data = read_dataset(dataset, search)
@@ -237,17 +241,16 @@ def run_ablation(dataset, out, iterations: int | None = None, seed: int = 0,
         run_dir = out / "runs" / variant.name / f"seed-{run_seed}"
         tag = f"[{k}/{len(runs)}] {variant.name}, seed {run_seed}"
         if _finished(run_dir, variant, iterations, run_seed):
-            say(f"{tag}: already trained in {run_dir}")
+            log.info(f"{tag}: already trained in {run_dir}")
             seconds = _recorded_time(run_dir)
         else:
             if run_dir.exists() and any(run_dir.iterdir()):
                 raise ReachError(f"{run_dir} holds a run with other settings (or an unfinished one); "
                                  "remove it or choose another --out")
-            say(f"{tag}: training (preset {variant.preset}, ablation {variant.ablation})")
-            step = (lambda i, n, losses, v=variant.name: on_step(v, i, n, losses)) if on_step else None
-            seconds = train_fn(dataset, run_dir, variant, iterations, run_seed, step, settings)
+            log.info(f"{tag}: training (preset {variant.preset}, ablation {variant.ablation})")
+            seconds = train_fn(dataset, run_dir, variant, iterations, run_seed, progress, settings)
             atomic_write_json(run_dir / "ablate.json", {"training_s": seconds})
-        say(f"{tag}: evaluating")
+        log.info(f"{tag}: evaluating")
         model = load_fn(run_dir)
         result = evaluate(model, data, eval_config, fresh)
         result.report["run"], result.report["dataset"] = str(run_dir), str(dataset)

@@ -18,6 +18,7 @@ tests pass fakes with the same interface.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -33,6 +34,8 @@ from reach.model.evaluation.report import draw_charts, draw_strip, report_markdo
 from reach.model.evaluation.truth import add_simulated_truth
 from reach.model.evaluation.verdict import verdict
 from reach.model.generate import load_model
+
+log = logging.getLogger(__name__)
 
 SAMPLES_PER_GOAL = 4
 
@@ -378,40 +381,36 @@ DEFINITIONS = {
 
 
 def evaluate_run(run_dir, dataset=None, out=None, config: EvalConfig = EvalConfig(),
-                 progress=None, search=(), split: str = "test") -> Evaluation:
+                 search=(), split: str = "test") -> Evaluation:
     """Load RUN/model.pt and its dataset, evaluate on `split`, and write the report into `out`.
 
     On simulated data fresh takes are re-simulated at the held-out goals (eval_fresh); on
-    real data the report's fresh set is null and the verdict uses the baselines alone."""
+    real data the report's fresh set is null and the verdict uses the baselines alone. Each
+    step (reading, loading, measuring, writing) is announced to this module's logger."""
     run_dir = Path(run_dir)
     model_path = run_dir / "model.pt"
     if not model_path.exists():
         raise InputFormatError(model_path, None, "no such file (has the run finished training?)")
     dataset = Path(dataset) if dataset is not None else run_dataset(run_dir)
-    _note(progress, f"reading {dataset}")
+    log.info(f"reading {dataset}")
     data = read_dataset(dataset, search, split)
     if data.split_note:
-        _note(progress, data.split_note)
+        log.info(data.split_note)
     add_simulated_truth(data, search)
 
-    _note(progress, f"loading {model_path}")
+    log.info(f"loading {model_path}")
     model = load_model(model_path)
-    _note(progress, f"sampling and measuring ({data.kind} data, {len(data.held_out)} {data.split} takes)")
+    log.info(f"sampling and measuring ({data.kind} data, {len(data.held_out)} {data.split} takes)")
     fresh = fresh_source(data, search)
     if fresh is not None:
-        _note(progress, f"simulating {config.fresh_k} fresh takes at each held-out take's goals")
+        log.info(f"simulating {config.fresh_k} fresh takes at each held-out take's goals")
     result = evaluate(model, data, config, fresh)
     result.report["run"] = str(run_dir)
     result.report["dataset"] = str(dataset)
     if out is not None:
         write_report(result, data, out)
-        _note(progress, f"report written to {out}")
+        log.info(f"report written to {out}")
     return result
-
-
-def _note(progress, message: str) -> None:
-    if progress is not None:
-        progress(message)
 
 
 __all__ = ["EvalConfig", "Evaluation", "evaluate", "evaluate_run", "measure_set", "DEFINITIONS", "SAMPLES_PER_GOAL",

@@ -78,3 +78,42 @@ def test_a_json_summary_stays_alone_on_stdout_with_its_warnings(tmp_path):
     assert proc.returncode == summary["exit_code"] and proc.returncode in (0, 3)
     (warning,) = [w for w in summary["warnings"] if w.startswith("--frames 1024 is more than the takes hold")]
     assert f"warning: {warning}\n" in proc.stderr
+
+
+def test_one_bar_per_stage_with_rate_and_time_left_and_messages_between():
+    # reach demo's and reach ablate's progress: a stretch of work per stage, each drawn as a bar
+    # with rate and time left, and the library's log lines between the bars' lines, never inside.
+    install_logging()
+    log = logging.getLogger("reach.stages")
+    out = io.StringIO()
+    now = [0.0]  # a clock the test advances: the first item of a stage at once, then one every 2 s
+
+    def clock():
+        return now[0]
+    with contextlib.redirect_stderr(out), StderrProgress(tty=False, clock=clock) as bars:
+        log.info("[capture] simulating 20 takes")
+        bars.start(20, "capture", "takes")
+        for _ in range(20):
+            bars.advance(1)
+            now[0] += 2.0
+        log.info("[train] training")
+        bars.start(100, "train", "iterations")
+        for i in range(1, 101):
+            bars.advance(1)
+            now[0] += 2.0
+            if i == 50:
+                log.info("checkpoint saved")
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "[capture] simulating 20 takes"
+    capture = [line for line in lines if line.startswith("capture: ")]
+    train = [line for line in lines if line.startswith("train: ")]
+    # Every 5 %: each of the 20 takes; the first iteration, then every 5th of the 100.
+    assert len(capture) == 20 and len(train) == 21
+    assert capture[-1].startswith("capture: 100% 20/20 takes")
+    assert train[10].startswith("train: 50% 50/100 iterations")
+    assert all("elapsed" in line for line in capture + train)
+    # A stage's first line comes at once, too soon for a rate; every later one has time left.
+    assert all("left" in line for line in capture[1:] + train[1:])
+    assert "left" not in capture[0] and "left" not in train[0]
+    assert lines.index("[train] training") == lines.index(capture[-1]) + 1
+    assert lines.index("checkpoint saved") == lines.index(train[10]) + 1

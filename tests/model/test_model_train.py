@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -122,6 +124,65 @@ def test_config_file_is_applied_and_command_line_options_win(model_dataset, tmp_
     proc = reach("train", model_dataset, "--out", tmp_path / "bad", "--config", tmp_path / "bad.toml", check=False)
     assert proc.returncode == 1 and "bad.toml: batch_sise: unknown setting" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()
+
+
+class _Recorded:
+    """A reach.core.progress.Progress that keeps every call."""
+
+    def __init__(self):
+        self.calls = []
+
+    def start(self, total, label, unit=""):
+        self.calls.append(("start", total, label, unit))
+
+    def advance(self, n=1, note=None):
+        self.calls.append(("advance", n, note))
+
+    def done(self):
+        self.calls.append(("done",))
+
+
+def test_training_reports_steps_to_the_progress_and_lines_to_the_logger(model_dataset, tmp_path, caplog):  # noqa: F811
+    caplog.set_level(logging.INFO, logger="reach")
+    progress = _Recorded()
+    run = tmp_path / "RUN"
+    train(model_dataset, run, resolve(overrides=dict(iterations=4, batch_size=8, eval_every=2, threads=1)),
+          progress=progress)
+    calls = progress.calls
+    assert calls[0] == ("start", 4, "training", "it") and calls[-1] == ("done",)
+    steps = calls[1:-1]
+    assert [c[:2] for c in steps] == [("advance", 1)] * 4
+    assert all(c[2].startswith("D ") and " G " in c[2] for c in steps)  # each step's losses as its note
+    # One line per evaluation, with the figures metrics.jsonl holds.
+    records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    lines = [r.getMessage() for r in caplog.records if r.name == "reach.model.train"]
+    assert len(lines) == len(records) == 2
+    for line, m in zip(lines, records, strict=True):
+        assert line.startswith(f"it {m['iteration']}  D {m['loss_d']:+.3f}  G {m['loss_g']:+.3f}")
+        assert f"goal error pick {m['goal_error_pick_cm']:.1f} cm, place {m['goal_error_place_cm']:.1f} cm" in line
+    # Resumed after the end: no steps to count, and the logger says the model was rewritten.
+    caplog.clear()
+    progress = _Recorded()
+    train(model_dataset, run, resume=True, progress=progress)
+    assert progress.calls == [("done",)]
+    assert [r.getMessage() for r in caplog.records] == [
+        "the run had already finished 4 iterations; model.pt rewritten"]
+
+
+def test_a_dataset_without_output_hashes_is_trained_on_with_a_logged_warning(model_dataset, tmp_path,  # noqa: F811
+                                                                          caplog):
+    old = tmp_path / "OLD"
+    shutil.copytree(model_dataset, old)
+    manifest = json.loads((old / "manifest.json").read_text())
+    del manifest["outputs"]
+    manifest["schema_version"] = 1  # written before the outputs were listed
+    (old / "manifest.json").write_text(json.dumps(manifest))
+    caplog.set_level(logging.INFO, logger="reach")
+    train(old, tmp_path / "RUN", resolve(overrides=dict(iterations=1, batch_size=8, eval_every=1, threads=1)))
+    (warning,) = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert warning.name == "reach.model.dataset_check"
+    assert warning.getMessage() == (f"{old / 'manifest.json'} lists no output hashes (an older or hand-made "
+                                    "dataset); takes.parquet is read unverified")
 
 
 def test_resume_needs_a_checkpoint(model_dataset, tmp_path):  # noqa: F811

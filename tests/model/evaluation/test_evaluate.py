@@ -4,6 +4,7 @@ is known by construction (a model that replays held-out takes, a frozen one, a n
 from __future__ import annotations
 
 import json
+import logging
 
 import numpy as np
 import pyarrow as pa
@@ -239,7 +240,7 @@ def _fake_study(data):
               "absolute-root": DriftingModel(data), "absolute-positions": ReplayModel(data, noise=0.01)}
     trained = []
 
-    def train_fn(dataset, run_dir, variant, iterations, seed, on_step, settings):
+    def train_fn(dataset, run_dir, variant, iterations, seed, progress, settings):
         assert settings == {"smooth_weight": 0.0, "foot_weight": 0.0}  # the judged measures' losses off
         run_dir.mkdir(parents=True)
         (run_dir / "config.json").write_text(json.dumps(
@@ -292,13 +293,26 @@ def test_ablation_study_measures_each_claim(data, tmp_path):
                             load_fn=lambda run_dir: models[run_dir.parent.name], seeds=1)
 
 
-def test_ablation_study_of_named_variants_trains_only_those(data, tmp_path):
+def test_ablation_study_of_named_variants_trains_only_those(data, tmp_path, caplog):
     ablate, models, trained, train_fn = _fake_study(data)
     out = tmp_path / "study"
-    result = ablate.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=train_fn,
+    caplog.set_level(logging.INFO, logger="reach")
+    progress = object()  # handed through to each variant's training untouched
+    given = []
+
+    def recording_train_fn(dataset, run_dir, variant, iterations, seed, progress, settings):
+        given.append(progress)
+        return train_fn(dataset, run_dir, variant, iterations, seed, progress, settings)
+    result = ablate.run_ablation(data.path, out, iterations=3, seed=0, eval_config=FAST, train_fn=recording_train_fn,
                                  load_fn=lambda run_dir: models[run_dir.parent.name], seeds=1,
-                                 names=["absolute-root", "default"])
+                                 names=["absolute-root", "default"], progress=progress)
     assert trained == [("default", 0), ("absolute-root", 0)]   # the study's order, not the caller's
+    assert given == [progress, progress]
+    # The study's own lines go to its logger, one per run's training and evaluation.
+    assert [r.getMessage() for r in caplog.records if r.name == "reach.model.evaluation.ablate"] == [
+        "[1/2] default, seed 0: training (preset fast, ablation none)", "[1/2] default, seed 0: evaluating",
+        "[2/2] absolute-root, seed 0: training (preset fast, ablation absolute-root)",
+        "[2/2] absolute-root, seed 0: evaluating"]
     assert [c["variant"] for c in result.claims] == ["absolute-root"]
     assert not (out / "runs" / "paper").exists()
     assert "not run in this study" in (out / "report.md").read_text()
@@ -349,7 +363,7 @@ def tiny_run(sim_dataset):
     return sim_dataset
 
 
-def test_evaluate_command_on_a_trained_run(tiny_run):
+def test_evaluate_command_on_a_trained_run(tiny_run, caplog):
     from cli_helpers import reach
 
     run, out = tiny_run / "RUN", tiny_run / "EVAL"
@@ -377,8 +391,13 @@ def test_evaluate_command_on_a_trained_run(tiny_run):
     assert report["data"]["kind"] == "simulated" and report["jitter"]["truth"] > 0
     assert json.loads((out / "report.json").read_text()) == report
     assert {"report.md", "samples.png", "jitter.png", "goal_error.png"} <= {p.name for p in out.iterdir()}
-    # Deterministic for a seed: the library gives the same report again.
+    # Deterministic for a seed: the library gives the same report again, each step told to its logger.
+    caplog.set_level(logging.INFO, logger="reach")
     again = evaluate.evaluate_run(run, None, None, evaluate.EvalConfig(seed=3)).report
+    told = [r.getMessage() for r in caplog.records if r.name == "reach.model.evaluation.evaluate"]
+    assert told[0] == f"reading {report['dataset']}" and told[-1] == f"simulating {evaluate.EvalConfig().fresh_k} " \
+        "fresh takes at each held-out take's goals"
+    assert f"loading {run / 'model.pt'}" in told and "sampling and measuring (simulated data, " in told[-2]
     assert json.dumps(again, sort_keys=True) == json.dumps(
         {**report, "run": again["run"], "dataset": again["dataset"]}, sort_keys=True)
 
