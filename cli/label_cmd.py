@@ -8,7 +8,7 @@ import click
 
 from reach.capture.session import Session, normalise_take_id
 from reach.cli.exits import exit_code
-from reach.cli.progress import Progress
+from reach.cli.progress import StderrProgress, collect_warnings
 from reach.core.box import session_object
 from reach.core.errors import ReachError, TakeDamagedError
 from reach.core.fileio import to_json
@@ -43,13 +43,6 @@ def _vec3(text: str | None, name: str):
 SET_OPTIONS = {"status": "--confirm/--reject", "reason": "--reject", "pick_frame": "--pick-frame",
                "place_frame": "--place-frame", "pick": "--pick", "place": "--place",
                "segment": "--segment", "hands": "--hands", "add_note": "--note"}
-
-
-def _show_warnings(holder) -> None:
-    """The warnings a library step collected (a torn log line skipped, a replayed change, a
-    take whose embedded id differs from its file name), on stderr."""
-    for text in holder.warnings:
-        click.echo(f"warning: {text}", err=True)
 
 
 def _segment(text: str | None):
@@ -110,10 +103,9 @@ def auto(ctx, session, check_truth, redo, goals, as_json):
     """
 
     s = _session(session)
-    with Progress(len(s.take_paths()), "Labelling", "takes") as bar:
-        result = propose_labels(s, goals=goals, redo=redo, progress=bar.update)
-    for text in result.pop("store_warnings") + result["warnings"]:
-        click.echo(f"warning: {text}", err=True)
+    with StderrProgress() as bar, collect_warnings() as warnings:
+        result = propose_labels(s, goals=goals, redo=redo, progress=bar)
+    result["warnings"] = warnings  # shown on stderr as they arose; listed again in the --json summary
     summary = result
     store = LabelStore(s.root)
     if check_truth:
@@ -204,8 +196,6 @@ def set_cmd(session, take, pick_frame, place_frame, pick_xyz, place_xyz, segment
         decided = decide(store, tid, change, labeller_name(by), expect_version, action="set")
     except BadChange as exc:
         raise ReachError(f"{SET_OPTIONS[exc.field]}: {exc}" if exc.field in SET_OPTIONS else str(exc)) from None
-    finally:
-        _show_warnings(store)
     click.echo(_describe(decided.label) if decided.changed else f"unchanged: {_describe(decided.label)}")
 
 
@@ -220,7 +210,6 @@ def list_cmd(session, status, as_json):
     s = _session(session)
     store = LabelStore(s.root)
     rows = label_rows(s, store)
-    _show_warnings(store)
     if status == "review":
         rows = [r for r in rows if r["review"] and r["status"] not in ("confirmed", "rejected")]
     elif status:
@@ -261,7 +250,6 @@ def review(session, all_, previews, by):
     previews = Path(previews) if previews else s.root / "previews"
     inputs = session_inputs(s)
     todo = review_queue(s, store.load(), everything=all_)
-    _show_warnings(store)
     if not todo:
         click.echo("nothing to review")
         return
@@ -326,7 +314,6 @@ def show(session, take, out):
     check_format(out)
     store = LabelStore(s.root)
     lab = store.get(tid)
-    _show_warnings(store)
     take_ = s.read_take(tid)
     colour, obj = None, None
     if Path(out).suffix.lower() in (".png", ".jpg", ".jpeg"):

@@ -16,6 +16,7 @@ A proposal whose evidence is weak or contradictory gets a low confidence and the
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -25,9 +26,12 @@ from reach.capture.session import Session, normalise_take_id, now_iso
 from reach.capture.takefile import Take, read_take
 from reach.core.box import session_object
 from reach.core.errors import ReachError, TakeDamagedError
+from reach.core.progress import NULL_PROGRESS, Progress
 from reach.core.skeleton import HAND_CLOSED, HAND_LEFT, HAND_RIGHT, JOINT, hand_point
 from reach.label.marker_goals import session_has_colour, session_marker_source
 from reach.label.store import Label, LabelStore
+
+log = logging.getLogger(__name__)
 
 SHOULDER_LEFT, SHOULDER_RIGHT = JOINT["ShoulderLeft"], JOINT["ShoulderRight"]
 MOTION_JOINTS = tuple(JOINT[n] for n in ("Head", "SpineShoulder", "SpineBase", "HandLeft", "HandRight"))
@@ -457,9 +461,11 @@ def normalise_take_id_or_none(text: str) -> str | None:
 
 
 def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool = False,
-                  progress=None, by: str = "auto", goals: str = "hands", marker_source=None) -> dict:
+                  progress: Progress = NULL_PROGRESS, by: str = "auto", goals: str = "hands",
+                  marker_source=None) -> dict:
     """Propose labels for a session's unlabeled takes (and, with redo, re-propose automatic
-    ones). Confirmed and rejected labels are never touched. Returns counts.
+    ones). Confirmed and rejected labels are never touched. Returns counts; `progress` counts
+    the takes looked at, and each warning goes to this module's logger as it arises.
 
     With `goals` markers or both, `marker_source(take_id, take)` gives the take's
     markers.pose.MarkerGoals (None without colour); a ReachError from it (a missing
@@ -468,19 +474,20 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
     current = store.load()
     rejected_at_capture = session.info.get("takes_rejected", {})
     summary = {"takes": 0, "proposed": 0, "review": 0, "no_proposal": 0, "kept": 0,
-               "damaged": 0, "rejected_at_capture": 0, "warnings": []}
+               "damaged": 0, "rejected_at_capture": 0}
     proposals = []
     at = now_iso()
-    for path in session.take_paths():
+    paths = session.take_paths()
+    progress.start(len(paths), "Labelling", "takes")
+    for path in paths:
         summary["takes"] += 1
         tid = path.stem
-        if progress:
-            progress(1)
+        progress.advance(1)
         if tid != normalise_take_id_or_none(tid):
             # A file named like a take but not by a take id's normal form (00008.arrows): it is
             # listed as damaged by `reach info`, and a label cannot name it.
             summary["damaged"] += 1
-            summary["warnings"].append(f"{path}: not a take id's file name; left unlabelled")
+            log.warning(f"{path}: not a take id's file name; left unlabelled")
             continue
         old = current.get(tid, Label(tid))
         if old.status in ("confirmed", "rejected") or (
@@ -504,16 +511,15 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
         embedded = take.metadata.get("take_id")
         if embedded is not None and str(embedded) != tid:
             # A copied or renamed take: the file name decides where the label goes.
-            summary["warnings"].append(
-                f"{path}: the stream calls itself take {str(embedded)[:40]!r}; labelled as "
-                f"take {tid}, its file name")
+            log.warning(f"{path}: the stream calls itself take {str(embedded)[:40]!r}; labelled as "
+                        f"take {tid}, its file name")
         p = propose(take, config)
         label = p.to_label(by=by, at=at, notes=old.notes)
         if goals != "hands" and marker_source is not None:
             try:
                 measured = marker_source(tid, take)
             except ReachError as exc:
-                summary["warnings"].append(f"{path}: {exc}; hand goals only")
+                log.warning(f"{path}: {exc}; hand goals only")
                 measured = None
             label = apply_marker_goals(label, measured, session_object_of(session), goals)
             summary["marker_goals"] = summary.get("marker_goals", 0) + int(label.goal_source == "markers")
@@ -523,6 +529,7 @@ def label_session(session, store, config: AutoConfig = AutoConfig(), redo: bool 
             summary["review"] += int(label.review)
         else:
             summary["no_proposal"] += 1
+    progress.done()
     # A proposal that only differs in when it was made is no change (and no log line); the
     # version is the store's to set.
     def same(a: Label, b: Label) -> bool:
@@ -577,13 +584,14 @@ def apply_marker_goals(label: Label, goals, obj, mode: str = "both") -> Label:
 
 
 def propose_labels(session, *, goals: str | None = None, redo: bool = False,
-                   config: AutoConfig = AutoConfig(), progress=None, by: str = "auto") -> dict:
+                   config: AutoConfig = AutoConfig(), progress: Progress = NULL_PROGRESS,
+                   by: str = "auto") -> dict:
     """Propose labels for a session (a folder or an open Session): what `reach label auto` does.
 
     `goals` None chooses by what was recorded: "both" (hand and marker goals) where the session
-    has colour streams, else "hands". Returns label_session's counts with the session's name,
-    the goal mode and every warning (marker notes included); the store's own warnings (a torn
-    log line, a replayed change) are in `store_warnings`."""
+    has colour streams, else "hands". Returns label_session's counts with the session's name
+    and the goal mode; every warning (the store's, a torn log line or a replayed change, and
+    the markers' notes among them) goes to the "reach" logger."""
     s = session if isinstance(session, Session) else Session.open(session)
     store = LabelStore(s.root)
     if goals is None:
@@ -594,5 +602,6 @@ def propose_labels(session, *, goals: str | None = None, redo: bool = False,
     source = session_marker_source(s, session_object(s), notes) if goals != "hands" else None
     summary = label_session(s, store, config, redo=redo, progress=progress, by=by, goals=goals,
                             marker_source=source)
-    summary["warnings"] = [*summary["warnings"], *notes]
-    return {"session": s.name, "goals": goals, **summary, "store_warnings": list(store.warnings)}
+    for note in notes:
+        log.warning(note)
+    return {"session": s.name, "goals": goals, **summary}

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import os
 import threading
 from dataclasses import asdict, dataclass, replace
@@ -39,6 +40,8 @@ from reach.core.fileio import (
 )
 from reach.core.locking import locked
 from reach.core.skeleton import HANDS
+
+log = logging.getLogger(__name__)
 
 LABELS_FILE = "labels.csv"
 LOG_FILE = "labels.log.jsonl"
@@ -215,8 +218,8 @@ def upgrade_row(row: dict, version: int, path, where: str) -> dict[str, str]:
     return {c: "" if row.get(c) is None else str(row[c]) for c in COLUMNS}
 
 
-# Labels a process has read, by labels.csv path: (signature of both files, labels, warnings,
-# whether the log ends in a torn line). Labels are frozen, so sharing them is safe.
+# Labels a process has read, by labels.csv path: (signature of both files, labels, whether the
+# log ends in a torn line). Labels are frozen, so sharing them is safe.
 _LOAD_CACHE: dict[str, tuple] = {}
 _CACHE_GUARD = threading.Lock()
 
@@ -239,8 +242,9 @@ class LabelStore:
     and other threads, so two people labelling different takes at once both keep their work.
     The log is the truth: a change the CSV lacks (a crash between the append and the rewrite)
     is replayed into it by the next load, and a torn last line (a full disk) is skipped with a
-    warning. Warnings are collected in `self.warnings` for the caller to show (library code
-    never prints).
+    warning. Each warning goes to this module's logger once per store, when the files are read:
+    a load that reuses what this process read of the same files (reach.label.store's cache)
+    does not repeat it.
     """
 
     def __init__(self, session_root):
@@ -248,12 +252,13 @@ class LabelStore:
         self.path = self.root / LABELS_FILE
         self.log_path = self.root / LOG_FILE
         self.format_path = self.root / FORMAT_FILE
-        self.warnings: list[str] = []
+        self._warned: set[str] = set()
         self._log_ends_open = False  # the log's last line lacks its newline (a torn append)
 
     def _warn(self, text: str) -> None:
-        if text not in self.warnings:
-            self.warnings.append(text)
+        if text not in self._warned:
+            self._warned.add(text)
+            log.warning(text)
 
     def _lock(self):
         return locked(self.path, what="labels being changed")
@@ -367,15 +372,12 @@ class LabelStore:
         with _CACHE_GUARD:
             cached = _LOAD_CACHE.get(str(self.path.resolve()))
         if cached is not None and cached[0] == signature:
-            _, labels, warnings, self._log_ends_open = cached
-            for w in warnings:
-                self._warn(w)
+            _, labels, self._log_ends_open = cached
             return dict(labels)
         labels = self._read_csv()
         if not self._replayed(labels, self._read_log()):
             with _CACHE_GUARD:
-                _LOAD_CACHE[str(self.path.resolve())] = (signature, dict(labels), list(self.warnings),
-                                                         self._log_ends_open)
+                _LOAD_CACHE[str(self.path.resolve())] = (signature, dict(labels), self._log_ends_open)
             return labels
         try:
             with self._lock():

@@ -146,6 +146,37 @@ def test_a_torn_last_log_line_is_skipped_and_the_next_append_starts_afresh(lab):
     assert LabelStore(lab).get("2").status == "rejected"
 
 
+
+def test_label_auto_shows_each_warning_once_and_lists_it_in_its_summary(lab):
+    label_session(Session.open(lab), LabelStore(lab))
+    log = lab / "labels.log.jsonl"
+    log.write_bytes(log.read_bytes()[:-40])  # the last record torn
+    # --check-truth reads the labels a second time, after the proposal did.
+    proc = reach("label", "auto", lab, "--check-truth", "--json", check=False)
+    torn = [line for line in proc.stderr.splitlines() if "skipped, not a whole label record" in line]
+    assert len(torn) == 1 and torn[0].startswith(f"warning: {log}: line 7: "), proc.stderr
+    summary = json.loads(proc.stdout)  # the JSON alone on stdout
+    assert summary["warnings"] == [torn[0].removeprefix("warning: ")]
+
+
+def test_proposing_counts_each_take_on_the_progress(lab):
+    calls = []
+
+    class Recorded:
+        def start(self, total, label, unit=""):
+            calls.append(("start", total, label, unit))
+
+        def advance(self, n=1, note=None):
+            calls.append(("advance", n))
+
+        def done(self):
+            calls.append(("done",))
+    session = Session.open(lab)
+    summary = label_session(session, LabelStore(lab), progress=Recorded())
+    takes = len(session.take_paths())
+    assert summary["takes"] == takes
+    assert calls == [("start", takes, "Labelling", "takes"), *[("advance", 1)] * takes, ("done",)]
+
 # --- a clock running backwards -------------------------------------------------------------
 def test_timestamps_running_backwards_are_flagged_for_review(lab):
     takes = lab / "takes"
