@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import webbrowser
+
 import click
 
 from reach.label.store import labeller_name
-from reach.studio.server import serve
+from reach.studio.server import open_studio
 
 
 @click.command()
@@ -32,5 +35,10 @@ def studio(sessions, model_path, dataset_path, host, port, by, no_browser, as_js
     u undo, f/s/t front/side/top view. Ctrl-C stops the server.
     """
 
-    serve(sessions, model_path=model_path, dataset_path=dataset_path, host=host, port=port,
-          by=labeller_name(by), open_browser=not no_browser, as_json=as_json)
+    studio = open_studio(sessions, model_path=model_path, dataset_path=dataset_path, host=host, port=port,
+                         by=labeller_name(by))
+    if as_json:
+        click.echo(json.dumps({"url": studio.url, "token": studio.token, "port": studio.port}))
+    if not no_browser:
+        webbrowser.open(studio.url)
+    studio.serve()

@@ -1,12 +1,12 @@
-"""Serve the studio: bind, print the address with its token, open the browser, stop on Ctrl-C."""
+"""Serve the studio: bind, tell the address with its token, serve until Ctrl-C."""
 
 from __future__ import annotations
 
 import ipaddress
-import json
+import logging
 import secrets
 import socket
-import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from reach.core.fileio import read_json_object
@@ -14,6 +14,8 @@ from reach.dataset.manifest import MANIFEST_FILE
 from reach.studio.app import create_app
 from reach.studio.catalogue import Catalogue
 from reach.studio.datasets import DatasetView
+
+log = logging.getLogger(__name__)
 
 
 def is_loopback(host: str) -> bool:
@@ -59,32 +61,48 @@ def build(sessions, model_path=None, dataset_path=None, by: str = "", token: str
     return create_app(catalogue, token, by, model=model, dataset=dataset), token, catalogue
 
 
-def serve(sessions, model_path=None, dataset_path=None, host: str = "127.0.0.1", port: int = 0,
-          by: str = "", open_browser: bool = True, as_json: bool = False, log=None) -> None:
-    import uvicorn
+@dataclass
+class Studio:
+    """A studio bound to its socket, not serving yet: `url` (with the token every request
+    needs) is known, so the command can print it before `serve()` blocks."""
 
-    say = log or (lambda m: print(m, file=sys.stderr, flush=True))
+    app: object
+    token: str
+    sock: socket.socket
+    host: str
+
+    @property
+    def port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    @property
+    def url(self) -> str:
+        host = self.host
+        shown = "localhost" if host in ("127.0.0.1", "localhost") else (f"[{host}]" if ":" in host else host)
+        return f"http://{shown}:{self.port}/?token={self.token}"
+
+    def serve(self) -> None:
+        """Serve until Ctrl-C, then close the socket and say so to this module's logger."""
+        import uvicorn
+
+        config = uvicorn.Config(self.app, log_level="warning", lifespan="off", access_log=False)
+        server = uvicorn.Server(config)
+        try:
+            server.run(sockets=[self.sock])
+        except KeyboardInterrupt:  # uvicorn shuts down gracefully, then passes Ctrl-C on
+            pass
+        finally:
+            self.sock.close()
+        log.info("studio stopped")
+
+
+def open_studio(sessions, model_path=None, dataset_path=None, host: str = "127.0.0.1", port: int = 0,
+                by: str = "") -> Studio:
+    """The studio for `sessions`, bound to HOST:PORT (0: any free port). Its address goes to
+    this module's logger, with a warning first where HOST is reachable from other machines."""
     app, token, _ = build(sessions, model_path, dataset_path, by)
     if not is_loopback(host):
-        say(f"warning: serving on {host}, reachable from other machines; anyone with the token "
-            "can edit labels")
-    sock = bind(host, port)
-    bound_port = sock.getsockname()[1]
-    shown = "localhost" if host in ("127.0.0.1", "localhost") else (f"[{host}]" if ":" in host else host)
-    url = f"http://{shown}:{bound_port}/?token={token}"
-    say(url)
-    if as_json:
-        print(json.dumps({"url": url, "token": token, "port": bound_port}), flush=True)
-    if open_browser:
-        import webbrowser
-
-        webbrowser.open(url)
-    config = uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
-    server = uvicorn.Server(config)
-    try:
-        server.run(sockets=[sock])
-    except KeyboardInterrupt:  # uvicorn shuts down gracefully, then passes Ctrl-C on
-        pass
-    finally:
-        sock.close()
-    say("studio stopped")
+        log.warning(f"serving on {host}, reachable from other machines; anyone with the token can edit labels")
+    studio = Studio(app, token, bind(host, port), host)
+    log.info(studio.url)
+    return studio

@@ -258,6 +258,27 @@ def test_only_loopback_counts_as_local():
     assert not any(map(is_loopback, ["0.0.0.0", "192.168.1.4", "::", "example.org"]))
 
 
+
+def test_the_studio_tells_its_address_and_warns_when_reachable_from_elsewhere(session, caplog):
+    import logging
+
+    from reach.studio.server import open_studio
+
+    caplog.set_level(logging.INFO, logger="reach")
+    for host, warned in (("127.0.0.1", False), ("0.0.0.0", True)):
+        caplog.clear()
+        studio = open_studio([session], host=host)
+        try:
+            port = studio.sock.getsockname()[1]
+            shown = "localhost" if host == "127.0.0.1" else host
+            assert studio.port == port and studio.url == f"http://{shown}:{port}/?token={studio.token}"
+            told = [(r.levelno, r.getMessage()) for r in caplog.records if r.name == "reach.studio.server"]
+            warning = (logging.WARNING, f"serving on {host}, reachable from other machines; anyone with "
+                                        "the token can edit labels")
+            assert told == [warning, (logging.INFO, studio.url)] if warned else told == [(logging.INFO, studio.url)]
+        finally:
+            studio.sock.close()
+
 def test_ctrl_c_stops_the_server_cleanly(session):
     import signal
     import subprocess
