@@ -119,7 +119,7 @@ def run_method(method: str, obs: list[Observation], model=None, params=None,
     """Denoised tracks (F, 25, 3) and filled masks (F, 25) for the observations, and the fits
     (model) or None per take; `progress` advances by one per take."""
     if method == "model":
-        fits = fit(model, obs, fit_params, progress=progress.advance)
+        fits = fit(model, obs, fit_params, progress=progress)
         done = [assemble(o, f.positions) for o, f in zip(obs, fits)]
         return [d[0] for d in done], [d[1] for d in done], fits
     params = params if params is not None else filters.make_params(method)

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from reach.core.progress import NULL_PROGRESS, Progress
 from reach.core.skeleton import N_JOINTS
 from reach.dataset.representation import ANCESTORS, bone_vectors
 from reach.denoise.observe import Observation
@@ -66,17 +67,17 @@ def retarget_batch(positions, lengths):
 
 
 def fit(model, observations: list[Observation], params: FitParams = FitParams(),
-        targets: list[np.ndarray] | None = None, progress=None) -> list[FitResult]:
+        targets: list[np.ndarray] | None = None, progress: Progress = NULL_PROGRESS) -> list[FitResult]:
     """Fit every observation (batched by params.batch). `targets` replaces the observed
     joints (camera space, full weight) to measure how closely the model can fit a given
-    motion (the noise-free truth: the floor). `progress(n)` is called per finished take."""
+    motion (the noise-free truth: the floor). `progress` advances by each batch's takes as
+    they finish (its stretch is the caller's to start)."""
     out = []
     for s in range(0, len(observations), params.batch):
         part = observations[s:s + params.batch]
         tg = None if targets is None else targets[s:s + params.batch]
         out.extend(_fit_batch(model, part, params, tg))
-        if progress:
-            progress(len(part))
+        progress.advance(len(part))
     return out
 
 
