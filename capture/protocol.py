@@ -8,6 +8,7 @@ side of the actor and in front of them (towards the sensor, smaller Z).
 from __future__ import annotations
 
 import csv
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,8 @@ from reach.core.errors import GoalError, InputFormatError, ReachError
 from reach.core.fileio import atomic_path, open_regular
 from reach.core.frames import TakePlan
 from reach.core.skeleton import HANDS
+
+log = logging.getLogger(__name__)
 
 SENSOR_HEIGHT_M = 0.8
 FLOOR_Y = -SENSOR_HEIGHT_M
@@ -136,8 +139,9 @@ def read_protocol(path) -> list[TakePlan]:
     return plans
 
 
-def colour_view_warnings(plans: list[TakePlan], camera, obj=None, path=None) -> list[str]:
-    """One line for each planned goal where the box, held there square to the sensor, would
+def check_colour_view(plans: list[TakePlan], camera, obj=None, path=None) -> int:
+    """How many planned goals the colour camera cannot see whole, each told to this module's
+    logger as a one-line warning: goals where the box, held there square to the sensor, would
     not lie wholly in the colour camera's frame (`camera`: a CameraModel or its metadata)
     with the take's hands (with either grip, one hand or both, when the plan leaves the hands
     open): markers cannot measure such a goal, and the take keeps its hand goals. Not an
@@ -149,7 +153,7 @@ def colour_view_warnings(plans: list[TakePlan], camera, obj=None, path=None) -> 
     where = f"{path}: " if path is not None else ""
     grip_names = {"left": "in the left hand", "right": "in the right hand", "one": "in one hand",
                   "both": "in both hands"}
-    lines = []
+    unseen_goals = 0
     for plan in plans:
         for name in ("pick", "place"):
             goal = getattr(plan, name)
@@ -161,8 +165,9 @@ def colour_view_warnings(plans: list[TakePlan], camera, obj=None, path=None) -> 
             if not unseen:
                 continue
             held = " or ".join(grip_names[g] for g in unseen)
-            lines.append(f"{where}take {plan.index}: the {name} goal ({', '.join(f'{v:g}' for v in goal)}) "
-                         f"puts the box held {held} partly outside the colour camera's frame: markers "
-                         "cannot measure it there and the take will use its hand goals (aim the camera "
-                         "to see the whole goal area)")
-    return lines
+            log.warning(f"{where}take {plan.index}: the {name} goal ({', '.join(f'{v:g}' for v in goal)}) "
+                        f"puts the box held {held} partly outside the colour camera's frame: markers "
+                        "cannot measure it there and the take will use its hand goals (aim the camera "
+                        "to see the whole goal area)")
+            unseen_goals += 1
+    return unseen_goals

@@ -12,7 +12,7 @@ import click
 from reach.capture.colour import colour_quality
 from reach.capture.importer import import_parsed, parse_files
 from reach.capture.operator import Operator, RecordOptions
-from reach.capture.protocol import WORKSPACE, colour_view_warnings, make_protocol, read_protocol, write_protocol
+from reach.capture.protocol import WORKSPACE, check_colour_view, make_protocol, read_protocol, write_protocol
 from reach.capture.quality import public, session_quality, take_quality
 from reach.capture.session import SESSION_FILE, Session
 from reach.capture.sources import KINDS as SOURCE_KINDS
@@ -205,8 +205,7 @@ def _warn_unseen_goals(plans, source, session, protocol_file) -> None:
     except ReachError as exc:
         _err(f"warning: planned goals not checked against the colour camera's view: {exc}")
         return
-    for line in colour_view_warnings(plans, camera, obj, protocol_file):
-        _err(f"warning: {line}")
+    check_colour_view(plans, camera, obj, protocol_file)
 
 
 def _colour_wanted(session_dir: Path, kind: str, colour, video_consent) -> bool:

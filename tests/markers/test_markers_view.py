@@ -3,6 +3,7 @@
 sessions drawing only goals the camera sees while sessions without colour draw as they always
 did, and the capture-time warning for planned goals outside the frame."""
 
+import logging
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 
 from reach.bench.markers import in_view
 from reach.capture.colour import nominal_kinect2_camera
-from reach.capture.protocol import FLOOR_Y, WORKSPACE, colour_view_warnings
+from reach.capture.protocol import FLOOR_Y, WORKSPACE, check_colour_view
 from reach.capture.sim.actor import SimSource, solve_reach
 from reach.core.box import ObjectDescription, held_box_in_frame
 from reach.core.camera import CameraModel, box_in_frame
@@ -134,7 +135,18 @@ def test_sessions_without_colour_draw_exactly_the_old_goals(seed, monkeypatch):
         assert np.array_equal(truth["planned_pick"], new[0])
 
 
-def test_planned_goals_outside_the_colour_frame_are_warned_about_by_take():
+def _warned(caplog, *args, **kwargs) -> list[str]:
+    """The warnings check_colour_view logs, after checking that it counts them."""
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="reach.capture.protocol"):
+        n = check_colour_view(*args, **kwargs)
+    lines = [r.getMessage() for r in caplog.records
+             if r.name == "reach.capture.protocol" and r.levelno == logging.WARNING]
+    assert n == len(lines)
+    return lines
+
+
+def test_planned_goals_outside_the_colour_frame_are_warned_about_by_take(caplog):
     z = 2.0
     limit = top_limit(z, 0.1)
     seen = (0.0, 0.2, z)
@@ -144,14 +156,14 @@ def test_planned_goals_outside_the_colour_frame_are_warned_about_by_take():
              TakePlan(2, seen, one_hand_only),
              TakePlan(3, floor, seen, "right"),
              TakePlan(4, one_hand_only, seen, "left")]
-    lines = colour_view_warnings(plans, nominal_kinect2_camera(), path="goals.csv")
+    lines = _warned(caplog, plans, nominal_kinect2_camera(), path="goals.csv")
     assert len(lines) == 2, lines
     assert lines[0].startswith("goals.csv: take 2: the place goal") and "in both hands" in lines[0]
     assert "in one hand" not in lines[0]
     assert lines[1].startswith("goals.csv: take 3: the pick goal") and "in the right hand" in lines[1]
     assert all("hand goals" in s and "\n" not in s for s in lines)
     # Without a path the lines start at the take; a camera model works as its metadata does.
-    assert colour_view_warnings(plans[1:2], CAM)[0].startswith("take 2: ")
+    assert _warned(caplog, plans[1:2], CAM)[0].startswith("take 2: ")
 
 
 def test_capture_with_colour_warns_of_planned_goals_the_camera_cannot_see(tmp_path):
