@@ -113,3 +113,13 @@ def _strictly_increasing(at: np.ndarray) -> np.ndarray:
 
 def is_take_file(path) -> bool:
     return bool(TAKE_RE.match(Path(path).name))
+
+
+def replay_inside(paths, session_dir) -> Path | None:
+    """The first replayed take that lies inside `session_dir`, or None: a capture never writes
+    into the session it replays from (its output is not an input)."""
+    target = Path(session_dir).resolve()
+    for p in paths:
+        if target in Path(p).resolve().parents:
+            return Path(p)
+    return None

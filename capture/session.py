@@ -17,7 +17,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from reach import __version__
-from reach.capture.takefile import Take, TakeWriter, read_metadata, read_take
+from reach.capture.takefile import Take, TakeWriter, read_metadata, read_take, sidecar_path
 from reach.core.errors import InputFormatError, SessionError, TakeDamagedError
 from reach.core.fileio import atomic_write_json, check_inside, read_json_object
 from reach.core.locking import lock_path, locked
@@ -262,6 +262,25 @@ class Session:
 
     def truth_path(self, take_id) -> Path:
         return self.takes_dir / f"{normalise_take_id(take_id)}.truth.npz"
+
+
+
+
+def verify_failures(entries: list[TakeEntry]) -> list[TakeEntry]:
+    """The takes a verification fails (`reach info --verify`): damaged ones (a hash mismatch
+    among them), and recovered ones that do have a sidecar which could not be read, since a
+    broken sidecar would otherwise hide bit rot (nothing to check the bytes against). A take with
+    no sidecar at all (a capture cut short) is recovered, not failed: it is unchecked."""
+    failed = []
+    for e in entries:
+        if e.status == "damaged":
+            failed.append(e)
+        elif e.status == "recovered" and sidecar_path(e.path).exists():
+            if not e.error:
+                why = "; ".join(e.notes) or "unreadable"
+                e.error = f"its sidecar {sidecar_path(e.path).name} holds no hash to check ({why})"
+            failed.append(e)
+    return failed
 
 
 def open_session(path) -> Session:

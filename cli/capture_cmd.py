@@ -14,10 +14,11 @@ from reach.capture.importer import import_parsed, parse_files
 from reach.capture.operator import Operator, RecordOptions
 from reach.capture.protocol import WORKSPACE, check_colour_view, make_protocol, read_protocol, write_protocol
 from reach.capture.quality import public, session_quality, take_quality
-from reach.capture.session import SESSION_FILE, Session
+from reach.capture.replay import replay_inside
+from reach.capture.session import Session, verify_failures
 from reach.capture.sources import KINDS as SOURCE_KINDS
-from reach.capture.sources import LIVE_KINDS, make_source
-from reach.capture.takefile import read_take, sidecar_path
+from reach.capture.sources import LIVE_KINDS, ColourConsentError, colour_wanted, make_source
+from reach.capture.takefile import read_take
 from reach.capture.truth import truth_goals
 from reach.cli.progress import StderrProgress
 from reach.core.box import session_object
@@ -131,14 +132,19 @@ def capture(session_dir, kind, protocol_file, n_takes, from_spec, speed, seed, s
     if kind == "replay" and protocol_file is not None:
         raise click.UsageError("--protocol does not apply to replay: the replayed takes carry their goals")
     size = _parse_size(colour_size)
-    record_colour = _colour_wanted(session_dir, kind, colour, video_consent)
+    try:
+        record_colour = colour_wanted(session_dir, kind, colour, video_consent)
+    except ColourConsentError as exc:
+        raise click.UsageError(str(exc)) from None
     plans = read_protocol(protocol_file) if protocol_file is not None else None
     source = make_source(kind, seed, from_spec, colour=record_colour)
     # Markers are found on the full-resolution frame while recording (in the colour worker,
     # off the skeleton path), so that goals from markers keep the accuracy they need.
     detector = detect_markers if record_colour else None
     if kind == "replay":
-        _refuse_replay_into_itself(source.paths, session_dir)
+        inside = replay_inside(source.paths, session_dir)
+        if inside is not None:
+            raise click.UsageError(f"--from {inside} lies inside {session_dir}: replay into another session")
         plans = source.plans()
     session = Session.create_or_open(
         session_dir, subject=subject, operator=operator, consent=bool(consent),
@@ -209,36 +215,6 @@ def _warn_unseen_goals(plans, source, session, protocol_file) -> None:
     check_colour_view(plans, camera, obj, protocol_file)
 
 
-def _colour_wanted(session_dir: Path, kind: str, colour, video_consent) -> bool:
-    """Whether this capture records colour. Asked for (--colour) without video consent: a
-    refusal. On by default (live sensors, replay) without it: skeleton only, said on stderr."""
-
-    if colour is False:
-        return False
-    consented = video_consent is not None or (
-        (session_dir / SESSION_FILE).exists() and Session.open(session_dir).video_consent() is not None)
-    if colour is None:
-        if kind not in (*LIVE_KINDS, "replay"):
-            return False
-        if not consented:
-            _err(f"No video consent for {session_dir}: recording the skeleton without colour "
-                 "(give --video-consent REF to record colour, --no-colour to silence this)")
-            return False
-        return True
-    if not consented:
-        raise click.UsageError("--colour needs the subject's video consent: give --video-consent REF "
-                               "(colour video shows the person)")
-    return True
-
-
-def _refuse_replay_into_itself(paths, session_dir: Path) -> None:
-    """A capture never writes into the session it replays from: its output is not an input."""
-    target = session_dir.resolve()
-    for p in paths:
-        if target in p.resolve().parents:
-            raise click.UsageError(f"--from {p} lies inside {session_dir}: replay into another session")
-
-
 @click.command("import")
 @click.argument("session_dir", metavar="SESSION", type=click.Path(file_okay=False, path_type=Path))
 @click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
@@ -280,7 +256,7 @@ def info(session_dir, as_json, quality, verify):
 
     session = Session.open(session_dir)
     entries = session.entries(verify=True)
-    failed = _verify_failures(entries)
+    failed = verify_failures(entries)
     if quality:
         _info_quality(session, entries, as_json)
         return _verify_exit(verify, entries, failed)
@@ -311,24 +287,6 @@ def info(session_dir, as_json, quality, verify):
             line += "  [" + "; ".join(t["notes"]) + "]"
         click.echo(line)
     return _verify_exit(verify, entries, failed)
-
-
-def _verify_failures(entries) -> list:
-    """The takes --verify fails: damaged ones (a hash mismatch among them), and recovered ones
-    that do have a sidecar which could not be read, since a broken sidecar would otherwise hide
-    bit rot (nothing to check the bytes against). A take with no sidecar at all (a capture cut
-    short) is recovered, not failed, and is counted as unchecked."""
-
-    failed = []
-    for e in entries:
-        if e.status == "damaged":
-            failed.append(e)
-        elif e.status == "recovered" and sidecar_path(e.path).exists():
-            if not e.error:
-                why = "; ".join(e.notes) or "unreadable"
-                e.error = f"its sidecar {sidecar_path(e.path).name} holds no hash to check ({why})"
-            failed.append(e)
-    return failed
 
 
 def _verify_exit(verify, entries, failed):

@@ -374,3 +374,29 @@ def test_capture_never_writes_takes_through_a_linked_takes_folder(tmp_path):
                  check=False)
     assert proc.returncode == 1 and "outside" in proc.stderr, proc.stderr
     assert sorted(p.name for p in elsewhere.iterdir()) == before
+
+
+# --- the capture stage's own decisions, called by `reach capture` and `reach info` ------------
+
+def test_colour_is_recorded_only_with_video_consent(tmp_path, caplog):
+    from reach.capture.sources import ColourConsentError, colour_wanted
+
+    s = tmp_path / "S"
+    assert colour_wanted(s, "sim", None, None) is False          # the simulator draws only when asked
+    assert colour_wanted(s, "kinect2", False, "form 7") is False  # --no-colour
+    assert colour_wanted(s, "kinect2", True, "form 7") is True
+    with caplog.at_level("WARNING", logger="reach"):
+        assert colour_wanted(s, "azure", None, None) is False     # on by default, no consent
+    assert "recording the skeleton without colour" in caplog.text
+    with pytest.raises(ColourConsentError, match="video consent"):
+        colour_wanted(s, "sim", True, None)
+    Session.create_or_open(s, consent_video="form 8")               # consent kept in the session
+    assert colour_wanted(s, "replay", None, None) is True
+
+
+def test_a_replay_never_writes_into_the_session_it_plays(tmp_path):
+    from reach.capture.replay import replay_inside
+
+    inside = tmp_path / "S" / "takes" / "0001.arrows"
+    assert replay_inside([tmp_path / "T" / "takes" / "0001.arrows", inside], tmp_path / "S") == inside
+    assert replay_inside([tmp_path / "T" / "takes" / "0001.arrows"], tmp_path / "S") is None
