@@ -19,6 +19,7 @@ the floor plane, the label and the take's status.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 import threading
@@ -31,7 +32,8 @@ from reach.capture.clean import select_actor
 from reach.capture.quality import take_quality
 from reach.capture.session import TAKE_RE, Session
 from reach.capture.takefile import read_take, sidecar_path
-from reach.core.errors import ReachError, TakeDamagedError
+from reach.core.errors import InputFormatError, ReachError, TakeDamagedError
+from reach.core.fileio import read_json_object
 from reach.core.locking import LockTimeout, exclusive, lock_path
 from reach.core.skeleton import N_JOINTS, NOT_TRACKED
 from reach.dataset.build import floor_plane
@@ -208,20 +210,59 @@ def take_state(path: Path) -> dict:
             return {"status": "recording", "frames": take.n_frames, "duration_s": round(take.duration_s, 3)}
         except (TakeDamagedError, ReachError):
             return {"status": "recording", "frames": 0, "duration_s": 0.0}
-    if side.is_file():
+    if side.exists() or side.is_symlink():
         try:
-            with open(side, "rb") as f:
-                meta = json.loads(f.read().decode("utf-8"))
-            if isinstance(meta, dict) and isinstance(meta.get("frames"), int):
-                return {"status": str(meta.get("status", "complete")), "frames": meta["frames"],
-                        "duration_s": float(meta.get("duration_s", 0.0))}
-        except (OSError, ValueError):
-            pass
+            meta = _sidecar_summary(side)
+        except InputFormatError as exc:
+            return {"status": "damaged", "frames": 0, "duration_s": 0.0, "error": str(exc)}
+        if meta["status"] == "complete" and meta["sha256"] is not None:
+            digest = _file_sha256(path)
+            if digest != meta["sha256"]:
+                return {"status": "damaged", "frames": 0, "duration_s": 0.0,
+                        "error": f"{path}: damaged take, its bytes no longer match the sha256 in {side.name} "
+                                 f"({'unreadable' if digest is None else digest[:12] + '...'} vs "
+                                 f"{meta['sha256'][:12]}...): changed on disk since it was recorded"}
+        return {"status": meta["status"], "frames": meta["frames"], "duration_s": meta["duration_s"]}
     try:
         take = read_take(path)
     except (TakeDamagedError, ReachError) as exc:
         return {"status": "damaged", "frames": 0, "duration_s": 0.0, "error": str(exc)}
     return {"status": take.status, "frames": take.n_frames, "duration_s": round(take.duration_s, 3)}
+
+
+def _sidecar_summary(side: Path) -> dict:
+    """status, frames, duration_s and sha256 of a take's sidecar, read as `reach info` reads it
+    (capture.takefile: strict JSON, NaN and 1e999 refused), each field checked: InputFormatError
+    naming the sidecar and the field otherwise, so that one bad sidecar is one damaged take."""
+
+    meta = read_json_object(side)
+    status = meta.get("status", "complete")
+    if not isinstance(status, str) or not status:
+        raise InputFormatError(side, "status", f"expected a status word, got {status!r:.60}")
+    frames = meta.get("frames")
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 0:
+        raise InputFormatError(side, "frames", f"expected a whole number of frames, got {frames!r:.60}")
+    duration = meta.get("duration_s", 0.0)
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 <= duration < 1e9:
+        raise InputFormatError(side, "duration_s", f"expected a duration in seconds, got {duration!r:.60}")
+    sha = meta.get("sha256")
+    if sha is not None and not isinstance(sha, str):
+        raise InputFormatError(side, "sha256", f"expected a hex digest, got {sha!r:.60}")
+    return {"status": status, "frames": frames, "duration_s": round(float(duration), 3), "sha256": sha}
+
+
+def _file_sha256(path: Path) -> str | None:
+    """The take file's sha256 (None when it cannot be read): a complete take's bytes must still
+    be the ones its sidecar recorded."""
+
+    sha = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                sha.update(chunk)
+    except OSError:
+        return None
+    return sha.hexdigest()
 
 
 def is_recording(path: Path) -> bool:
