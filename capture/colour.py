@@ -41,7 +41,14 @@ from reach.capture import arrowbuf
 from reach.capture.session import SESSION_FILE, now_iso
 from reach.capture.takefile import _HashingFile  # the skeleton stream's: hashes what is written, no re-read
 from reach.core.errors import InputFormatError, ReachError, TakeDamagedError
-from reach.core.fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
+from reach.core.fileio import (
+    atomic_write_json,
+    check_inside,
+    open_regular,
+    parse_json_strict,
+    read_json_object,
+    to_json,
+)
 from reach.core.frames import TICKS_PER_SECOND, ColourImage
 from reach.core.locking import LockTimeout, exclusive, lock_path, locked
 
@@ -551,7 +558,7 @@ def strip_colour(session) -> dict:
 
 
     removed, kept = [], []
-    takes_dir = session.takes_dir
+    takes_dir = own_takes_dir(session)
     names = sorted(p.name for p in takes_dir.iterdir()) if takes_dir.is_dir() else []
     for name in names:
         m = re.fullmatch(r"([0-9]{4,})\.colour\.arrows", name)
@@ -585,6 +592,18 @@ def strip_colour(session) -> dict:
             session.update_info(colour_stripped=[*done, {"at": now_iso(), "takes": removed,
                                                          "reach_version": __version__}])
     return {"removed": removed, "kept": kept}
+
+
+def own_takes_dir(session) -> Path:
+    """The session's takes/ folder, refused (ReachError) when it is a link or resolves outside
+    the session: removing through it would delete another session's colour, as capture and
+    import refuse to write through it."""
+    takes_dir = session.takes_dir
+    if takes_dir.is_symlink():
+        raise ReachError(f"{takes_dir}: takes/ is a symbolic link (to {takes_dir.resolve()}); "
+                         "refusing to remove colour streams through it")
+    check_inside(takes_dir, session.root)
+    return takes_dir
 
 
 def _not_provably_colour(path: Path, take_id: str, take_path: Path) -> str | None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from reach.capture.colour import strip_colour
+from reach.capture.colour import own_takes_dir, strip_colour
 from reach.capture.session import Session
 from reach.core.fileio import to_json
 
@@ -24,7 +24,8 @@ def strip_colour_cmd(session_dir, yes, as_json):
     """
 
     session = Session.open(session_dir)
-    found = sorted(session.takes_dir.glob("*.colour.arrows")) if session.takes_dir.is_dir() else []
+    takes_dir = own_takes_dir(session)  # never through a linked takes/ into another session
+    found = sorted(takes_dir.glob("*.colour.arrows")) if takes_dir.is_dir() else []
     if not found:
         click.echo(f"{session_dir}: no colour streams to remove", err=True)
         if as_json:
