@@ -21,6 +21,7 @@ The replacement is serialised by a lock file beside DATASET (`.DATASET.lock`), w
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
@@ -631,6 +632,40 @@ def _is_partial_build(path: Path) -> bool:
         return False
 
 
+def _live_builder(path: Path) -> int | None:
+    """The pid a partial build's marker names, when that process is still running: its build
+    is under way (a slow disk), not interrupted, and its folder must stay."""
+    try:
+        pid = read_json_object(path / BUILDING_MARKER).get("pid")
+    except ReachError:
+        return None
+    if isinstance(pid, bool) or not isinstance(pid, int) or pid <= 0:
+        return None
+    return pid if _process_alive(pid) else None
+
+
+def _process_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True  # another thread of this process is building
+    if os.name == "nt":  # os.kill(pid, 0) would end the process there
+        handle = ctypes.windll.kernel32.OpenProcess(0x1000, False, pid)  # PROCESS_QUERY_LIMITED_INFORMATION
+        if not handle:
+            return False
+        code = ctypes.c_ulong()
+        ok = ctypes.windll.kernel32.GetExitCodeProcess(handle, ctypes.byref(code))
+        ctypes.windll.kernel32.CloseHandle(handle)
+        return bool(ok) and code.value == 259  # STILL_ACTIVE
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # alive, another user's
+    except OSError:
+        return False
+    return True
+
+
 def _strays(out: Path) -> tuple[list[Path], list[Path]]:
     """The `.DATASET.old-*` and `.DATASET.building-*` folders beside `out`, oldest first."""
     if not out.parent.is_dir():
@@ -669,6 +704,10 @@ def recover_interrupted(out: Path, note: Callable[[str], None]) -> None:
                  else f"left {p} alone: not provably an earlier build ({why})")
         for p in building:
             if _is_partial_build(p):
+                pid = _live_builder(p)
+                if pid is not None:
+                    note(f"left {p} alone: the build writing it (pid {pid}) is still running")
+                    continue
                 shutil.rmtree(p)
                 note(f"removed {p}, left unfinished by an interrupted build")
                 continue
@@ -706,12 +745,14 @@ def _write(out: Path, table, manifest: dict, takes, note: Callable[[str], None])
                                "README.md": sha256_file(tmp / "README.md")}
         atomic_write_json(tmp / "manifest.json", manifest)
         _crash_point("before-rename")
-        os.unlink(marker)
-        # The temporary files are private (mkstemp); a dataset is for sharing.
-        for f in tmp.iterdir():
-            os.chmod(f, 0o644)
-        os.chmod(tmp, 0o755)
         with locked(out, what="being rebuilt"):
+            # The marker goes only under the lock: a folder without it is provably a build,
+            # which another build's recover_interrupted (under the same lock) would remove.
+            os.unlink(marker)
+            # The temporary files are private (mkstemp); a dataset is for sharing.
+            for f in tmp.iterdir():
+                os.chmod(f, 0o644)
+            os.chmod(tmp, 0o755)
             _check_out(out)
             _replace_dir(tmp, out, note)
     except BaseException:
