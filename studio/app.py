@@ -3,13 +3,19 @@
 Why Starlette: a small, maintained ASGI toolkit with a test client, served by uvicorn; the
 studio needs routing, static files and streaming bodies, not a full framework.
 
-Every request needs the session token, compared in constant time:
-- the page: `/?token=TOKEN` (it then sets an HttpOnly, SameSite=Strict cookie so that the
-  browser can fetch the page's own scripts and styles);
-- the API: `Authorization: Bearer TOKEN` only. A cookie alone never reaches the API, so another
-  site open in the same browser cannot post edits (no cross-site request forgery).
-Requests without it get 403. Bodies over MAX_BODY_BYTES get 413. Take keys are looked up in the
-catalogue; no path or parameter reaches the file system.
+Every data route needs the session token, compared in constant time, as
+`Authorization: Bearer TOKEN` only (requests without it get 403), so another site open in the
+same browser cannot read or post anything (no cross-site request forgery). The page shell and
+its static files hold no data and are served without it. The page reads the token from the
+address reach studio printed (`/?token=TOKEN`), keeps it in the tab's sessionStorage and takes
+it out of the address bar; it is never put in a cookie (cookies ignore ports: every other web
+server on localhost would receive it).
+
+Every response carries `Referrer-Policy: no-referrer`. A request whose Host header is not one
+the studio serves (localhost, an IP address, or the --host name) gets 421: a page of another
+site whose name was re-pointed at 127.0.0.1 (DNS rebinding) reaches nothing. Bodies over
+MAX_BODY_BYTES get 413; JSON too deeply nested or with numbers too long to parse gets 400. Take
+keys are looked up in the catalogue; no path or parameter reaches the file system.
 
 API (JSON unless said):
   GET  /api/info                       sessions, who edits, model and dataset if given
@@ -28,12 +34,14 @@ API (JSON unless said):
 from __future__ import annotations
 
 import hmac
+import ipaddress
 import json
 from importlib import resources
 from pathlib import Path
 
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
+from starlette.middleware import Middleware
 from starlette.requests import Request
 from starlette.responses import FileResponse, Response
 from starlette.routing import Route
@@ -45,7 +53,6 @@ from reach.studio.catalogue import Catalogue, UnknownTake
 from reach.studio.generation import generate_message, parse_request
 
 MAX_BODY_BYTES = 64 * 1024
-COOKIE = "reach_studio_token"
 STATIC_TYPES = {".js": "text/javascript", ".css": "text/css", ".html": "text/html",
                 ".txt": "text/plain", ".svg": "image/svg+xml", ".png": "image/png"}
 
@@ -64,6 +71,62 @@ def _inline_script_hashes() -> str:
     blocks = re.findall(r"<script type=\"importmap\">(.*?)</script>", html, flags=re.S)
     return " ".join(f"'sha256-{base64.b64encode(hashlib.sha256(b.encode()).digest()).decode()}'"
                     for b in blocks)
+
+
+def host_name(header: str) -> str:
+    """The name part of a Host header ("localhost:8000" -> "localhost", "[::1]:80" -> "::1")."""
+    header = header.strip().lower()
+    if header.startswith("["):
+        return header[1:header.find("]")] if "]" in header else ""
+    return header.rpartition(":")[0] if header.count(":") == 1 else header
+
+
+def serves_host(name: str, host: str) -> bool:
+    """Whether a request for Host `name` is one for this studio listening on `host`: localhost,
+    an IP address (a name re-pointed by DNS rebinding is neither), or the --host name itself."""
+    if not name:
+        return False
+    if name in ("localhost", host.strip().strip("[]").lower()):
+        return True
+    try:
+        ipaddress.ip_address(name)
+    except ValueError:
+        return False
+    return True
+
+
+class _Guard:
+    """ASGI middleware: 421 for a Host the studio does not serve; Referrer-Policy: no-referrer
+    on every response."""
+
+    def __init__(self, app, host: str):
+        self.app, self.host = app, host
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        headers = dict(scope.get("headers") or [])
+        name = host_name(headers.get(b"host", b"").decode("latin-1"))
+        if not serves_host(name, self.host):
+            response = Response(f"421: this studio does not serve the host {name!r:.80}", status_code=421,
+                                media_type="text/plain", headers={"referrer-policy": "no-referrer"})
+            return await response(scope, receive, send)
+
+        async def send_with_policy(message):
+            if message["type"] == "http.response.start":
+                message = {**message, "headers": [*message.get("headers", []), (b"referrer-policy", b"no-referrer")]}
+            await send(message)
+
+        return await self.app(scope, receive, send_with_policy)
+
+
+def _parse_json(body: bytes):
+    """The request body as JSON, or None when it is not JSON the studio can read: not UTF-8,
+    invalid, nested too deeply (RecursionError) or a number too long (ValueError)."""
+    try:
+        return json.loads(body.decode("utf-8") or "null")
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        return None
 
 
 class _TooLarge(Exception):
@@ -87,9 +150,10 @@ def _json(obj, status: int = 200) -> Response:
     return Response(json.dumps(obj, allow_nan=False), status_code=status, media_type="application/json")
 
 
-def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=None) -> Starlette:
+def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=None,
+               host: str = "127.0.0.1") -> Starlette:
     """The studio app over the open sessions. `model` is a loaded ReachModel (or None),
-    `dataset` a studio.datasets.DatasetView (or None)."""
+    `dataset` a studio.datasets.DatasetView (or None), `host` the address it listens on."""
 
     secret = token.encode()
 
@@ -120,10 +184,8 @@ def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=No
         return wrapped
 
     async def page(request: Request):
-        query_token = request.query_params.get("token")
-        if not (_ok(query_token) or _ok(request.cookies.get(COOKIE))):
-            return Response("403: open the address reach studio printed (it carries the token)",
-                            status_code=403, media_type="text/plain")
+        # The shell only: no data, and no token needed (the page's script reads the token from
+        # the address and sends it on every data request).
         response = FileResponse(static_root() / "index.html", media_type="text/html")
         response.headers["cache-control"] = "no-store"
         response.headers["content-security-policy"] = (
@@ -131,13 +193,9 @@ def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=No
             f"script-src 'self' {_inline_script_hashes()}; connect-src 'self'; object-src 'none'; "
             "base-uri 'none'; frame-ancestors 'none'")
         response.headers["x-content-type-options"] = "nosniff"
-        if query_token:
-            response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
         return response
 
     async def static(request: Request):
-        if not (_ok(request.cookies.get(COOKIE)) or _ok(_bearer(request))):
-            return Response("403", status_code=403, media_type="text/plain")
         root = static_root().resolve()
         wanted = request.path_params["name"]
         path = (root / wanted).resolve()
@@ -178,10 +236,7 @@ def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=No
 
     @api
     def label(request: Request, body: bytes):
-        try:
-            fields = json.loads(body.decode("utf-8") or "null")
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            return _json({"error": "the body must be a JSON object"}, 400)
+        fields = _parse_json(body)
         if not isinstance(fields, dict):
             return _json({"error": "the body must be a JSON object"}, 400)
         session, take_id, path = catalogue.resolve(request.path_params["key"])
@@ -209,9 +264,8 @@ def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=No
         if model is None:
             return _json({"error": "no model open (reach studio --model RUN)"}, 404)
 
-        try:
-            req = json.loads(body.decode("utf-8") or "null")
-        except (UnicodeDecodeError, json.JSONDecodeError):
+        req = _parse_json(body)
+        if not isinstance(req, dict):
             return _json({"error": "the body must be a JSON object"}, 400)
         pick, place, n, seed = parse_request(req)
         return Response(generate_message(model, dataset, pick, place, n, seed),
@@ -229,7 +283,7 @@ def create_app(catalogue: Catalogue, token: str, by: str, model=None, dataset=No
         Route("/api/dataset/takes/{index}/frames", dataset_frames),
         Route("/api/generate", generate, methods=["POST"]),
     ]
-    return Starlette(routes=routes)
+    return Starlette(routes=routes, middleware=[Middleware(_Guard, host=host)])
 
 
 __all__ = ["create_app", "MAX_BODY_BYTES", "static_root"]

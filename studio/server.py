@@ -9,6 +9,7 @@ import socket
 import sys
 from pathlib import Path
 
+from reach.core.errors import ReachError
 from reach.core.fileio import read_json_object
 from reach.studio.app import create_app
 from reach.studio.catalogue import Catalogue
@@ -33,8 +34,19 @@ def bind(host: str, port: int) -> socket.socket:
     return sock
 
 
-def build(sessions, model_path=None, dataset_path=None, by: str = "", token: str | None = None):
-    """(app, token, catalogue): everything the server needs, before anything listens."""
+def check_host(host: str) -> str:
+    """The --host to listen on; an empty one (which binds every interface, unsaid) is refused."""
+    if not isinstance(host, str) or not host.strip():
+        raise ReachError("--host must name an address (127.0.0.1 for this machine only); an empty one "
+                         "would listen on every interface")
+    return host.strip()
+
+
+def build(sessions, model_path=None, dataset_path=None, by: str = "", token: str | None = None,
+          host: str = "127.0.0.1"):
+    """(app, token, catalogue): everything the server needs, before anything listens. `host` is
+    the address it will listen on (the Host headers it answers follow from it)."""
+    host = check_host(host)
 
     catalogue = Catalogue(sessions)
     model = dataset = None
@@ -55,7 +67,7 @@ def build(sessions, model_path=None, dataset_path=None, by: str = "", token: str
 
         dataset = DatasetView(dataset_path)
     token = token or secrets.token_urlsafe(24)
-    return create_app(catalogue, token, by, model=model, dataset=dataset), token, catalogue
+    return create_app(catalogue, token, by, model=model, dataset=dataset, host=host), token, catalogue
 
 
 def serve(sessions, model_path=None, dataset_path=None, host: str = "127.0.0.1", port: int = 0,
@@ -63,7 +75,8 @@ def serve(sessions, model_path=None, dataset_path=None, host: str = "127.0.0.1",
     import uvicorn
 
     say = log or (lambda m: print(m, file=sys.stderr, flush=True))
-    app, token, _ = build(sessions, model_path, dataset_path, by)
+    host = check_host(host)
+    app, token, _ = build(sessions, model_path, dataset_path, by, host=host)
     if not is_loopback(host):
         say(f"warning: serving on {host}, reachable from other machines; anyone with the token "
             "can edit labels")

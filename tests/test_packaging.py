@@ -140,7 +140,7 @@ def test_installed_studio_serves_its_page_and_vendored_files(installed, tmp_path
         "from reach.studio.app import static_root\n"
         "from reach.studio.server import build\n"
         "app, token, _ = build([sys.argv[1]], by='t', token='tok')\n"
-        "c = TestClient(app)\n"
+        "c = TestClient(app, base_url='http://127.0.0.1')\n"
         "page = c.get('/?token=tok')\n"
         "three = c.get('/static/vendor/three/three.module.js')\n"
         "licence = c.get('/static/vendor/three/LICENSE')\n"

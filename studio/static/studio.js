@@ -12,7 +12,23 @@ const MID_RGB = [50, 50, 50];
 const OTHER_RGB = [175, 175, 175];
 const ABSENT = 255, NOT_TRACKED = 0, INFERRED = 1;
 
-const token = new URLSearchParams(location.search).get("token") || "";
+// The token: read once from the address reach studio printed (?token=...), kept in this tab's
+// sessionStorage (same origin and port only, so a reload keeps working; never a cookie, which
+// every server on localhost would receive) and removed from the address bar, so it is neither
+// in the history nor in what the page would send on as a referrer.
+const TOKEN_KEY = "reach-studio-token";
+const token = (() => {
+  const params = new URLSearchParams(location.search);
+  const given = params.get("token");
+  if (given) {
+    try { sessionStorage.setItem(TOKEN_KEY, given); } catch (e) { /* storage off: this load still works */ }
+    params.delete("token");
+    const rest = params.toString();
+    history.replaceState(history.state, "", location.pathname + (rest ? `?${rest}` : "") + location.hash);
+    return given;
+  }
+  try { return sessionStorage.getItem(TOKEN_KEY) || ""; } catch (e) { return ""; }
+})();
 const $ = (id) => document.getElementById(id);
 const rgb = (c) => new THREE.Color(c[0] / 255, c[1] / 255, c[2] / 255);
 const css = (c) => `rgb(${c[0]},${c[1]},${c[2]})`;
@@ -762,6 +778,7 @@ function onKey(e) {
 }
 
 async function start() {
+  if (!token) throw new Error("no token: open the address reach studio printed (it carries the token)");
   initView();
   const { body: info } = await apiJson("/api/info");
   state.info = info;

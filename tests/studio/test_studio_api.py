@@ -29,7 +29,7 @@ def session(tmp_path):
 
 def client_for(*sessions, by="tester"):
     app, token, _ = build(list(sessions), by=by, token=TOKEN)
-    return TestClient(app)
+    return TestClient(app, base_url="http://127.0.0.1")  # a Host the studio serves
 
 
 def auth(token=TOKEN):
@@ -44,14 +44,15 @@ def test_every_request_needs_the_token(session):
     # A cookie alone never reaches the API (another site could send it).
     c.cookies.set("reach_studio_token", TOKEN)
     assert c.get("/api/takes").status_code == 403
-    assert c.get("/").status_code == 200  # the page takes the cookie
     c.cookies.clear()
-    assert c.get("/").status_code == 403
-    assert c.get("/static/studio.js").status_code == 403
+    # The page shell and its static files hold no data: served without the token, which the
+    # page reads from its address and never puts in a cookie (issue 23 item 8).
     page = c.get(f"/?token={TOKEN}")
     assert page.status_code == 200 and "reach studio" in page.text
     assert "script-src 'self' 'sha256-" in page.headers["content-security-policy"]
-    assert c.get("/static/studio.js").status_code == 200  # the cookie the page set
+    assert "set-cookie" not in page.headers
+    assert c.get("/").status_code == 200
+    assert c.get("/static/studio.js").status_code == 200
     assert c.get("/static/vendor/three/three.module.js").status_code == 200
     assert c.get("/static/../app.py").status_code == 404
 
@@ -215,7 +216,7 @@ def test_a_take_being_recorded_shows_as_recording_and_refuses_edits(session):
 
 def test_dataset_browsing_by_split(session, model_dataset):
     app, _, _ = build([session], dataset_path=model_dataset, by="t", token=TOKEN)
-    c = TestClient(app)
+    c = TestClient(app, base_url="http://127.0.0.1")
     index = c.get("/api/dataset", headers=auth()).json()
     assert index["splits"] == {"train": 8, "val": 2, "test": 2}  # 6 takes and their mirrors: 4+1+1 takes
     assert sum(t["mirrored"] for t in index["takes"]) == 6
@@ -231,7 +232,7 @@ def test_dataset_browsing_by_split(session, model_dataset):
 
 def test_generate_samples_beside_the_nearest_real_takes(session, tiny_run, model_dataset):
     app, _, _ = build([session], model_path=tiny_run, by="t", token=TOKEN)  # dataset from the run's config
-    c = TestClient(app)
+    c = TestClient(app, base_url="http://127.0.0.1")
     r = c.post("/api/generate", headers=auth(), json={"pick": [0.3, -0.6, -0.4], "place": [-0.3, 0.4, -0.5], "n": 3})
     assert r.status_code == 200, r.text
     header, times, joints, states = decode_frames(r.content)

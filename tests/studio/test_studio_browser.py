@@ -232,3 +232,28 @@ def test_a_take_being_recorded_appears_and_its_view_follows_the_stream(session, 
         if capture is not None and capture.poll() is None:
             capture.kill()
         studio.stop()
+
+
+def test_the_token_lives_in_the_tab_not_in_a_cookie_or_the_address_bar(session, browser):
+    """Issue 23 item 8: no cookie (every server on localhost would get it), the address bar
+    loses the token once it is read, and a reload of the same tab keeps working."""
+    studio = Studio(session)
+    try:
+        page = open_page(browser, studio.url)
+        token = studio.info["token"]
+        assert "token" not in page.url and page.url.endswith("/")
+        assert page.context.cookies() == []
+        assert page.evaluate("sessionStorage.getItem('reach-studio-token')") == token
+        page.reload()
+        page.wait_for_function("window.__studio && window.__studio.ready", timeout=30000)
+        assert page.evaluate("__studio.lastError") is None and page.errors == []
+        assert len(page.eval_on_selector_all("#takes tbody tr", "rows => rows")) == 7
+        # Another tab opened on the bare address has no token: it says how to get in, reads nothing.
+        other = browser.new_page(bypass_csp=True)
+        other.goto(page.url)
+        other.wait_for_function("window.__studio && window.__studio.lastError", timeout=30000)
+        assert "token" in other.evaluate("__studio.lastError")
+        assert other.eval_on_selector_all("#takes tbody tr", "rows => rows.length") == 0
+        other.close()
+    finally:
+        studio.stop()
