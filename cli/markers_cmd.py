@@ -79,7 +79,7 @@ def export_video(session, take, out):
     steps = np.diff(stream.times_s) if stream.n_frames > 1 else np.zeros(0)
     fps = 1.0 / float(np.median(steps)) if len(steps) and np.median(steps) > 0 else 30.0
     frames = take_overlay_frames(stream, positions, take_.timestamps, label, session_object(s),
-                                 f"take {tid} colour")
+                                 f"take {tid} colour", warn=lambda line: click.echo(f"warning: {line}", err=True))
     with Progress(stream.n_frames, "Exporting", "frames") as bar:
         def counted():
             for frame in frames:

@@ -19,11 +19,12 @@ import numpy as np
 
 from reach.core.box import ObjectDescription
 from reach.core.camera import CameraModel
-from reach.markers.detect import check_detection
+from reach.markers.detect import DetectionError, check_detection
 
 REST_TOLERANCE_M = 0.04  # a measurement further than this from the resting place has moved
 REST_MIN_S = 0.3  # the box must be seen still this long to count as resting
 MOVED_M = 0.05  # pick and place closer than this: the box never moved
+MAX_DETECTION_PX = 16384  # a detection's frame is at most this wide or high (Kinect v2: 1920x1080)
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,23 @@ class MarkerGoals:
         return self.pick is not None and self.place is not None
 
 
+def detection_camera(det: dict, camera: CameraModel, where: str) -> CameraModel:
+    """The camera a stored detection was made with: `camera`, scaled to the frame size the
+    detection records (its width and height, when given). A size that is not a whole number
+    of pixels from 1 to MAX_DETECTION_PX is a DetectionError naming `where` (take and frame)."""
+    size = []
+    for name, default in (("width", camera.width), ("height", camera.height)):
+        v = det.get(name, default)
+        if isinstance(v, float) and v.is_integer():
+            v = int(v)
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 < v <= MAX_DETECTION_PX:
+            raise DetectionError(f"{where}: the detection's {name} must be a whole number of pixels "
+                                 f"from 1 to {MAX_DETECTION_PX}, not {v!r:.40}")
+        size.append(v)
+    w, h = size
+    return camera if (w, h) == (camera.width, camera.height) else camera.scaled(w, h)
+
+
 def track_box(detections, camera: CameraModel, obj: ObjectDescription, where: str = "take",
               max_reprojection_px: float = 3.0) -> np.ndarray:
     """The box centre (F, 3) per frame from per-frame detections (None: no frame or no
@@ -105,10 +123,9 @@ def track_box(detections, camera: CameraModel, obj: ObjectDescription, where: st
         if det is None:
             continue
         ids, corners = check_detection(det, f"{where}: frame {f}")
+        cam = detection_camera(det, camera, f"{where}: frame {f}")
         if not ids:
             continue
-        w, h = det.get("width", camera.width), det.get("height", camera.height)
-        cam = camera if (w, h) == (camera.width, camera.height) else camera.scaled(int(w), int(h))
         pose = box_pose(ids, corners, cam, obj)
         if pose is not None and pose.reprojection_px <= max_reprojection_px:
             out[f] = pose.centre

@@ -21,8 +21,8 @@ from reach.core.camera import CameraModel
 from reach.core.errors import ReachError
 from reach.core.fileio import atomic_path
 from reach.core.skeleton import BONES
-from reach.markers.detect import Detector, check_detection
-from reach.markers.pose import BoxPose, box_pose
+from reach.markers.detect import DetectionError, Detector, check_detection
+from reach.markers.pose import BoxPose, box_pose, detection_camera
 from reach.viz.render import PICK_RGB, PLACE_RGB
 
 VIDEO_CODECS = {".mp4": "mp4v", ".avi": "MJPG"}
@@ -85,24 +85,28 @@ def frame_box(detection, camera: CameraModel, obj: ObjectDescription, where: str
     if detection is None:
         return None
     ids, corners = check_detection(detection, where)
+    cam = detection_camera(detection, camera, where)
     if not ids:
         return None
-    w, h = detection.get("width", camera.width), detection.get("height", camera.height)
-    cam = camera if (w, h) == (camera.width, camera.height) else camera.scaled(int(w), int(h))
     return box_pose(ids, corners, cam, obj)
 
 
 def take_overlay_frames(stream, joints: np.ndarray, skeleton_ticks: np.ndarray, label,
-                        obj: ObjectDescription, where: str, indices=None):
+                        obj: ObjectDescription, where: str, indices=None, warn=None):
     """Per colour frame of `stream` (capture.colour.ColourStream; those at `indices`, else
     all) the frame with its overlay: the skeleton frame nearest in device time (`joints`
     (F, 25, 3) at `skeleton_ticks`), the box from the frame's stored detections (or, where
-    none were stored, from detecting again in the stored frame), the label's goals."""
+    none were stored, from detecting again in the stored frame), the label's goals.
+
+    With `warn`, a frame whose stored detections are malformed is drawn without the box and
+    said once (warn(line) for the first such frame, one more line counting the others at
+    the end); without it, its DetectionError is raised."""
     camera = CameraModel.from_metadata(stream.metadata.get("colour_camera"), where)
     ticks = np.asarray(skeleton_ticks, np.int64)
     hand = (label.pick, label.place)
     marker = (label.marker_pick, label.marker_place)
     detector = None
+    bad_frames = 0
     for i in (range(stream.n_frames) if indices is None else indices):
         image = stream.frame(i)
         h, w = image.shape[:2]
@@ -114,8 +118,18 @@ def take_overlay_frames(stream, joints: np.ndarray, skeleton_ticks: np.ndarray, 
         if detection is None:  # none stored: found again in the stored frame, less accurately
             detector = detector or Detector()
             detection = detector(image)
-        box = frame_box(detection, camera, obj, f"{where}: frame {i}")
+        try:
+            box = frame_box(detection, camera, obj, f"{where}: frame {i}")
+        except DetectionError as exc:
+            if warn is None:
+                raise
+            bad_frames += 1
+            if bad_frames == 1:
+                warn(f"{exc}; drawn without the box")
+            box = None
         yield draw_overlay(image, cam, joints[j], box, obj, hand, marker)
+    if bad_frames > 1:
+        warn(f"{where}: {bad_frames - 1} more frame(s) with unusable detections, drawn without the box")
 
 
 def write_video(path, frames, fps: float) -> int:
