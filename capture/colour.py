@@ -401,15 +401,41 @@ class ColourStream:
         return self.jpeg[self._index(i)].as_py()
 
     def frame(self, i: int) -> np.ndarray:
-        """Frame i decoded (H, W, 3) uint8 BGR; a JPEG that does not decode is a ColourError."""
+        """Frame i decoded (H, W, 3) uint8 BGR; a JPEG that does not decode is a ColourError.
+
+        Before decoding, the size the JPEG declares (its SOF header) is checked against the
+        stream's camera model: a stored frame is the camera's frame or a smaller copy of it, so
+        a few hundred bytes declaring 30000x30000 (gigabytes once decoded) is refused, as is
+        anything that is not a JPEG (cv2 would decode other formats too)."""
         import cv2
 
-        data = np.frombuffer(self.jpeg_bytes(i), np.uint8)
+        raw = self.jpeg_bytes(i)
+        declared = jpeg_size(raw)
+        if declared is None:
+            raise ColourError(f"{self.path}: colour frame {i}: not a decodable JPEG "
+                              f"({len(raw)} bytes, no readable frame size in its header)")
+        limit = self._frame_limit()
+        if declared[0] > limit[0] or declared[1] > limit[1] or declared[0] * declared[1] > MAX_FRAME_PIXELS:
+            raise ColourError(f"{self.path}: colour frame {i}: the JPEG declares {declared[0]}x{declared[1]}, "
+                              f"larger than the camera's {limit[0]}x{limit[1]}; refused without decoding")
+        data = np.frombuffer(raw, np.uint8)
         image = cv2.imdecode(data, cv2.IMREAD_COLOR) if len(data) else None
+        if image is not None and (image.shape[1], image.shape[0]) != declared:
+            image = None
         if image is None:
             raise ColourError(f"{self.path}: colour frame {i}: not a decodable JPEG "
                               f"({len(data)} bytes)")
         return image
+
+    def _frame_limit(self) -> tuple[int, int]:
+        """The largest (width, height) a stored frame may have: the camera model's, or
+        MAX_FRAME_SIDE square where the stream holds no usable one (and MAX_FRAME_PIXELS in
+        all, whatever the model says)."""
+        try:
+            cam = check_camera(self.metadata.get("colour_camera"), str(self.path))
+        except ColourError:
+            return MAX_FRAME_SIDE, MAX_FRAME_SIDE
+        return min(cam["width"], MAX_FRAME_SIDE), min(cam["height"], MAX_FRAME_SIDE)
 
     def detections(self, i: int) -> dict | None:
         """What the detector found on frame i (None where no detector ran or it failed)."""
@@ -429,6 +455,47 @@ class ColourStream:
         if not 0 <= i < self.n_frames:
             raise ColourError(f"{self.path}: no colour frame {i} (the stream holds {self.n_frames})")
         return i
+
+
+# A stored frame is never larger than this, whatever its camera model says (the largest
+# colour camera reach reads, Azure Kinect, gives 4096x3072).
+MAX_FRAME_SIDE = 8192
+MAX_FRAME_PIXELS = 4096 * 4096
+
+# JPEG start-of-frame markers (baseline, extended, progressive, lossless; Huffman or arithmetic).
+_SOF_MARKERS = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
+
+
+def jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) a JPEG declares in its start-of-frame header, read by walking its
+    marker segments (nothing is decoded); None when `data` is not a JPEG, or has no SOF
+    before its scan, or declares a zero side."""
+    if len(data) < 4 or data[0] != 0xFF or data[1] != 0xD8:
+        return None
+    at, n = 2, len(data)
+    while at + 4 <= n:
+        if data[at] != 0xFF:
+            return None
+        marker = data[at + 1]
+        if marker == 0xFF:  # fill byte
+            at += 1
+            continue
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:  # no length field
+            at += 2
+            continue
+        if marker in (0xD9, 0xDA):  # end of image, start of scan: no SOF came first
+            return None
+        length = (data[at + 2] << 8) | data[at + 3]
+        if length < 2:
+            return None
+        if marker in _SOF_MARKERS:
+            if length < 7 or at + 9 > n:
+                return None
+            height = (data[at + 5] << 8) | data[at + 6]
+            width = (data[at + 7] << 8) | data[at + 8]
+            return (width, height) if width and height else None
+        at += 2 + length
+    return None
 
 
 def _check_schema(path: Path, schema: pa.Schema) -> dict:

@@ -40,9 +40,22 @@ def stream_marker_goals(stream, obj: ObjectDescription, where: str,
     detections = [stream.detections(i) for i in range(stream.n_frames)]
     if stream.n_frames and all(d is None for d in detections):
         detector = Detector()
-        detections = [detector(stream.frame(i)) for i in range(stream.n_frames)]
+        detections, refused = [], []
+        for i in range(stream.n_frames):
+            try:
+                detections.append(detector(stream.frame(i)))
+            except colour.ColourError as exc:  # a frame that does not decode, or would not fit memory
+                detections.append(None)
+                refused.append(str(exc))
+        if len(refused) == stream.n_frames:
+            raise colour.ColourError(f"{where}: no colour frame could be searched for markers "
+                                     f"({len(refused)} refused; the first: {refused[0]})")
+        if refused and notes is not None:
+            notes.append(f"{where}: {len(refused)} colour frame(s) refused and not searched for markers "
+                         f"(the first: {refused[0]})")
         if notes is not None:
-            h, w = detections[0]["height"], detections[0]["width"]
+            first = next(d for d in detections if d is not None)
+            h, w = first["height"], first["width"]
             notes.append(f"{where}: no detections stored; markers detected again in the stored "
                          f"{w}x{h} frames, less accurate than at the camera's "
                          f"{camera.width}x{camera.height}")

@@ -5,10 +5,17 @@ from __future__ import annotations
 
 import os
 import shutil
+import struct
+import time
+import tracemalloc
 
+import numpy as np
 import pytest
 from cli_helpers import reach
 from test_colour_session import _session_with_colour
+
+from reach.capture.colour import ColourError, ColourWriter, jpeg_size, nominal_kinect2_camera, read_colour
+from reach.core.frames import ColourImage
 
 
 @pytest.mark.parametrize("how", ["link", "inside-link"])
@@ -29,3 +36,55 @@ def test_strip_colour_refuses_a_linked_takes_folder(tmp_path, how):
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert {p.name: p.read_bytes() for p in victim.takes_dir.glob("*.colour.*")} == streams
     assert "colour_stripped" not in victim.info and "colour_stripped" not in sharer.info
+
+
+def jpeg_declaring(width, height, real=(320, 180)):
+    """A small real JPEG (`real` pixels) whose start-of-frame header declares width x height:
+    a few hundred bytes that would decode to width * height * 3 bytes."""
+    import cv2
+    ok, data = cv2.imencode(".jpg", np.full((real[1], real[0], 3), 90, np.uint8))
+    data = bytearray(data.tobytes())
+    sof = data.index(b"\xff\xc0")
+    data[sof + 5:sof + 9] = struct.pack(">HH", height, width)
+    return bytes(data)
+
+
+def test_jpeg_size_reads_the_header_alone():
+    import cv2
+    for w, h in ((320, 180), (1920, 1080), (17, 5)):
+        ok, data = cv2.imencode(".jpg", np.zeros((h, w, 3), np.uint8))
+        assert jpeg_size(data.tobytes()) == (w, h)
+        ok, prog = cv2.imencode(".jpg", np.zeros((h, w, 3), np.uint8), [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])
+        assert jpeg_size(prog.tobytes()) == (w, h)
+    assert jpeg_size(jpeg_declaring(30000, 30000)) == (30000, 30000)
+    ok, png = cv2.imencode(".png", np.zeros((4, 4, 3), np.uint8))
+    for bad in (b"", b"\xff\xd8", b"\xff\xd8 not a jpeg", png.tobytes(), jpeg_declaring(0, 10),
+                jpeg_declaring(320, 180)[:20]):
+        assert jpeg_size(bad) is None, bad[:12]
+
+
+@pytest.mark.parametrize("declared", [(2000, 2000), (321, 180), (30000, 30000), (8000, 8000), (8192, 60000)])
+def test_a_frame_declaring_more_than_its_camera_is_refused_before_decoding(tmp_path, declared):
+    path = tmp_path / "0001.colour.arrows"
+    camera = {**nominal_kinect2_camera(), "width": 320, "height": 180}
+    writer = ColourWriter(path, camera, size=(320, 180), flush_interval_s=0.0)
+    image = np.full((180, 320, 3), 90, np.uint8)
+    writer.submit(ColourImage(10, 20, image))
+    writer.submit(ColourImage(11, 21, image, jpeg=jpeg_declaring(*declared)))
+    writer.submit(ColourImage(12, 22, image))
+    writer.close()
+    stream = read_colour(path)
+    assert stream.frame(0).shape == (180, 320, 3)
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    try:
+        with pytest.raises(ColourError) as exc:
+            stream.frame(1)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert time.perf_counter() - t0 < 1.0 and peak < 10_000_000
+    message = str(exc.value)
+    assert "colour frame 1" in message and f"{declared[0]}x{declared[1]}" in message and "320x180" in message
+    assert "\n" not in message
+    assert stream.frame(2).shape == (180, 320, 3)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 
+import numpy as np
 import pyarrow as pa
 import pytest
 from cli_helpers import reach, reach_json
@@ -83,3 +84,46 @@ def test_export_video_warns_once_about_a_malformed_detection_and_writes_every_fr
     assert len(warnings) == 1 and "take 0001" in warnings[0] and "width" in warnings[0], proc.stderr
     stored = json.loads((session / "takes" / "0001.colour.json").read_text())["frames"]
     assert int(cv2.VideoCapture(str(video)).get(cv2.CAP_PROP_FRAME_COUNT)) == stored
+
+
+def _bomb(width, height):
+    """One of the stream's own JPEGs, its start-of-frame header declaring width x height."""
+    import struct
+
+    import cv2
+    ok, data = cv2.imencode(".jpg", np.full((90, 160, 3), 90, np.uint8))
+    data = bytearray(data.tobytes())
+    sof = data.index(b"\xff\xc0")
+    data[sof + 5:sof + 9] = struct.pack(">HH", height, width)
+    return bytes(data)
+
+
+@pytest.mark.parametrize("declared", [(30000, 30000), (4000, 4000)])
+def test_a_decompression_bomb_frame_is_refused_with_a_warning(session, declared):
+    """No detections stored, so label auto --goals markers decodes the frames to detect again:
+    the frames declaring more than the camera's size are refused, named, and the rest searched."""
+    def change(columns):
+        columns["detections"] = [None] * len(columns["detections"])
+        for k in range(2, len(columns["jpeg"]), 2):
+            columns["jpeg"][k] = _bomb(*declared)
+    rewrite_colour(session / "takes" / "0001.colour.arrows", change)
+    proc = reach("label", "auto", session, "--goals", "markers", "--json", check=False)
+    assert proc.returncode == 0, proc.stderr
+    refused = [line for line in proc.stderr.splitlines() if "refused" in line]
+    assert len(refused) == 1, proc.stderr
+    assert "take 0001" in refused[0] and "frame 2" in refused[0] and f"{declared[0]}x{declared[1]}" in refused[0]
+    rows = {r["take"]: r for r in reach_json("label", "list", session, "--json")}
+    assert rows["0001"]["status"] == "auto" and rows["0002"]["goal_source"] == "markers"
+
+
+def test_a_stream_of_bombs_only_keeps_the_hand_goals(session):
+    def change(columns):
+        columns["detections"] = [None] * len(columns["detections"])
+        columns["jpeg"] = [_bomb(30000, 30000)] * len(columns["jpeg"])
+    rewrite_colour(session / "takes" / "0001.colour.arrows", change)
+    proc = reach("label", "auto", session, "--goals", "markers", check=False)
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if "0001" in line and "30000x30000" in line]
+    assert len(lines) == 1 and "hand goals only" in lines[0], proc.stderr
+    rows = {r["take"]: r for r in reach_json("label", "list", session, "--json")}
+    assert rows["0001"]["goal_source"] == "hands" and rows["0002"]["goal_source"] == "markers"
