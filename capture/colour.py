@@ -24,9 +24,11 @@ down, +Z forward) to the skeleton's camera space (metres).
 from __future__ import annotations
 
 import collections
+import contextlib
 import hashlib
 import math
 import os
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -611,22 +613,28 @@ def colour_quality(take) -> dict | None:
 
 # --- removing colour from a session -----------------------------------------------------------
 
+# What `reach export-video` and `reach label show` make from the colour: listed, never removed.
+PICTURE_SUFFIXES = frozenset({".mp4", ".avi", ".mov", ".mkv", ".webm", ".png", ".jpg", ".jpeg", ".gif"})
+
+
 def strip_colour(session) -> dict:
     """Remove a session's colour streams and their sidecars, before it is shared.
 
     Only files proven to be colour streams of this session's takes are removed: a regular
     file (not a link) named NNNN.colour.arrows whose header is a reach colour stream of take
     NNNN, beside that take's own stream; its sidecar only if it is a regular file naming the
-    same take. Anything else is kept and reported. labels.csv, and the marker goals measured
-    into it, are never touched. A take being recorded is skipped. What was removed is
-    recorded in session.json (`colour_stripped`)."""
-    import contextlib
-    import re
+    same take. Anything else is kept and reported (`kept`), and so are the other files that may
+    hold colour: named like a colour stream or its copy (`*.colour.*` in takes/), videos and
+    pictures anywhere in the session (export-video, label show). labels.csv, and the marker
+    goals measured into it, are never touched. A take being recorded is skipped.
 
-
+    What is removed is recorded in session.json (`colour_stripped`) before it is removed, one
+    take at a time: a run killed part way leaves an entry with `"complete": false` naming
+    every take whose colour is gone (and at most one whose removal was cut)."""
     removed, kept = [], []
     takes_dir = own_takes_dir(session)
     names = sorted(p.name for p in takes_dir.iterdir()) if takes_dir.is_dir() else []
+    record = _StripRecord(session)
     for name in names:
         m = re.fullmatch(r"([0-9]{4,})\.colour\.arrows", name)
         if not m:
@@ -639,6 +647,7 @@ def strip_colour(session) -> dict:
         take_path = takes_dir / f"{take_id}.arrows"
         try:
             with exclusive(take_path, "being recorded"):
+                record.removing(take_id)
                 sidecar = colour_sidecar_path(path)
                 if sidecar.exists() or sidecar.is_symlink():
                     why = _not_our_sidecar(sidecar, take_id)
@@ -653,12 +662,55 @@ def strip_colour(session) -> dict:
         with contextlib.suppress(OSError):  # the lock file this took, as the recorder does
             os.unlink(lock_path(take_path))
         removed.append(take_id)
-    if removed:
-        with locked(session.root / SESSION_FILE):  # re-entrant: update_info takes it again
-            done = session.info.get("colour_stripped", [])
-            session.update_info(colour_stripped=[*done, {"at": now_iso(), "takes": removed,
-                                                         "reach_version": __version__}])
+    record.finish(removed)
+    listed = {k["file"] for k in kept}
+    kept.extend({"file": f, "reason": why} for f, why in _colour_left(session, takes_dir) if f not in listed)
     return {"removed": removed, "kept": kept}
+
+
+class _StripRecord:
+    """strip_colour's entry in session.json, written before each take's colour is removed."""
+
+    def __init__(self, session):
+        self.session, self.index, self.entry = session, None, None
+
+    def _write(self) -> None:
+        with locked(self.session.root / SESSION_FILE):  # re-entrant: update_info takes it again
+            entries = list(self.session.info.get("colour_stripped", []))
+            if self.index is None:
+                self.index = len(entries)
+                entries.append(self.entry)
+            else:
+                entries[self.index] = self.entry
+            self.session.update_info(colour_stripped=entries)
+
+    def removing(self, take_id: str) -> None:
+        if self.entry is None:
+            self.entry = {"at": now_iso(), "takes": [], "complete": False, "reach_version": __version__}
+        self.entry = {**self.entry, "takes": [*self.entry["takes"], take_id]}
+        self._write()
+
+    def finish(self, removed: list[str]) -> None:
+        if self.entry is not None:
+            self.entry = {**self.entry, "takes": list(removed), "complete": True}
+            self._write()
+
+
+def _colour_left(session, takes_dir: Path) -> list[tuple[str, str]]:
+    """Files strip_colour leaves that may still hold colour: in takes/, names with `.colour.`
+    it did not match to a take's stream; anywhere in the session, videos and pictures.
+    Relative paths (POSIX), sorted; links are not followed."""
+    out = []
+    for p in sorted(takes_dir.iterdir()) if takes_dir.is_dir() else []:
+        if ".colour." in p.name and p.exists() and not re.fullmatch(r"[0-9]{4,}\.colour\.(arrows|json)", p.name):
+            out.append((p.name, "named like a colour stream or its copy; not matched to a take"))
+    for folder, dirs, files in os.walk(session.root):
+        dirs[:] = sorted(d for d in dirs if not os.path.islink(os.path.join(folder, d)))
+        for f in sorted(files):
+            if Path(f).suffix.lower() in PICTURE_SUFFIXES:
+                rel = Path(os.path.relpath(os.path.join(folder, f), session.root)).as_posix()
+                out.append((rel, "a video or picture, perhaps made from the colour (export-video, label show)"))
+    return out
 
 
 def own_takes_dir(session) -> Path:

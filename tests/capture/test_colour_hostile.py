@@ -3,6 +3,7 @@ JPEG frames that declare a picture far larger than their camera's."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import struct
@@ -88,3 +89,55 @@ def test_a_frame_declaring_more_than_its_camera_is_refused_before_decoding(tmp_p
     assert "colour frame 1" in message and f"{declared[0]}x{declared[1]}" in message and "320x180" in message
     assert "\n" not in message
     assert stream.frame(2).shape == (180, 320, 3)
+
+
+def test_strip_colour_lists_what_it_could_not_remove_and_exits_non_zero_unless_forced(tmp_path):
+    session, _ = _session_with_colour(tmp_path)
+    takes = session.takes_dir
+    (takes / "0003.colour.arrows").write_bytes(b"not a colour stream")  # named like one, unmatched
+    (takes / "0001.colour.arrows.bak").write_bytes(session.colour_path("0001").read_bytes())
+    (session.root / "exports").mkdir()
+    (session.root / "exports" / "take1.mp4").write_bytes(b"video made by export-video")
+    (session.root / "show.png").write_bytes(b"a picture made by label show")
+    proc = reach("strip-colour", session.root, "--yes", "--json", check=False)
+    assert proc.returncode == 3, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["removed"] == ["0001", "0002"]
+    left = {k["file"] for k in doc["kept"]}
+    assert left == {"0003.colour.arrows", "0001.colour.arrows.bak", "exports/take1.mp4", "show.png"}
+    for name in left:
+        assert name in proc.stderr
+    assert "--force" in proc.stderr
+    # Nothing of it was removed: strip-colour only removes what it proves is colour.
+    assert (session.root / "exports" / "take1.mp4").exists() and (takes / "0001.colour.arrows.bak").exists()
+    forced = reach("strip-colour", session.root, "--yes", "--force", check=False)
+    assert forced.returncode == 0 and "take1.mp4" in forced.stderr
+
+
+def test_strip_colour_records_a_take_in_session_json_before_removing_it(tmp_path, monkeypatch):
+    from reach.capture import colour
+    session, _ = _session_with_colour(tmp_path)
+    seen = []
+    real_unlink = os.unlink
+
+    def unlink(path, *a, **kw):
+        if str(path).endswith(".colour.arrows"):
+            info = json.loads((session.root / "session.json").read_text())
+            seen.append([t for e in info.get("colour_stripped", []) for t in e["takes"]])
+            if len(seen) == 2:
+                raise KeyboardInterrupt  # killed while removing the second take
+        return real_unlink(path, *a, **kw)
+
+    monkeypatch.setattr(colour.os, "unlink", unlink)
+    with pytest.raises(KeyboardInterrupt):
+        colour.strip_colour(session)
+    monkeypatch.undo()
+    assert seen == [["0001"], ["0001", "0002"]]
+    info = json.loads((session.root / "session.json").read_text())
+    [entry] = info["colour_stripped"]
+    assert entry["takes"] == ["0001", "0002"] and entry["complete"] is False
+    assert not session.colour_path("0001").exists() and session.colour_path("0002").exists()
+    # The next run finishes the job and says so.
+    assert colour.strip_colour(session)["removed"] == ["0002"]
+    entries = json.loads((session.root / "session.json").read_text())["colour_stripped"]
+    assert [e["complete"] for e in entries] == [False, True] and entries[1]["takes"] == ["0002"]

@@ -95,7 +95,7 @@ def test_strip_colour_removes_only_this_sessions_colour_streams(tmp_path):
     assert proc.returncode == 130 and "Remove 5 colour stream(s)" in proc.stderr
     assert session.colour_path("0001").exists()
 
-    doc = reach_json("strip-colour", session.root, "--yes", "--json")
+    doc = reach_json("strip-colour", session.root, "--yes", "--json", "--force")  # it keeps 3 files
     assert doc["removed"] == ["0001", "0002"]
     assert {k["file"]: k["reason"] for k in doc["kept"]} == {
         "0003.colour.arrows": "not a readable reach colour stream",
