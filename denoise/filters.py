@@ -196,13 +196,60 @@ def _check(method, p) -> None:
         finite_number(p.cutoff_hz, "butterworth cutoff_hz", low=0, high=GRID_FPS / 2, low_open=True)
         if p.cutoff_hz >= GRID_FPS / 2:
             raise ReachError(f"butterworth cutoff_hz must be below {GRID_FPS / 2:g} Hz (Nyquist)")
-        if int(p.order) != p.order or p.order < 1:
-            raise ReachError(f"butterworth order must be a positive integer, got {p.order}")
+        if isinstance(p.order, bool) or int(p.order) != p.order or not 1 <= p.order <= MAX_BUTTERWORTH_ORDER:
+            raise ReachError(f"butterworth order must be an integer from 1 to {MAX_BUTTERWORTH_ORDER}, "
+                             f"got {p.order}")
+        _check_butterworth_design(p)
     elif method == "savgol":
-        if int(p.window) != p.window or p.window < 3 or p.window % 2 == 0:
-            raise ReachError(f"savgol window must be an odd integer of at least 3, got {p.window}")
+        if int(p.window) != p.window or p.window < 3 or p.window % 2 == 0 or p.window > MAX_SAVGOL_WINDOW:
+            raise ReachError(f"savgol window must be an odd integer from 3 to {MAX_SAVGOL_WINDOW}, got {p.window}")
         if int(p.polyorder) != p.polyorder or not 0 <= p.polyorder < p.window:
             raise ReachError(f"savgol polyorder must be an integer below the window, got {p.polyorder}")
+        _check_savgol_design(p)
+
+
+# Beyond these the filters' designs are numerically meaningless (Butterworth in transfer-function
+# form loses its poles to rounding; a huge window is seconds of cubic fitted as one).
+MAX_BUTTERWORTH_ORDER = 8
+MAX_SAVGOL_WINDOW = 301  # 10 s at 30 Hz
+
+
+def _check_butterworth_design(p: ButterworthParams) -> None:
+    """Refuse settings whose filter is singular or unstable in floating point (a cut-off so low
+    that filtfilt's start-up system cannot be solved, say), naming the parameter, before any
+    take is read: a low-pass Butterworth passes a constant unchanged, stably."""
+    from scipy.linalg import LinAlgError  # scipy: only once a filter is chosen
+    from scipy.signal import butter, lfilter_zi
+
+    try:
+        with np.errstate(all="ignore"):
+            b, a = butter(int(p.order), p.cutoff_hz / (GRID_FPS / 2))
+            zi = lfilter_zi(b, a)
+            poles = np.abs(np.roots(a))
+        usable = (np.isfinite(b).all() and np.isfinite(a).all() and np.isfinite(zi).all()
+                  and (poles < 1 - 1e-9).all() and abs(b.sum() / a.sum() - 1) < 1e-6)
+    except (LinAlgError, ValueError, OverflowError, ZeroDivisionError, FloatingPointError):
+        usable = False
+    if not usable:
+        raise ReachError(f"butterworth cutoff_hz {p.cutoff_hz:g} with order {p.order} gives a singular or "
+                         "unstable filter in floating point; raise cutoff_hz or lower order")
+
+
+def _check_savgol_design(p: SavgolParams) -> None:
+    """Refuse a window and polyorder whose least-squares fit cannot be computed (a polyorder
+    near a large window overflows), naming the parameter: its coefficients must be finite and
+    pass a constant unchanged."""
+    from scipy.signal import savgol_coeffs  # scipy: only once a filter is chosen
+
+    try:
+        with np.errstate(all="ignore"):
+            c = savgol_coeffs(int(p.window), int(p.polyorder))
+        usable = np.isfinite(c).all() and abs(c.sum() - 1) < 1e-6
+    except (ValueError, np.linalg.LinAlgError, OverflowError, FloatingPointError):
+        usable = False
+    if not usable:
+        raise ReachError(f"savgol polyorder {p.polyorder} with window {p.window} gives a singular fit in "
+                         "floating point; lower polyorder")
 
 
 def apply(method: str, positions, valid, times_s, params=None, inferred=None) -> np.ndarray:

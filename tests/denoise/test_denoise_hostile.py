@@ -74,3 +74,35 @@ def test_refused_runs_leave_no_out_folder(session, tmp_path, tiny_run, args):
     proc = reach("denoise", tiny_run, session, "--out", out, *args, check=False)
     assert proc.returncode != 0
     assert not out.exists()
+
+
+@pytest.mark.parametrize("args, parameter", [
+    (["--method", "butterworth", "--param", "cutoff_hz=1e-300"], "cutoff_hz"),
+    (["--method", "butterworth", "--param", "cutoff_hz=1e-12"], "cutoff_hz"),
+    (["--method", "butterworth", "--param", "order=1000"], "order"),
+    (["--method", "butterworth", "--param", "order=60"], "order"),
+    (["--method", "savgol", "--param", "window=199", "--param", "polyorder=198"], "polyorder"),
+    (["--method", "savgol", "--param", "window=999999999"], "window"),
+])
+def test_a_singular_filter_setting_is_a_one_line_error_naming_the_parameter(session, tmp_path, tiny_run, args,
+                                                                             parameter):
+    out = tmp_path / "o"
+    proc = reach("denoise", tiny_run, session, "--out", out, *args, check=False)
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and parameter in lines[0] and "Traceback" not in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
+def test_filter_settings_near_the_limits_still_filter(session, tmp_path, tiny_run):
+    import numpy as np
+
+    from reach.denoise import filters
+    t = np.arange(120) / 30.0
+    x = np.random.default_rng(0).normal(size=(120, 25, 3))
+    valid = np.ones((120, 25), bool)
+    for method, params in (("butterworth", {"order": 8, "cutoff_hz": 0.5}), ("butterworth", {"cutoff_hz": 0.05}),
+                           ("butterworth", {"cutoff_hz": 14.9}), ("savgol", {"window": 9, "polyorder": 8}),
+                           ("savgol", {"window": 301, "polyorder": 3})):
+        out = filters.apply(method, x, valid, t, filters.make_params(method, params))
+        assert np.isfinite(out).all(), (method, params)
