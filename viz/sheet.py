@@ -19,11 +19,15 @@ cv2 = lazy_module("cv2")
 import numpy as np
 
 from reach.core.box import DICTIONARY, ObjectDescription
+from reach.core.errors import ReachError
 
 INCH_M = 0.0254
 A4_M = (0.210, 0.297)
 RULER_M = 0.10
 DEFAULT_DPI = 300
+# A sheet's pixels in all (one byte each; drawing, stacking and encoding hold about three copies):
+# the default box's sheet at 1200 DPI is about 740 million, a 1 m marker's at 300 DPI 1.6 billion.
+MAX_SHEET_PIXELS = 1_000_000_000
 _INK, _PAPER, _GREY = 0, 255, 150
 
 
@@ -42,11 +46,16 @@ def _text(img, text, x, y, height_px) -> None:
                 max(1, int(round(scale * 1.6))), cv2.LINE_AA)
 
 
+def _ruler_shape(dpi: float) -> tuple[int, int]:
+    length, pad = _px(RULER_M, dpi), _px(0.004, dpi)
+    return _px(0.012, dpi) + _px(0.006, dpi), length + 3 * pad + 1  # room for "10"
+
+
 def ruler(dpi: float) -> np.ndarray:
     """A 10 cm ruler: a tick every millimetre, longer every 5 mm and 1 cm, numbered in cm."""
     length, pad = _px(RULER_M, dpi), _px(0.004, dpi)
     tall = _px(0.012, dpi)
-    img = np.full((tall + _px(0.006, dpi), length + 3 * pad + 1), _PAPER, np.uint8)  # room for "10"
+    img = np.full(_ruler_shape(dpi), _PAPER, np.uint8)
     line = max(1, _px(0.0002, dpi))
     for mm in range(101):
         x = pad + int(round(mm * length / 100))
@@ -56,6 +65,47 @@ def ruler(dpi: float) -> np.ndarray:
             _text(img, str(mm // 10), x - _px(0.001, dpi), tall + _px(0.005, dpi), _px(0.004, dpi))
     img[:line, pad:pad + length + line] = _INK
     return img
+
+
+def _cell_shape(obj: ObjectDescription, dpi: float) -> tuple[int, int]:
+    """(height, width) of marker_cell's picture, worked out without drawing it."""
+    side, quiet = _px(obj.marker_size, dpi), _px(obj.marker_size / 6, dpi)
+    rule_h, rule_w = _ruler_shape(dpi)
+    text_h, gap, side_gap = _px(0.0035, dpi), _px(0.006, dpi), _px(0.002, dpi)
+    return (3 * (text_h + gap) + side + 2 * quiet + gap + rule_h + gap,
+            max(side + 2 * quiet, rule_w) + 2 * side_gap)
+
+
+def _caption_height(dpi: float) -> int:
+    text_h, gap = _px(0.0035, dpi), _px(0.006, dpi)
+    return 2 * (text_h + gap) + gap
+
+
+def picture_size(obj: ObjectDescription, dpi: float, kind: str, columns: int = 3) -> tuple[int, int, int]:
+    """(width, height, pixels in all) of the sheet sheet_png ("png": one picture) or sheet_pdf
+    ("pdf": a page per marker, all held until written) would draw, worked out first."""
+    ch, cw = _cell_shape(obj, dpi)
+    n = max(len(obj.markers), 1)
+    if kind == "png":
+        cols = max(1, min(columns, n))
+        w, h = cols * cw, -(-n // cols) * ch + _caption_height(dpi)
+        return w, h, w * h
+    w, h = max(_px(A4_M[0], dpi), cw), max(_px(A4_M[1], dpi), ch + _caption_height(dpi))
+    return w, h, n * w * h
+
+
+def check_picture_size(obj: ObjectDescription, dpi: float, kind: str, columns: int = 3) -> None:
+    """Refuse (ReachError, before anything is drawn) a sheet whose pixels would pass
+    MAX_SHEET_PIXELS: one byte each, drawn, stacked and encoded, a few copies of it are held
+    at once, so a 1 m marker at 1200 DPI would need tens of gigabytes."""
+    w, h, total = picture_size(obj, dpi, kind, columns)
+    if total > MAX_SHEET_PIXELS:
+        what = "a picture of" if kind == "png" else f"{len(obj.markers)} pages of"
+        raise ReachError(f"a marker sheet of {obj.marker_size * 100:g} cm markers at {dpi:g} DPI would be "
+                         f"{what} {w}x{h} pixels ({total / 1e6:.0f} million), over the "
+                         f"{MAX_SHEET_PIXELS / 1e6:.0f} million (about {3 * MAX_SHEET_PIXELS / 1e9:.0f} GB of memory) "
+                         "a sheet may take; lower --dpi" + (" or write a .pdf (a page per marker)"
+                                                             if kind == "png" else ""))
 
 
 def marker_cell(obj: ObjectDescription, face: str, dpi: float) -> np.ndarray:
@@ -69,8 +119,7 @@ def marker_cell(obj: ObjectDescription, face: str, dpi: float) -> np.ndarray:
     rule = ruler(dpi)
     text_h = _px(0.0035, dpi)
     gap, side_gap = _px(0.006, dpi), _px(0.002, dpi)  # 15 cm markers with their quiet zone: 20 cm
-    width = max(side + 2 * quiet, rule.shape[1]) + 2 * side_gap
-    height = 3 * (text_h + gap) + side + 2 * quiet + gap + rule.shape[0] + gap
+    height, width = _cell_shape(obj, dpi)
     img = np.full((height, width), _PAPER, np.uint8)
     y = gap + text_h
     _text(img, f"marker {mid} ({DICTIONARY}): box face {face}", side_gap, y, text_h)
@@ -117,6 +166,7 @@ def pages(obj: ObjectDescription, dpi: float = DEFAULT_DPI) -> list[np.ndarray]:
 
 def sheet_png(obj: ObjectDescription, dpi: float = DEFAULT_DPI, columns: int = 3) -> bytes:
     """Every marker on one picture, side by side at true size, its DPI in the pHYs chunk."""
+    check_picture_size(obj, dpi, "png", columns)
     cells = [marker_cell(obj, face, dpi) for face in obj.markers]
     cw = max(c.shape[1] for c in cells)
     ch = max(c.shape[0] for c in cells)
@@ -145,6 +195,7 @@ def with_dpi(png: bytes, dpi: float) -> bytes:
 
 def sheet_pdf(obj: ObjectDescription, dpi: float = DEFAULT_DPI) -> bytes:
     """The pages as a PDF, each page image drawn at its physical size in points."""
+    check_picture_size(obj, dpi, "pdf")
     images = pages(obj, dpi)
     objects: list[bytes] = []  # object k + 1 is objects[k]
     n = len(images)
