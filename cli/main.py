@@ -71,6 +71,23 @@ def cli(ctx, debug):
         os.environ["REACH_DEBUG"] = "1"
 
 
+def not_utf8_argument(args) -> str | None:
+    """The one-line complaint about the first command-line argument that is not valid UTF-8
+    (Python hands such bytes on as lone surrogates), or None. reach writes paths and text into
+    UTF-8 files (session.json, labels, manifests), so a session or dataset path, or a note, in
+    another encoding would fail only after the work: it is refused before any."""
+    for k, arg in enumerate(args):
+        try:
+            arg.encode("utf-8")
+        except UnicodeEncodeError:
+            shown = os.fsencode(arg).decode("utf-8", "backslashreplace")
+            option = args[k - 1] if k and args[k - 1].startswith("-") else None
+            what = f'{option} "{shown}"' if option else f'argument "{shown}"'
+            return (f"{what} is not valid UTF-8; reach stores paths and text as UTF-8 "
+                    "(rename the folder or retype the text in UTF-8)")
+    return None
+
+
 def main(argv=None):
 
     # OpenMP threads spin a long while before they sleep; whenever another process holds one
@@ -81,6 +98,10 @@ def main(argv=None):
     os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
+    complaint = not_utf8_argument(list(argv if argv is not None else sys.argv[1:]))
+    if complaint:
+        click.echo(f"Error: {complaint}", err=True)
+        sys.exit(1)
     try:
         rv = cli.main(args=argv, prog_name="reach", standalone_mode=False)
     except click.exceptions.Exit as exc:
