@@ -15,6 +15,50 @@ from reach.studio.app import create_app
 from reach.studio.catalogue import Catalogue
 from reach.studio.datasets import DatasetView
 
+# Each request must arrive whole (head and body) this long after the connection opened or the
+# last response ended; uvicorn itself only closes connections left idle after a response.
+REQUEST_TIMEOUT_S = 10.0
+
+
+def timed_protocol():
+    """uvicorn's h11 protocol with a deadline for each request to arrive: a connection that
+    sends nothing, or a request head or body that trickles in (a few bytes at a time, so that
+    no idle timer ever fires), is closed after REQUEST_TIMEOUT_S. A request that arrived whole
+    is never cut, however long the studio takes to answer it."""
+    from uvicorn.protocols.http.h11_impl import H11Protocol  # uvicorn: only once a server starts
+
+    class TimedH11Protocol(H11Protocol):
+        def connection_made(self, transport):
+            self._deadline = None
+            super().connection_made(transport)
+            self._arm()
+
+        def _arm(self):
+            if self._deadline is not None:
+                self._deadline.cancel()
+            self._deadline = self.loop.call_later(REQUEST_TIMEOUT_S, self._deadline_passed)
+
+        def on_response_complete(self):
+            super().on_response_complete()
+            if not self.transport.is_closing():
+                self._arm()  # the next request on this connection gets its own deadline
+
+        def _deadline_passed(self):
+            self._deadline = None
+            cycle = self.cycle
+            if cycle is not None and not cycle.response_complete and (not cycle.more_body or cycle.response_started):
+                return  # the request arrived whole: it is being answered
+            if not self.transport.is_closing():
+                self.transport.close()
+
+        def connection_lost(self, exc):
+            if self._deadline is not None:
+                self._deadline.cancel()
+                self._deadline = None
+            super().connection_lost(exc)
+
+    return TimedH11Protocol
+
 
 def is_loopback(host: str) -> bool:
     if host == "localhost":
@@ -91,7 +135,7 @@ def serve(sessions, model_path=None, dataset_path=None, host: str = "127.0.0.1",
         import webbrowser
 
         webbrowser.open(url)
-    config = uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
+    config = uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False, http=timed_protocol())
     server = uvicorn.Server(config)
     try:
         server.run(sockets=[sock])

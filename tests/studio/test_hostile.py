@@ -138,3 +138,58 @@ def test_an_empty_host_is_refused(session):
                            "--no-browser", "--json"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and proc.stdout == ""
     assert len(proc.stderr.strip().splitlines()) == 1 and "--host" in proc.stderr, proc.stderr
+
+
+def _read_to_close(sock) -> bytes:
+    """Everything the server sends until it closes the connection (socket.timeout if it never does)."""
+    out = b""
+    while True:
+        try:
+            chunk = sock.recv(65536)
+        except ConnectionResetError:
+            return out
+        if not chunk:
+            return out
+        out += chunk
+
+
+def test_idle_and_half_sent_connections_are_closed(session):
+    import socket
+    import time
+
+    from reach.studio.server import REQUEST_TIMEOUT_S
+
+    proc = subprocess.Popen([sys.executable, "-m", "reach.cli.main", "studio", str(session), "--no-browser", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        info = json.loads(proc.stdout.readline())
+        bearer = b"Authorization: Bearer " + info["token"].encode() + b"\r\n"
+
+        def connect():
+            return socket.create_connection(("127.0.0.1", info["port"]), timeout=REQUEST_TIMEOUT_S + 15)
+
+        idle, trickle, body = connect(), connect(), connect()
+        trickle.sendall(b"GET /api/takes HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        body.sendall(b"POST /api/takes/lab1%2F0001/label HTTP/1.1\r\nHost: 127.0.0.1\r\n" + bearer
+                     + b"Content-Length: 100\r\n\r\n{")
+        t0 = time.monotonic()
+        closed_at = None
+        for _ in range(int(REQUEST_TIMEOUT_S) + 10):  # a byte a second: no idle timer would ever fire
+            try:
+                trickle.sendall(b"X")
+            except OSError:
+                closed_at = time.monotonic() - t0
+                break
+            time.sleep(1)
+        for sock in (idle, trickle, body):
+            assert b"200" not in _read_to_close(sock)[:20]
+            sock.close()
+        assert time.monotonic() - t0 < REQUEST_TIMEOUT_S + 15
+        assert closed_at is not None and closed_at <= REQUEST_TIMEOUT_S + 3
+        # The server still answers a whole request, as ever.
+        ok = connect()
+        ok.sendall(b"GET /api/info HTTP/1.1\r\nHost: 127.0.0.1\r\n" + bearer + b"Connection: close\r\n\r\n")
+        assert _read_to_close(ok).startswith(b"HTTP/1.1 200")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
