@@ -57,6 +57,8 @@ def box_pose(ids, corners, camera: CameraModel, obj: ObjectDescription) -> BoxPo
             err = float(np.ravel(errs)[k])
             if best is None or err < best[0]:
                 best = (err, mid, rvecs[k], tvecs[k])
+    if best is None:  # no marker gave a pose (degenerate corners: a misread or a corrupt detection)
+        return None
     _, mid, rvec, tvec = best
     # Box frame -> marker frame: the marker's x is the face's right, its y the face's up.
     face_centre, normal, right, down = obj.face_frame(obj.face_of(mid))

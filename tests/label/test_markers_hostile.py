@@ -58,7 +58,7 @@ def _corrupt_detection(path, frame, **fields):
 
 
 @pytest.mark.parametrize("bad", [{"width": "wide"}, {"height": [1080]}, {"width": 0}, {"width": -1920},
-                                 {"width": 10**12}, {"height": True}])
+                                 {"width": 10**12}, {"height": True}, {"ids": "abc"}, {"corners": 5}])
 def test_a_malformed_stored_detection_is_one_warning_and_the_other_takes_get_marker_goals(session, bad):
     _corrupt_detection(session / "takes" / "0001.colour.arrows", 3, **bad)
     proc = reach("label", "auto", session, "--json", check=False)
@@ -127,3 +127,19 @@ def test_a_stream_of_bombs_only_keeps_the_hand_goals(session):
     assert len(lines) == 1 and "hand goals only" in lines[0], proc.stderr
     rows = {r["take"]: r for r in reach_json("label", "list", session, "--json")}
     assert rows["0001"]["goal_source"] == "hands" and rows["0002"]["goal_source"] == "markers"
+
+
+def test_degenerate_stored_corners_give_no_pose_not_a_crash(session):
+    """Four corners on one point (a misread, or a corrupt detection): that frame measures no
+    box; the take is labelled, the session goes on."""
+    def change(columns):
+        for k in range(0, len(columns["detections"]), 3):
+            det = json.loads(columns["detections"][k])
+            if det.get("ids"):
+                det["corners"] = [[[5.0, 5.0]] * 4 for _ in det["ids"]]
+                columns["detections"][k] = json.dumps(det)
+    rewrite_colour(session / "takes" / "0001.colour.arrows", change)
+    proc = reach("label", "auto", session, "--json", check=False)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr and "TypeError" not in proc.stderr, proc.stderr
+    rows = {r["take"]: r for r in reach_json("label", "list", session, "--json")}
+    assert rows["0001"]["status"] == "auto" and rows["0002"]["goal_source"] == "markers"
