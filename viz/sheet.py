@@ -13,13 +13,13 @@ from __future__ import annotations
 import struct
 import zlib
 
+from reach.core.errors import ReachError
 from reach.core.lazy import lazy_module
 
 cv2 = lazy_module("cv2")
 import numpy as np
 
 from reach.core.box import DICTIONARY, ObjectDescription
-from reach.core.errors import ReachError
 
 INCH_M = 0.0254
 A4_M = (0.210, 0.297)
