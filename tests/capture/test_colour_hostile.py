@@ -10,6 +10,7 @@ import struct
 import time
 import tracemalloc
 
+import cv2
 import numpy as np
 import pytest
 from cli_helpers import reach
@@ -42,7 +43,6 @@ def test_strip_colour_refuses_a_linked_takes_folder(tmp_path, how):
 def jpeg_declaring(width, height, real=(320, 180)):
     """A small real JPEG (`real` pixels) whose start-of-frame header declares width x height:
     a few hundred bytes that would decode to width * height * 3 bytes."""
-    import cv2
     ok, data = cv2.imencode(".jpg", np.full((real[1], real[0], 3), 90, np.uint8))
     data = bytearray(data.tobytes())
     sof = data.index(b"\xff\xc0")
@@ -51,7 +51,6 @@ def jpeg_declaring(width, height, real=(320, 180)):
 
 
 def test_jpeg_size_reads_the_header_alone():
-    import cv2
     for w, h in ((320, 180), (1920, 1080), (17, 5)):
         ok, data = cv2.imencode(".jpg", np.zeros((h, w, 3), np.uint8))
         assert jpeg_size(data.tobytes()) == (w, h)

@@ -6,10 +6,12 @@ from __future__ import annotations
 import json
 import shutil
 
+import numpy as np
 import pytest
 from cli_helpers import FIXTURES, reach
 from test_denoise import digest
 
+from reach.denoise import filters
 from reach.denoise.api import denoise
 
 
@@ -95,9 +97,6 @@ def test_a_singular_filter_setting_is_a_one_line_error_naming_the_parameter(sess
 
 
 def test_filter_settings_near_the_limits_still_filter(session, tmp_path, tiny_run):
-    import numpy as np
-
-    from reach.denoise import filters
     t = np.arange(120) / 30.0
     x = np.random.default_rng(0).normal(size=(120, 25, 3))
     valid = np.ones((120, 25), bool)

@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
+import struct
 
+import cv2
 import numpy as np
 import pyarrow as pa
 import pytest
@@ -43,7 +46,6 @@ def captured(tmp_path_factory):
 
 @pytest.fixture
 def session(captured, tmp_path):
-    import shutil
     s = tmp_path / "s"
     shutil.copytree(captured, s)
     return s
@@ -74,7 +76,6 @@ def test_a_malformed_stored_detection_is_one_warning_and_the_other_takes_get_mar
 
 
 def test_export_video_warns_once_about_a_malformed_detection_and_writes_every_frame(session, tmp_path):
-    import cv2
     _corrupt_detection(session / "takes" / "0001.colour.arrows", 3, width="wide")
     reach("label", "auto", session)
     video = tmp_path / "t.avi"
@@ -87,10 +88,7 @@ def test_export_video_warns_once_about_a_malformed_detection_and_writes_every_fr
 
 
 def _bomb(width, height):
-    """One of the stream's own JPEGs, its start-of-frame header declaring width x height."""
-    import struct
-
-    import cv2
+    """A small JPEG, its start-of-frame header declaring width x height."""
     ok, data = cv2.imencode(".jpg", np.full((90, 160, 3), 90, np.uint8))
     data = bytearray(data.tobytes())
     sof = data.index(b"\xff\xc0")

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import socket
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -154,9 +156,6 @@ def _read_to_close(sock) -> bytes:
 
 
 def test_idle_and_half_sent_connections_are_closed(session):
-    import socket
-    import time
-
     from reach.studio.server import REQUEST_TIMEOUT_S
 
     proc = subprocess.Popen([sys.executable, "-m", "reach.cli.main", "studio", str(session), "--no-browser", "--json"],
