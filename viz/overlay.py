@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from reach.capture.colour import ColourError
 from reach.core.lazy import lazy_module
 
 cv2 = lazy_module("cv2")
@@ -98,18 +99,33 @@ def take_overlay_frames(stream, joints: np.ndarray, skeleton_ticks: np.ndarray, 
     (F, 25, 3) at `skeleton_ticks`), the box from the frame's stored detections (or, where
     none were stored, from detecting again in the stored frame), the label's goals.
 
-    With `warn`, a frame whose stored detections are malformed is drawn without the box and
-    said once (warn(line) for the first such frame, one more line counting the others at
-    the end); without it, its DetectionError is raised."""
+    With `warn`, a frame whose stored detections are malformed is drawn without the box, and
+    a frame the stream refuses to decode (capture.colour: not a JPEG, or declaring more than
+    the camera's size) is shown as a blank frame of the last good frame's size (left out
+    before the first good one); each kind is said once (warn(line) for the first such frame,
+    one more line counting the others at the end). Without `warn`, their errors are raised."""
     camera = CameraModel.from_metadata(stream.metadata.get("colour_camera"), where)
     ticks = np.asarray(skeleton_ticks, np.int64)
     hand = (label.pick, label.place)
     marker = (label.marker_pick, label.marker_place)
     detector = None
     bad_frames = 0
+    refused: list[int] = []
+    last_size = None
     for i in (range(stream.n_frames) if indices is None else indices):
-        image = stream.frame(i)
+        try:
+            image = stream.frame(i)
+        except ColourError as exc:
+            if warn is None:
+                raise
+            refused.append(i)
+            if len(refused) == 1:
+                warn(f"{exc}; shown as a blank frame")
+            if last_size is not None:
+                yield np.full((*last_size, 3), 40, np.uint8)
+            continue
         h, w = image.shape[:2]
+        last_size = (h, w)
         cam = camera if (w, h) == (camera.width, camera.height) else camera.scaled(w, h)
         j = int(np.clip(np.searchsorted(ticks, stream.device_timestamps[i]), 0, len(ticks) - 1))
         if j > 0 and abs(ticks[j - 1] - stream.device_timestamps[i]) < abs(ticks[j] - stream.device_timestamps[i]):
@@ -130,6 +146,8 @@ def take_overlay_frames(stream, joints: np.ndarray, skeleton_ticks: np.ndarray, 
         yield draw_overlay(image, cam, joints[j], box, obj, hand, marker)
     if bad_frames > 1:
         warn(f"{where}: {bad_frames - 1} more frame(s) with unusable detections, drawn without the box")
+    if len(refused) > 1:
+        warn(f"{where}: {len(refused) - 1} more colour frame(s) refused, shown as blank frames")
 
 
 def write_video(path, frames, fps: float) -> int:

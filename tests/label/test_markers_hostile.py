@@ -141,3 +141,20 @@ def test_degenerate_stored_corners_give_no_pose_not_a_crash(session):
     assert proc.returncode == 0 and "Traceback" not in proc.stderr and "TypeError" not in proc.stderr, proc.stderr
     rows = {r["take"]: r for r in reach_json("label", "list", session, "--json")}
     assert rows["0001"]["status"] == "auto" and rows["0002"]["goal_source"] == "markers"
+
+
+def test_export_video_shows_a_refused_frame_blank_and_warns_once(session, tmp_path):
+    reach("label", "auto", session)
+
+    def change(columns):
+        for k in range(2, len(columns["jpeg"]), 2):
+            columns["jpeg"][k] = _bomb(30000, 30000)
+    rewrite_colour(session / "takes" / "0001.colour.arrows", change)
+    video = tmp_path / "t.avi"
+    proc = reach("export-video", session, "1", "--out", video, check=False)
+    assert proc.returncode == 0, proc.stderr
+    refused = [line for line in proc.stderr.splitlines() if "refused" in line]
+    assert len(refused) == 2, proc.stderr  # the first one, then a count of the others
+    assert "frame 2" in refused[0] and "30000x30000" in refused[0]
+    stored = json.loads((session / "takes" / "0001.colour.json").read_text())["frames"]
+    assert int(cv2.VideoCapture(str(video)).get(cv2.CAP_PROP_FRAME_COUNT)) == stored
