@@ -23,9 +23,11 @@ down, +Z forward) to the skeleton's camera space (metres).
 from __future__ import annotations
 
 import collections
+import contextlib
 import hashlib
 import math
 import os
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -40,7 +42,14 @@ from reach.capture import arrowbuf
 from reach.capture.session import SESSION_FILE, now_iso
 from reach.capture.takefile import _HashingFile  # the skeleton stream's: hashes what is written, no re-read
 from reach.core.errors import InputFormatError, ReachError, TakeDamagedError
-from reach.core.fileio import atomic_write_json, open_regular, parse_json_strict, read_json_object, to_json
+from reach.core.fileio import (
+    atomic_write_json,
+    check_inside,
+    open_regular,
+    parse_json_strict,
+    read_json_object,
+    to_json,
+)
 from reach.core.frames import TICKS_PER_SECOND, ColourImage
 from reach.core.locking import LockTimeout, exclusive, lock_path, locked
 
@@ -393,15 +402,41 @@ class ColourStream:
         return self.jpeg[self._index(i)].as_py()
 
     def frame(self, i: int) -> np.ndarray:
-        """Frame i decoded (H, W, 3) uint8 BGR; a JPEG that does not decode is a ColourError."""
+        """Frame i decoded (H, W, 3) uint8 BGR; a JPEG that does not decode is a ColourError.
+
+        Before decoding, the size the JPEG declares (its SOF header) is checked against the
+        stream's camera model: a stored frame is the camera's frame or a smaller copy of it, so
+        a few hundred bytes declaring 30000x30000 (gigabytes once decoded) is refused, as is
+        anything that is not a JPEG (cv2 would decode other formats too)."""
         import cv2
 
-        data = np.frombuffer(self.jpeg_bytes(i), np.uint8)
+        raw = self.jpeg_bytes(i)
+        declared = jpeg_size(raw)
+        if declared is None:
+            raise ColourError(f"{self.path}: colour frame {i}: not a decodable JPEG "
+                              f"({len(raw)} bytes, no readable frame size in its header)")
+        limit = self._frame_limit()
+        if declared[0] > limit[0] or declared[1] > limit[1] or declared[0] * declared[1] > MAX_FRAME_PIXELS:
+            raise ColourError(f"{self.path}: colour frame {i}: the JPEG declares {declared[0]}x{declared[1]}, "
+                              f"larger than the camera's {limit[0]}x{limit[1]}; refused without decoding")
+        data = np.frombuffer(raw, np.uint8)
         image = cv2.imdecode(data, cv2.IMREAD_COLOR) if len(data) else None
+        if image is not None and (image.shape[1], image.shape[0]) != declared:
+            image = None
         if image is None:
             raise ColourError(f"{self.path}: colour frame {i}: not a decodable JPEG "
                               f"({len(data)} bytes)")
         return image
+
+    def _frame_limit(self) -> tuple[int, int]:
+        """The largest (width, height) a stored frame may have: the camera model's, or
+        MAX_FRAME_SIDE square where the stream holds no usable one (and MAX_FRAME_PIXELS in
+        all, whatever the model says)."""
+        try:
+            cam = check_camera(self.metadata.get("colour_camera"), str(self.path))
+        except ColourError:
+            return MAX_FRAME_SIDE, MAX_FRAME_SIDE
+        return min(cam["width"], MAX_FRAME_SIDE), min(cam["height"], MAX_FRAME_SIDE)
 
     def detections(self, i: int) -> dict | None:
         """What the detector found on frame i (None where no detector ran or it failed)."""
@@ -421,6 +456,47 @@ class ColourStream:
         if not 0 <= i < self.n_frames:
             raise ColourError(f"{self.path}: no colour frame {i} (the stream holds {self.n_frames})")
         return i
+
+
+# A stored frame is never larger than this, whatever its camera model says (the largest
+# colour camera reach reads, Azure Kinect, gives 4096x3072).
+MAX_FRAME_SIDE = 8192
+MAX_FRAME_PIXELS = 4096 * 4096
+
+# JPEG start-of-frame markers (baseline, extended, progressive, lossless; Huffman or arithmetic).
+_SOF_MARKERS = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
+
+
+def jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) a JPEG declares in its start-of-frame header, read by walking its
+    marker segments (nothing is decoded); None when `data` is not a JPEG, or has no SOF
+    before its scan, or declares a zero side."""
+    if len(data) < 4 or data[0] != 0xFF or data[1] != 0xD8:
+        return None
+    at, n = 2, len(data)
+    while at + 4 <= n:
+        if data[at] != 0xFF:
+            return None
+        marker = data[at + 1]
+        if marker == 0xFF:  # fill byte
+            at += 1
+            continue
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:  # no length field
+            at += 2
+            continue
+        if marker in (0xD9, 0xDA):  # end of image, start of scan: no SOF came first
+            return None
+        length = (data[at + 2] << 8) | data[at + 3]
+        if length < 2:
+            return None
+        if marker in _SOF_MARKERS:
+            if length < 7 or at + 9 > n:
+                return None
+            height = (data[at + 5] << 8) | data[at + 6]
+            width = (data[at + 7] << 8) | data[at + 8]
+            return (width, height) if width and height else None
+        at += 2 + length
+    return None
 
 
 def _check_schema(path: Path, schema: pa.Schema) -> dict:
@@ -536,22 +612,28 @@ def colour_quality(take) -> dict | None:
 
 # --- removing colour from a session -----------------------------------------------------------
 
+# What `reach export-video` and `reach label show` make from the colour: listed, never removed.
+PICTURE_SUFFIXES = frozenset({".mp4", ".avi", ".mov", ".mkv", ".webm", ".png", ".jpg", ".jpeg", ".gif"})
+
+
 def strip_colour(session) -> dict:
     """Remove a session's colour streams and their sidecars, before it is shared.
 
     Only files proven to be colour streams of this session's takes are removed: a regular
     file (not a link) named NNNN.colour.arrows whose header is a reach colour stream of take
     NNNN, beside that take's own stream; its sidecar only if it is a regular file naming the
-    same take. Anything else is kept and reported. labels.csv, and the marker goals measured
-    into it, are never touched. A take being recorded is skipped. What was removed is
-    recorded in session.json (`colour_stripped`)."""
-    import contextlib
-    import re
+    same take. Anything else is kept and reported (`kept`), and so are the other files that may
+    hold colour: named like a colour stream or its copy (`*.colour.*` in takes/), videos and
+    pictures anywhere in the session (export-video, label show). labels.csv, and the marker
+    goals measured into it, are never touched. A take being recorded is skipped.
 
-
+    What is removed is recorded in session.json (`colour_stripped`) before it is removed, one
+    take at a time: a run killed part way leaves an entry with `"complete": false` naming
+    every take whose colour is gone (and at most one whose removal was cut)."""
     removed, kept = [], []
-    takes_dir = session.takes_dir
+    takes_dir = own_takes_dir(session)
     names = sorted(p.name for p in takes_dir.iterdir()) if takes_dir.is_dir() else []
+    record = _StripRecord(session)
     for name in names:
         m = re.fullmatch(r"([0-9]{4,})\.colour\.arrows", name)
         if not m:
@@ -564,6 +646,7 @@ def strip_colour(session) -> dict:
         take_path = takes_dir / f"{take_id}.arrows"
         try:
             with exclusive(take_path, "being recorded"):
+                record.removing(take_id)
                 sidecar = colour_sidecar_path(path)
                 if sidecar.exists() or sidecar.is_symlink():
                     why = _not_our_sidecar(sidecar, take_id)
@@ -578,12 +661,67 @@ def strip_colour(session) -> dict:
         with contextlib.suppress(OSError):  # the lock file this took, as the recorder does
             os.unlink(lock_path(take_path))
         removed.append(take_id)
-    if removed:
-        with locked(session.root / SESSION_FILE):  # re-entrant: update_info takes it again
-            done = session.info.get("colour_stripped", [])
-            session.update_info(colour_stripped=[*done, {"at": now_iso(), "takes": removed,
-                                                         "reach_version": __version__}])
+    record.finish(removed)
+    listed = {k["file"] for k in kept}
+    kept.extend({"file": f, "reason": why} for f, why in _colour_left(session, takes_dir) if f not in listed)
     return {"removed": removed, "kept": kept}
+
+
+class _StripRecord:
+    """strip_colour's entry in session.json, written before each take's colour is removed."""
+
+    def __init__(self, session):
+        self.session, self.index, self.entry = session, None, None
+
+    def _write(self) -> None:
+        with locked(self.session.root / SESSION_FILE):  # re-entrant: update_info takes it again
+            entries = list(self.session.info.get("colour_stripped", []))
+            if self.index is None:
+                self.index = len(entries)
+                entries.append(self.entry)
+            else:
+                entries[self.index] = self.entry
+            self.session.update_info(colour_stripped=entries)
+
+    def removing(self, take_id: str) -> None:
+        if self.entry is None:
+            self.entry = {"at": now_iso(), "takes": [], "complete": False, "reach_version": __version__}
+        self.entry = {**self.entry, "takes": [*self.entry["takes"], take_id]}
+        self._write()
+
+    def finish(self, removed: list[str]) -> None:
+        if self.entry is not None:
+            self.entry = {**self.entry, "takes": list(removed), "complete": True}
+            self._write()
+
+
+def _colour_left(session, takes_dir: Path) -> list[tuple[str, str]]:
+    """Files strip_colour leaves that may still hold colour: in takes/, names with `.colour.`
+    it did not match to a take's stream; anywhere in the session, videos and pictures.
+    Relative paths (POSIX), sorted; links are not followed."""
+    out = []
+    for p in sorted(takes_dir.iterdir()) if takes_dir.is_dir() else []:
+        if ".colour." in p.name and p.exists() and not re.fullmatch(r"[0-9]{4,}\.colour\.(arrows|json)", p.name):
+            out.append((p.name, "named like a colour stream or its copy; not matched to a take"))
+    for folder, dirs, files in os.walk(session.root):
+        dirs[:] = sorted(d for d in dirs if not os.path.islink(os.path.join(folder, d)))
+        for f in sorted(files):
+            if Path(f).suffix.lower() in PICTURE_SUFFIXES:
+                rel = Path(os.path.relpath(os.path.join(folder, f), session.root)).as_posix()
+                out.append((rel, "a video or picture, perhaps made from the colour (export-video, label show)"))
+    return out
+
+
+def own_takes_dir(session) -> Path:
+    """The session's takes/ folder, refused (ReachError) when it is a link or resolves outside
+    the session: removing through it would delete another session's colour, as capture and
+    import refuse to write through it."""
+    takes_dir = session.takes_dir
+    if takes_dir.is_symlink():
+        raise ReachError(f"{takes_dir}: takes/ is a symbolic link (to {takes_dir.resolve()}); "
+                         "refusing to remove colour streams through it")
+    check_inside(takes_dir, session.root)
+    return takes_dir
 
 
 def _not_provably_colour(path: Path, take_id: str, take_path: Path) -> str | None:

@@ -241,7 +241,7 @@ def _studio_post(root, body: bytes):
     from reach.studio.server import build
 
     app, _, _ = build([root], by="tester", token="test-token-0123456789")
-    return TestClient(app).post("/api/takes/lab1%2F0002/label", content=body,
+    return TestClient(app, base_url="http://127.0.0.1").post("/api/takes/lab1%2F0002/label", content=body,
                                 headers={"Authorization": "Bearer test-token-0123456789",
                                          "Content-Type": "application/json"})
 
@@ -265,7 +265,10 @@ def test_the_studio_and_label_set_refuse_alike_and_write_nothing(lab, field, val
     assert said.startswith("take 0002: ")
     proc = reach("label", "set", lab, "2", *args, check=False)
     assert proc.returncode == 1 and proc.stderr.strip().count("\n") == 0, proc.stderr
-    assert proc.stderr.strip() == f"Error: {option}: {said}"
+    if "\udcff" in value:  # refused by the command line itself, before any work, for every option
+        assert proc.stderr.strip().startswith(f'Error: {option} "\\xff" is not valid UTF-8'), proc.stderr
+    else:
+        assert proc.stderr.strip() == f"Error: {option}: {said}"
     assert files(lab) == untouched
 
 
@@ -287,8 +290,8 @@ def test_label_set_refuses_an_undecodable_byte_from_the_real_command_line(lab):
     untouched = files(lab)
     proc = reach("label", "set", lab, "2", "--note", "caf\udcff", check=False, subprocess_run=True)
     assert proc.returncode == 1, proc.stderr
-    assert proc.stderr.strip() == "Error: --note: take 0002: add note is not valid UTF-8 text (it holds " \
-                                  "an undecodable byte or a lone surrogate)"
+    assert proc.stderr.strip() == ('Error: --note "caf\\xff" is not valid UTF-8; reach stores paths and text as '
+                                   "UTF-8 (rename the folder or retype the text in UTF-8)")
     assert files(lab) == untouched
 
 
