@@ -19,7 +19,6 @@ only parse what the person typed or sent, and show what comes back. The rules:
 
 from __future__ import annotations
 
-import unicodedata
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -32,7 +31,15 @@ from reach.core.checks import position
 from reach.core.errors import ReachError
 from reach.core.skeleton import HANDS
 from reach.label.propose import frames_from_goals, label_from_frames
-from reach.label.store import HUMAN_STATUSES, STATUSES, Label, LabelStore, StaleLabel, check_frames
+from reach.label.store import (
+    HUMAN_STATUSES,
+    STATUSES,
+    Label,
+    LabelStore,
+    StaleLabel,
+    check_frames,
+    check_text,
+)
 
 MAX_TEXT = 2000  # characters of a reason, a note or the notes a change sets
 MAX_NOTES = 5 * MAX_TEXT  # the notes a label may gather through appended notes
@@ -76,24 +83,6 @@ class Decision:
 
     label: Label
     changed: bool
-
-
-def check_text(value, what: str, *, limit: int = MAX_TEXT) -> str:
-    """`value` as one line of text (stripped), or ValueError saying why not: not a string,
-    longer than `limit`, a lone surrogate (an undecodable byte smuggled through), a line
-    break or another control character."""
-    if not isinstance(value, str):
-        raise ValueError(f"{what} must be text, not {_kind(value)}")
-    try:
-        value.encode("utf-8")
-    except UnicodeEncodeError:
-        raise ValueError(f"{what} is not valid UTF-8 text (it holds an undecodable byte or a "
-                         "lone surrogate)") from None
-    if len(value) > limit:
-        raise ValueError(f"{what} is longer than {limit} characters")
-    if any(c in "\u2028\u2029" or (unicodedata.category(c) == "Cc" and c != "\t") for c in value):
-        raise ValueError(f"{what} must be one line of text (no line breaks or control characters)")
-    return value.strip()
 
 
 def _kind(value) -> str:
@@ -142,7 +131,7 @@ def check_change(tid: str, change: Change) -> _Checked:
         if value is None:
             return None
         try:
-            return check_text(value, field.replace("_", " "))
+            return check_text(value, field.replace("_", " "), limit=MAX_TEXT)
         except ValueError as exc:
             raise bad(field, str(exc)) from None
 

@@ -20,8 +20,11 @@ from __future__ import annotations
 import csv
 import io
 import logging
+import numbers
 import os
+import re
 import threading
+import unicodedata
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -45,6 +48,9 @@ log = logging.getLogger(__name__)
 
 LABELS_FILE = "labels.csv"
 LOG_FILE = "labels.log.jsonl"
+# Log lines that could not be read back (torn, damaged, not UTF-8), moved out of the log once,
+# each kept whole (its bytes in hex) beside what was wrong with it.
+QUARANTINE_FILE = "labels.log.quarantine.jsonl"
 FORMAT_FILE = "labels.json"
 # The version of labels.csv's columns: bumped on every change to the column set or to what a
 # column holds, with the step from the previous version added to `upgrade_row`.
@@ -63,6 +69,11 @@ COLUMNS = [
 GOAL_SOURCES = ("markers", "hands", "manual")
 # Labels an automatic pass must leave alone: a person decided them.
 HUMAN_STATUSES = ("confirmed", "rejected")
+# The free-text columns: a cell starting with one of FORMULA_START is written behind an
+# apostrophe, so a spreadsheet shows it as text instead of running it as a formula, and read
+# back without it (number columns are never touched: -0.25 stays a number).
+TEXT_COLUMNS = ("reason", "notes", "labelled_by", "labelled_at")
+FORMULA_START = "=+-@"
 
 Vec3 = tuple[float, float, float]
 
@@ -254,6 +265,9 @@ class LabelStore:
         self.format_path = self.root / FORMAT_FILE
         self._warned: set[str] = set()
         self._log_ends_open = False  # the log's last line lacks its newline (a torn append)
+        # Lines of the log the last read found bad: (line number, its bytes, what is wrong, the
+        # line to keep in its place or None), for _repair_log.
+        self._repairs: list[tuple[int, bytes, str, str | None]] = []
 
     def _warn(self, text: str) -> None:
         if text not in self._warned:
@@ -314,8 +328,11 @@ class LabelStore:
 
     def _read_log(self) -> list[dict]:
         """The log's records, oldest first. A line that is not a whole JSON record (an append
-        cut short by a full disk or a crash) is skipped with a warning."""
+        cut short by a full disk or a crash) is skipped; a record whose text is not valid
+        UTF-8 (a byte that is not, or an escaped lone surrogate) is kept with U+FFFD in place
+        of the bad text. Each such line is left in `self._repairs` for `_repair_log`."""
         self._log_ends_open = False
+        self._repairs = []
         if not self.log_path.exists() and not self.log_path.is_symlink():
             return []
         check_inside(self.log_path, self.root)
@@ -326,18 +343,68 @@ class LabelStore:
         for n, line in enumerate(raw.split(b"\n"), 1):
             if not line.strip():
                 continue
+            problem = None
             try:
-                rec = parse_json_strict(line.decode("utf-8"))
+                text = line.decode("utf-8")
+            except UnicodeDecodeError:
+                text, problem = line.decode("utf-8", "replace"), "holds bytes that are not UTF-8"
+            try:
+                rec = parse_json_strict(text)
                 if not isinstance(rec, dict) or not isinstance(rec.get("new"), dict):
                     raise ValueError("not a label record")
-                self._logged(rec, n)
-            except (ValueError, UnicodeDecodeError, ReachError) as exc:
-                self._warn(f"{self.log_path}: line {n}: skipped, not a whole label record "
-                           f"(a torn or damaged line: {str(exc)[:80]})")
+                clean = _without_surrogates(rec) if _ESCAPED_SURROGATE.search(text) else rec
+                if clean != rec:
+                    problem, rec = problem or "holds a lone surrogate (text that is not UTF-8)", clean
+                label = self._logged(rec, n)
+            except (ValueError, ReachError) as exc:
+                self._repairs.append((n, line, "skipped, not a whole label record (a torn or damaged "
+                                               f"line: {str(exc)[:80]})", None))
                 continue
-            rec["_line"] = n
+            if problem:
+                self._repairs.append((n, line, f"{problem}; kept the record with U+FFFD in place of "
+                                               "the bad text", to_json(rec, sort_keys=True)))
+            rec["_line"], rec["_label"] = n, label
             records.append(rec)
         return records
+
+    def _repair_log(self) -> None:
+        """Move the lines `_read_log` found bad out of the log, once: each is appended whole to
+        labels.log.quarantine.jsonl (its bytes in hex, what was wrong), then the log is
+        rewritten (atomically) without it, a record kept with its text replaced standing in
+        its place. Runs under the lock, on what `_read_log` just read under it. Warns once per
+        line; where the files cannot be written (a read-only session) it only warns."""
+        repairs = self._repairs
+        if not repairs:
+            return
+        quarantine = self.root / QUARANTINE_FILE
+        try:
+            with open_regular(self.log_path, "label log") as f:
+                lines = f.read().split(b"\n")
+            at = now_iso()
+            entries = [to_json({"at": at, "log_line": n, "problem": problem, "bytes_hex": line.hex(),
+                                "text": line.decode("utf-8", "replace")}, sort_keys=True)
+                       for n, line, problem, _ in repairs]
+            check_inside(quarantine, self.root)
+            append_line(quarantine, "\n".join(entries), root=self.root)
+            fixed = {n: keep for n, _, _, keep in repairs}
+            kept = []
+            for n, line in enumerate(lines, 1):
+                if n in fixed:
+                    if fixed[n] is not None:
+                        kept.append(fixed[n])
+                elif line.strip():
+                    kept.append(line.decode("utf-8"))
+            atomic_write_text(self.log_path, "".join(k + "\n" for k in kept))
+        except (OSError, ReachError) as exc:
+            for n, _, problem, _ in repairs:
+                self._warn(f"{self.log_path}: line {n}: {problem}; could not move it to {QUARANTINE_FILE} "
+                           f"({getattr(exc, 'strerror', None) or exc})")
+            return
+        for n, _, problem, _ in repairs:
+            self._warn(f"{self.log_path}: line {n}: {problem}; moved the line to {QUARANTINE_FILE} "
+                       "and compacted the log")
+        self._repairs = []
+        self._log_ends_open = False
 
     def _logged(self, rec: dict, line: int) -> Label:
         """The label a log record stored (its row in the columns version the record names;
@@ -346,28 +413,37 @@ class LabelStore:
         row = upgrade_row(rec["new"], rec.get("columns_version", 1), self.log_path, where)
         return Label.from_row(row, self.log_path, where)
 
-    def _replayed(self, labels: dict[str, Label], records: list[dict]) -> list[Label]:
+    def _replayed(self, labels: dict[str, Label], records: list[dict]) -> tuple[list[Label], int]:
         """The labels the log holds that the CSV lacks: each take's last logged label where
-        its version is newer than the CSV's (or, for logs from before versions, differs)."""
+        its version is newer than the CSV's (or, for logs from before versions, differs); and
+        how many logged changes that is (every record of such a take newer than the CSV's
+        label; one per take for logs from before versions)."""
         last: dict[str, dict] = {}
         for rec in records:
-            last[normalise_take_id(rec["new"]["take"])] = rec
-        missing = []
+            last[rec["_label"].take] = rec
+        missing, count = [], 0
         for tid, rec in last.items():
-            logged = self._logged(rec, rec["_line"])
+            logged = rec["_label"]
             have = labels.get(tid)
             if have is None or logged.version > have.version or (
                     logged.version == have.version == 0 and logged != have):
                 missing.append(logged)
-        return missing
+                if logged.version == 0:
+                    count += 1
+                else:
+                    base = 0 if have is None else have.version
+                    count += sum(1 for r in records
+                                 if r["_label"].take == tid and r["_label"].version > base) or 1
+        return missing, count
 
     def load(self) -> dict[str, Label]:
         """Every take's current label. Changes the log holds and the CSV lacks are replayed
-        into the CSV first (with a warning)."""
+        into the CSV first, and lines of the log that cannot be read back moved out of it
+        (each with a warning, once)."""
         # Reading needs no lock (the CSV is only ever replaced whole, by a rename), so a
-        # read-only session can be listed and built from; only a replay writes. A process that
-        # loads again (the studio, every second or two) reuses what it read while neither
-        # file has changed.
+        # read-only session can be listed and built from; only a replay or a repair writes. A
+        # process that loads again (the studio, every second or two) reuses what it read
+        # while neither file has changed.
         signature = self._signature()
         with _CACHE_GUARD:
             cached = _LOAD_CACHE.get(str(self.path.resolve()))
@@ -375,27 +451,33 @@ class LabelStore:
             _, labels, self._log_ends_open = cached
             return dict(labels)
         labels = self._read_csv()
-        if not self._replayed(labels, self._read_log()):
+        missing, _ = self._replayed(labels, self._read_log())
+        if not missing and not self._repairs:
             with _CACHE_GUARD:
                 _LOAD_CACHE[str(self.path.resolve())] = (signature, dict(labels), self._log_ends_open)
             return labels
         try:
             with self._lock():
                 labels = self._read_csv()
-                missing = self._replayed(labels, self._read_log())
+                self._read_log()
+                self._repair_log()
+                missing, count = self._replayed(labels, self._read_log())
                 for label in missing:
                     labels[label.take] = label
                 if missing:
                     self._write(labels)
-                    self._warn(f"{self.path}: lacked {len(missing)} change(s) recorded in "
-                               f"{self.log_path.name} (takes {', '.join(lab.take for lab in missing)}); "
-                               "replayed them from the log")
+                    self._warn(f"{self.path}: lacked {count} change(s) to {len(missing)} take(s) "
+                               f"recorded in {self.log_path.name} (takes "
+                               f"{', '.join(lab.take for lab in missing)}); replayed them from the log")
         except OSError as exc:  # a read-only session: replay in memory only
-            missing = self._replayed(labels, self._read_log())
+            self._repair_log()  # (warns that it could not)
+            missing, count = self._replayed(labels, self._read_log())
             for label in missing:
                 labels[label.take] = label
-            self._warn(f"{self.path}: lacks {len(missing)} change(s) recorded in {self.log_path.name}; "
-                       f"used them from the log but could not rewrite it ({exc.strerror or exc})")
+            if missing:
+                self._warn(f"{self.path}: lacks {count} change(s) to {len(missing)} take(s) recorded in "
+                           f"{self.log_path.name}; used them from the log but could not rewrite it "
+                           f"({exc.strerror or exc})")
         return labels
 
     def _signature(self) -> tuple:
@@ -504,39 +586,111 @@ class LabelStore:
         out = []
         for rec in self._read_log():
             rec.pop("_line")
+            rec.pop("_label")
             if tid is None or rec.get("take") == tid:
                 out.append(rec)
         return out
 
 
+def check_text(value, what: str, *, limit: int | None = None) -> str:
+    """`value` as one line of text (stripped), or ValueError saying why not: not a string,
+    longer than `limit`, a lone surrogate (an undecodable byte smuggled through), a line
+    break or another control character."""
+    if not isinstance(value, str):
+        raise ValueError(f"{what} must be text, not {'nothing' if value is None else type(value).__name__}")
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ValueError(f"{what} is not valid UTF-8 text (it holds an undecodable byte or a "
+                         "lone surrogate)") from None
+    if limit is not None and len(value) > limit:
+        raise ValueError(f"{what} is longer than {limit} characters")
+    if any(c in "\u2028\u2029" or (unicodedata.category(c) == "Cc" and c != "\t") for c in value):
+        raise ValueError(f"{what} must be one line of text (no line breaks or control characters)")
+    return value.strip()
+
+
+def _whole(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
 def check_label(label: Label) -> None:
-    """Refuse a label that could not be stored and read back: a take id that is not one, a
-    status or hands the file does not allow, text that is not UTF-8, a non-finite or far-off
-    goal, a confidence outside 0..1."""
-    normalise_take_id(label.take)
+    """Refuse (ReachError) a label that could not be stored and read back, whoever built it:
+    a take id that is not one, a status, hands or goal source the file does not allow, frames
+    or a segment that are not whole numbers 0 or more, a non-finite or far-off goal, a
+    confidence outside 0..1, text that is not one line of valid UTF-8."""
+    if not isinstance(label, Label):
+        raise ReachError(f"a label is a Label, not {type(label).__name__}")
+    if not isinstance(label.take, str) or not label.take.isdigit():
+        raise ReachError(f"take id {label.take!r} is not a take id like 0001")
     if label.take != normalise_take_id(label.take):
         raise ReachError(f"take id {label.take!r} is not in its normal form "
                          f"({normalise_take_id(label.take)})")
-    if label.status not in STATUSES:
-        raise ReachError(f"take {label.take}: status must be one of {', '.join(STATUSES)}, not {label.status!r}")
-    if label.hands not in (None, *HANDS):
-        raise ReachError(f"take {label.take}: hands must be left, right or both, not {label.hands!r}")
+    tid = label.take
+    if not isinstance(label.status, str) or label.status not in STATUSES:
+        raise ReachError(f"take {tid}: status must be one of {', '.join(STATUSES)}, not {label.status!r}")
+    if label.hands is not None and (not isinstance(label.hands, str) or label.hands not in HANDS):
+        raise ReachError(f"take {tid}: hands must be left, right or both, not {label.hands!r}")
+    if not isinstance(label.goal_source, str) or label.goal_source not in ("", *GOAL_SOURCES):
+        raise ReachError(f"take {tid}: goal_source must be one of {', '.join(GOAL_SOURCES)}, "
+                         f"not {label.goal_source!r}")
     for name in ("reason", "notes", "labelled_by", "labelled_at"):
-        value = getattr(label, name)
-        if not isinstance(value, str):
-            raise ReachError(f"take {label.take}: {name} must be text, not {type(value).__name__}")
         try:
-            value.encode("utf-8")
-        except UnicodeEncodeError:
-            raise ReachError(f"take {label.take}: {name} is not valid UTF-8 text (a lone surrogate)") from None
+            check_text(getattr(label, name), name)
+        except ValueError as exc:
+            raise ReachError(f"take {tid}: {exc}") from None
+    for name in ("pick_frame", "place_frame"):
+        value = getattr(label, name)
+        if value is not None and (not _whole(value) or value < 0):
+            raise ReachError(f"take {tid}: {name} must be a whole number 0 or more, not {value!r}")
+    seg = label.segment
+    if seg is not None and (not isinstance(seg, (tuple, list)) or len(seg) != 2
+                            or not all(_whole(v) and v >= 0 for v in seg) or seg[0] > seg[1]):
+        raise ReachError(f"take {tid}: segment must be two whole numbers START <= END, not {seg!r}")
+    if not isinstance(label.review, bool):
+        raise ReachError(f"take {tid}: review must be true or false, not {label.review!r}")
+    if not _whole(label.version) or label.version < 0:
+        raise ReachError(f"take {tid}: version must be a whole number 0 or more, not {label.version!r}")
     for name, goal in (("pick", label.pick), ("place", label.place),
                        ("marker pick", label.marker_pick), ("marker place", label.marker_place)):
         if goal is not None:
-            position(goal, f"take {label.take}: {name} goal")
-    if label.goal_source not in ("", *GOAL_SOURCES):
-        raise ReachError(f"take {label.take}: goal_source must be one of {', '.join(GOAL_SOURCES)}")
+            if not isinstance(goal, (tuple, list)) or len(goal) != 3 or not all(map(_real, goal)):
+                raise ReachError(f"take {tid}: {name} goal must be three numbers X, Y, Z, not {goal!r}")
+            position(goal, f"take {tid}: {name} goal")
     if label.confidence is not None:
-        finite_number(label.confidence, f"take {label.take}: confidence", low=0.0, high=1.0)
+        if not _real(label.confidence):
+            raise ReachError(f"take {tid}: confidence must be a number, not {label.confidence!r}")
+        finite_number(label.confidence, f"take {tid}: confidence", low=0.0, high=1.0)
+
+
+# A JSON escape of a surrogate (a lone one, or half of a pair: the pair is whole text).
+_ESCAPED_SURROGATE = re.compile(r"\\u[dD][89a-fA-F]")
+
+
+def _without_surrogates(value):
+    """`value` (parsed JSON) with every lone surrogate in its text replaced by U+FFFD."""
+    if isinstance(value, str):
+        return "".join("\ufffd" if "\ud800" <= c <= "\udfff" else c for c in value)
+    if isinstance(value, list):
+        return [_without_surrogates(v) for v in value]
+    if isinstance(value, dict):
+        return {_without_surrogates(k): _without_surrogates(v) for k, v in value.items()}
+    return value
+
+
+def _shield(value: str) -> str:
+    """A text cell as written to labels.csv: behind an apostrophe when, apostrophes aside, it
+    starts like a formula (so `'=x` is written `''=x` and reads back as itself)."""
+    return "'" + value if value.lstrip("'")[:1] in tuple(FORMULA_START) else value
+
+
+def _unshield(value: str) -> str:
+    """A text cell of labels.csv as it was before `_shield`."""
+    return value[1:] if value.startswith("'") and value.lstrip("'")[:1] in tuple(FORMULA_START) else value
 
 
 def labeller_name(explicit: str | None = None) -> str:

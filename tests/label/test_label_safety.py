@@ -138,7 +138,12 @@ def test_a_torn_last_log_line_is_skipped_and_the_next_append_starts_afresh(lab):
     proc = reach("label", "set", lab, "2", "--reject", "hand hidden")
     assert "skipped" in proc.stderr and "line 7" in proc.stderr
     lines = log.read_bytes().split(b"\n")
-    assert lines[-1] == b"" and lines[-3] == data[:-40].split(b"\n")[-1]
+    # (issue 23: the torn line is moved, whole, to the quarantine file instead of staying in
+    # the log, so the new record follows the last whole one.)
+    torn = data[:-40].split(b"\n")[-1]
+    assert lines[-1] == b"" and lines[-3] == data.split(b"\n")[-3] and torn not in lines
+    quarantined = json.loads((lab / "labels.log.quarantine.jsonl").read_text())
+    assert bytes.fromhex(quarantined["bytes_hex"]) == torn
     last = json.loads(lines[-2])
     assert last["take"] == "0002" and last["new"]["status"] == "rejected"
     history = LabelStore(lab).history()

@@ -1,0 +1,164 @@
+"""The label store under hostile input (issue 23, the label store part): a field it could not
+read back is refused from every entry point before anything is written; text that is not UTF-8
+never reaches the log, and a log that already holds some still loads; a write that failed is
+not applied later; a torn log line is moved aside once; cells that look like formulas are
+written as text; a cut-short labels.csv says how to rebuild it.
+
+Each test's docstring says whether it failed on the tree before the redesign (run there with
+reach.dataset.labels as the store)."""
+
+import csv
+import json
+import logging
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from cli_helpers import FIXTURES, reach
+
+import reach.label.store as store_module
+from reach.capture.session import Session
+from reach.core.errors import ReachError
+from reach.label.propose import label_session
+from reach.label.store import LabelStore
+
+STORE_LOGGER = store_module.__name__
+
+
+@pytest.fixture(scope="module")
+def labelled(tmp_path_factory):
+    """fixtures/sim/lab1 labelled once by the automatic pass (each test copies it)."""
+    root = Path(shutil.copytree(FIXTURES / "sim" / "lab1", tmp_path_factory.mktemp("hostile") / "lab1"))
+    label_session(Session.open(root), LabelStore(root))
+    return root
+
+
+@pytest.fixture
+def lab(labelled, tmp_path):
+    return Path(shutil.copytree(labelled, tmp_path / "lab1"))
+
+
+def files(root):
+    """The label files' bytes (None where absent): what a refused change must leave alone."""
+    return {name: (root / name).read_bytes() if (root / name).exists() else None
+            for name in ("labels.csv", "labels.log.jsonl", "labels.json")}
+
+
+def readable_everywhere(root):
+    """`label list`, `build-dataset` and the store all read the labels."""
+    assert reach("label", "list", root).returncode == 0
+    out = root.parent / "dataset-check"
+    shutil.rmtree(out, ignore_errors=True)
+    built = reach("build-dataset", root, "--out", out, check=False)
+    assert built.returncode in (0, 3) and built.stdout.startswith("wrote "), built.stderr  # 3: takes left out
+    LabelStore(root).load()
+
+
+def store_warnings(caplog):
+    return [r.getMessage() for r in caplog.records if r.name == STORE_LOGGER and r.levelno >= logging.WARNING]
+
+
+# --- 1. a field the store cannot read back -----------------------------------------------------
+UNREADABLE = [
+    ("hands", "Left"), ("hands", "evil"), ("hands", ["left"]), ("hands", {"left": 1}), ("hands", 3),
+    ("hands", "left\nright"), ("status", "maybe"), ("status", ["confirmed"]), ("notes", "one\ntwo"),
+    ("reason", "a\rb"), ("labelled_by", "x\x00y"), ("notes", 5), ("pick_frame", "10"), ("pick_frame", 1.5),
+    ("pick_frame", -1), ("segment", ("a", "b")), ("segment", (9, 5)), ("review", "yes"), ("version", -1),
+    ("pick", ("0", "0", "2")), ("confidence", "high"), ("goal_source", ["manual"]),
+]
+
+
+@pytest.mark.parametrize("field, value", UNREADABLE, ids=[f"{f}-{i}" for i, (f, _) in enumerate(UNREADABLE)])
+def test_the_store_itself_refuses_a_label_it_could_not_read_back(lab, field, value):
+    """store.apply, the library's own path past the label decision, checks every field before
+    the log or labels.csv is written. On the old tree a newline or control character in the
+    text, a fractional or negative frame, a bad segment, review or version got through (the
+    record logged, or a ValueError part way): those cases failed there."""
+    untouched = files(lab)
+    current = LabelStore(lab).get("0002")
+    with pytest.raises(ReachError) as info:
+        LabelStore(lab).apply([replace(current, **{field: value})], "set", "P-01")
+    assert "\n" not in str(info.value)
+    assert files(lab) == untouched
+    readable_everywhere(lab)
+
+
+@pytest.mark.parametrize("value", ["Left", "evil", ["left"], {"a": 1}, 3, "left\nright"])
+def test_the_studio_and_label_set_refuse_unreadable_hands_and_write_nothing(lab, value):
+    """The studio's POST /api/takes/{id}/label and `reach label set --hands` (issue 23, item 1).
+    Already refused by the label decision on this tree (tests/label/test_decide.py covers the
+    rule); on the old tree the studio stored "Left" and every later load failed."""
+    pytest.importorskip("starlette")
+    pytest.importorskip("httpx2", reason="Starlette's test client needs httpx2 (a test dependency)")
+    from starlette.testclient import TestClient
+
+    from reach.studio.server import build
+
+    untouched = files(lab)
+    app, _, _ = build([lab], by="tester", token="test-token-0123456789")
+    body = json.dumps({"version": LabelStore(lab).get("0002").version, "hands": value})
+    r = TestClient(app).post("/api/takes/lab1%2F0002/label", content=body.encode(),
+                             headers={"Authorization": "Bearer test-token-0123456789",
+                                      "Content-Type": "application/json"})
+    assert r.status_code == 400 and "hands must be" in r.json()["error"], r.text
+    if isinstance(value, str):
+        proc = reach("label", "set", lab, "2", "--hands", value, check=False)
+        assert proc.returncode == 1 and proc.stderr.strip().count("\n") == 0, proc.stderr
+    assert files(lab) == untouched
+    readable_everywhere(lab)
+
+
+# --- 2. text that is not UTF-8 -------------------------------------------------------------------
+@pytest.mark.parametrize("args", [["--note", "\udcff"], ["--by", "x\udcffy", "--confirm"]])
+def test_label_set_refuses_an_undecodable_byte_before_the_log_is_written(lab, args):
+    """`--note $'\\xff'` and `--by $'x\\xffy'` from a Latin-1 terminal, through the real
+    executable (the byte arrives as the lone surrogate \\udcff). On the old tree --by was
+    logged and labels.csv never written again: failed there."""
+    untouched = files(lab)
+    proc = reach("label", "set", lab, "2", *args, check=False, subprocess_run=True)
+    assert proc.returncode == 1 and "not valid UTF-8" in proc.stderr, proc.stderr
+    assert files(lab) == untouched
+
+
+def test_the_store_refuses_a_lone_surrogate_handed_to_it_directly(lab):
+    untouched = files(lab)
+    current = LabelStore(lab).get("0002")
+    with pytest.raises(ReachError, match="not valid UTF-8"):
+        LabelStore(lab).apply([replace(current, notes="\ud800")], "studio", "P-01")
+    assert files(lab) == untouched
+
+
+def test_a_log_that_already_holds_text_that_is_not_utf8_still_loads(lab, caplog):
+    """A record with an escaped lone surrogate (what the studio wrote before) and one with a raw
+    0xff byte, written by hand, labels.csv deleted: the load keeps both records with U+FFFD
+    for the bad text, says so once per line, moves the original lines to the quarantine file
+    and rebuilds labels.csv; the next load is quiet. On the old tree the load failed with
+    UnicodeEncodeError: failed there."""
+    log = lab / "labels.log.jsonl"
+    base = json.loads(log.read_text().splitlines()[-1])
+    records = []
+    for take, notes in (("0002", "bad \ud800 note"), ("0003", "caf\u00e9")):
+        old = LabelStore(lab).get(take)
+        new = {**old.to_row(), "notes": notes, "version": str(old.version + 1)}
+        records.append(json.dumps({**base, "take": take, "old": old.to_row(), "new": new}, sort_keys=True))
+    surrogate = records[0].encode()
+    assert b"\\ud800" in surrogate
+    raw_byte = records[1].encode("ascii").replace(b"caf\\u00e9", b"caf\xff")
+    log.write_bytes(log.read_bytes() + surrogate + b"\n" + raw_byte + b"\n")
+    (lab / "labels.csv").unlink()
+    caplog.set_level(logging.WARNING)
+    labels = LabelStore(lab).load()
+    assert labels["0002"].notes == "bad \ufffd note" and labels["0003"].notes == "caf\ufffd"
+    said = store_warnings(caplog)
+    assert len([w for w in said if "lone surrogate" in w]) == 1, said
+    assert len([w for w in said if "not UTF-8" in w and "bytes" in w]) == 1, said
+    on_disk = {r["take"]: r for r in csv.DictReader(open(lab / "labels.csv", encoding="utf-8"))}
+    assert on_disk["0002"]["notes"] == "bad \ufffd note"
+    kept = [json.loads(line) for line in (lab / "labels.log.quarantine.jsonl").read_text().splitlines()]
+    assert [bytes.fromhex(k["bytes_hex"]) for k in kept] == [surrogate, raw_byte]
+    log.read_bytes().decode("utf-8")  # the log itself is UTF-8 again
+    caplog.clear()
+    assert LabelStore(lab).load() == labels
+    assert store_warnings(caplog) == []
+    readable_everywhere(lab)
