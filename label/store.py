@@ -307,7 +307,26 @@ class LabelStore:
         except OSError as exc:
             raise InputFormatError(self.path, None, f"cannot read labels ({exc})") from None
         except UnicodeDecodeError:
-            raise InputFormatError(self.path, None, "not a UTF-8 text file") from None
+            raise InputFormatError(self.path, None, self._rebuild_hint("not a UTF-8 text file")) from None
+        try:
+            return self._parse_csv(text, version)
+        except InputFormatError as exc:
+            cut = "" if text.endswith("\n") else " (the file ends part way through a line: cut short?)"
+            raise InputFormatError(self.path, exc.where, self._rebuild_hint(exc.message + cut)) from None
+
+    def _rebuild_hint(self, problem: str) -> str:
+        """`problem` with how to rebuild labels.csv from the log, when the log holds records."""
+        try:
+            logged = self.log_path.stat().st_size > 0
+        except OSError:
+            logged = False
+        if not logged:
+            return problem
+        return (f"{problem}; every change is also in {LOG_FILE}: to rebuild {LABELS_FILE} from it, "
+                f"move {LABELS_FILE} aside (e.g. mv {LABELS_FILE} {LABELS_FILE}.damaged) and run "
+                "any label command")
+
+    def _parse_csv(self, text: str, version: int) -> dict[str, Label]:
         reader = csv.DictReader(io.StringIO(text))
         header = reader.fieldnames or []
         missing = [c for c in ("take", "status") if c not in header]
@@ -320,7 +339,10 @@ class LabelStore:
                 raise InputFormatError(self.path, where, "more fields than the header has")
             if not any((v or "").strip() for v in row.values()):
                 continue
-            label = Label.from_row(upgrade_row(row, version, self.path, where), self.path, where)
+            row = upgrade_row(row, version, self.path, where)
+            for c in TEXT_COLUMNS:
+                row[c] = _unshield(row[c].strip())
+            label = Label.from_row(row, self.path, where)
             if label.take in labels:
                 raise InputFormatError(self.path, where, f"take {label.take} appears twice")
             labels[label.take] = label
@@ -469,8 +491,11 @@ class LabelStore:
                     self._warn(f"{self.path}: lacked {count} change(s) to {len(missing)} take(s) "
                                f"recorded in {self.log_path.name} (takes "
                                f"{', '.join(lab.take for lab in missing)}); replayed them from the log")
-        except OSError as exc:  # a read-only session: replay in memory only
-            self._repair_log()  # (warns that it could not)
+        except OSError as exc:  # a read-only session: replay in memory only, repair nothing
+            self._read_log()
+            for n, _, problem, _ in self._repairs:
+                self._warn(f"{self.log_path}: line {n}: {problem}; could not move it to "
+                           f"{QUARANTINE_FILE} ({exc.strerror or exc})")
             missing, count = self._replayed(labels, self._read_log())
             for label in missing:
                 labels[label.take] = label
@@ -531,14 +556,70 @@ class LabelStore:
                 changed.append(new)
             if not records:
                 return []
-            # The log first (one write, synced): if the rewrite below fails, the change is
-            # still on record and the next load replays it. After a torn line the new records
-            # start on a line of their own.
+            # The log first (one write, synced), then the CSV; the two are one transaction.
+            # A crash between them leaves the change on record and the next load replays it
+            # (saying so). A write that fails, of the log (part way: a full disk) or of the
+            # CSV, sets the log back to its length before the append, under the lock, so
+            # nothing else appended meanwhile: the caller is told the change was not stored,
+            # and no later load applies it. After a torn line the new records start on a
+            # line of their own.
             text = "\n".join(to_json(r, what=str(self.log_path), sort_keys=True) for r in records)
-            append_line(self.log_path, ("\n" if self._log_ends_open else "") + text, root=self.root)
+            before = self._log_size()
+            try:
+                append_line(self.log_path, ("\n" if self._log_ends_open else "") + text, root=self.root)
+            except ReachError as exc:
+                self._undo_append(before, exc)
+                raise ReachError(f"{exc}; the change was not stored (nothing changed)") from None
             self._log_ends_open = False
-            self._write(labels)
+            try:
+                self._write(labels)
+            except (OSError, ReachError) as exc:
+                why = f"{self.path}: cannot write the labels ({getattr(exc, 'strerror', None) or exc})"
+                if self._csv_holds(changed):  # the new file landed; only what followed failed
+                    log.warning("%s; the change was stored all the same", why)
+                    return changed
+                self._undo_append(before, why)
+                raise ReachError(f"{why}; the change was not stored (nothing changed)") from None
             return changed
+
+    def _log_size(self) -> int:
+        try:
+            return self.log_path.stat().st_size
+        except FileNotFoundError:
+            return 0
+
+    def _undo_append(self, size: int, why) -> None:
+        """Cut the log back to `size` bytes: what this process just appended (under the lock)
+        goes, nothing else. Where that fails, the change stays on record: say so."""
+        try:
+            fd = os.open(self.log_path, os.O_WRONLY | getattr(os, "O_NOFOLLOW", 0))
+            try:
+                if os.fstat(fd).st_size > size:
+                    os.ftruncate(fd, size)
+                    os.fsync(fd)
+            finally:
+                os.close(fd)
+        except FileNotFoundError:
+            return
+        except OSError as exc:
+            raise ReachError(f"{why}; the change is in {LOG_FILE} but not in {LABELS_FILE}, and the log "
+                             f"could not be set back ({exc.strerror or exc}): the next label command "
+                             "will apply it") from None
+        self._log_ends_open = size > 0 and not self._log_ends_with_newline()
+
+    def _log_ends_with_newline(self) -> bool:
+        with open(self.log_path, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            return f.read(1) == b"\n"
+
+    def _csv_holds(self, changed: list[Label]) -> bool:
+        """Whether labels.csv holds every label of `changed` at its new version (unique to
+        this change: it was made under the lock)."""
+        try:
+            now = self._read_csv()
+        except ReachError:
+            return False
+        return all(now.get(lab.take) is not None and now[lab.take].version == lab.version for lab in changed)
 
     def _write(self, labels: dict[str, Label]) -> None:
         """labels.csv rewritten in the current columns, labels.json first saying so."""
@@ -547,7 +628,8 @@ class LabelStore:
         w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
         w.writeheader()
         for tid in sorted(labels, key=int):
-            w.writerow(labels[tid].to_row())
+            row = labels[tid].to_row()
+            w.writerow({**row, **{c: _shield(row[c]) for c in TEXT_COLUMNS}})
         check_inside(self.path, self.root)
         atomic_write_text(self.path, buf.getvalue())
 

@@ -8,6 +8,7 @@ Each test's docstring says whether it failed on the tree before the redesign (ru
 reach.dataset.labels as the store)."""
 
 import csv
+import errno
 import json
 import logging
 import shutil
@@ -162,3 +163,126 @@ def test_a_log_that_already_holds_text_that_is_not_utf8_still_loads(lab, caplog)
     assert LabelStore(lab).load() == labels
     assert store_warnings(caplog) == []
     readable_everywhere(lab)
+
+
+# --- 3. weak spots -------------------------------------------------------------------------------
+def test_a_change_whose_csv_write_failed_is_not_applied_later(lab, monkeypatch):
+    """The log append and the CSV are one transaction: when labels.csv cannot be written after
+    the log took the record, the user is told the change was not stored and the log is set back
+    (cut to its length before the append, under the lock), so no later load replays it. On the
+    old tree the next load replayed the change the user had been told failed: failed there."""
+    untouched = files(lab)
+    real = store_module.atomic_write_text
+
+    def full_disk(path, text, **kw):
+        if Path(path).name == "labels.csv":
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(path, text, **kw)
+
+    monkeypatch.setattr(store_module, "atomic_write_text", full_disk)
+    proc = reach("label", "set", lab, "2", "--reject", "hand hidden", check=False)
+    assert proc.returncode == 1 and "not stored" in proc.stderr, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0
+    monkeypatch.setattr(store_module, "atomic_write_text", real)
+    assert files(lab) == untouched
+    proc = reach("label", "list", lab, "--json")
+    assert proc.stderr == ""
+    assert {r["take"]: r for r in json.loads(proc.stdout)}["0002"]["status"] != "rejected"
+
+
+def test_a_failed_multi_take_append_is_all_or_nothing(lab, monkeypatch):
+    """A full disk cuts the append of a two-take change part way: neither take's change is
+    stored, now or by a later load. On the old tree the first record stayed in the log and the
+    next load replayed it: failed there."""
+    untouched = files(lab)
+    store = LabelStore(lab)
+    a, b = store.get("0002"), store.get("0003")
+
+    def half_then_full(path, line, root=None, sync=True):
+        data = (line + "\n").encode()
+        with open(path, "ab") as f:
+            f.write(data[: len(data) // 2 + 10])
+        raise ReachError(f"{path}: cannot append (No space left on device)")
+
+    monkeypatch.setattr(store_module, "append_line", half_then_full)
+    with pytest.raises(ReachError, match="not stored"):
+        store.apply([replace(a, notes="first"), replace(b, notes="second")], "set", "P-01")
+    monkeypatch.undo()
+    assert files(lab) == untouched
+    after = LabelStore(lab).load()
+    assert after["0002"].notes == a.notes and after["0003"].notes == b.notes
+
+
+def test_a_torn_log_line_is_repaired_once_not_warned_about_on_every_command(lab):
+    """The torn line is moved, whole, to labels.log.quarantine.jsonl and the log compacted under
+    the lock: one warning, then quiet. On the old tree every command warned again: failed there."""
+    log = lab / "labels.log.jsonl"
+    data = log.read_bytes()
+    log.write_bytes(data[:-40])
+    first = reach("label", "list", lab)
+    assert first.stderr.count("skipped, not a whole label record") == 1, first.stderr
+    assert "labels.log.quarantine.jsonl" in first.stderr
+    assert reach("label", "list", lab).stderr == ""
+    assert log.read_bytes() == b"\n".join(data.split(b"\n")[:-2]) + b"\n"
+    kept = json.loads((lab / "labels.log.quarantine.jsonl").read_text())
+    assert bytes.fromhex(kept["bytes_hex"]) == data[:-40].split(b"\n")[-1]
+    reach("label", "set", lab, "2", "--reject", "hand hidden")
+    assert LabelStore(lab).get("2").status == "rejected"
+    assert len(LabelStore(lab).history()) == len(data.split(b"\n")) - 2 + 1
+
+
+def test_the_replay_message_counts_the_changes_it_replays(lab, caplog):
+    """Three changes to one take that labels.csv lacks are three changes (to one take). On the
+    old tree the message said "1 change(s)": failed there."""
+    csv_before = (lab / "labels.csv").read_bytes()
+    store = LabelStore(lab)
+    for note in ("one", "two", "three"):
+        store.apply([replace(store.get("0002"), notes=note)], "set", "P-01")
+    (lab / "labels.csv").unlink()
+    (lab / "labels.csv").write_bytes(csv_before)
+    caplog.set_level(logging.WARNING)
+    assert LabelStore(lab).get("0002").notes == "three"
+    said = [w for w in store_warnings(caplog) if "replayed" in w]
+    assert len(said) == 1 and "lacked 3 change(s) to 1 take(s)" in said[0], said
+
+
+def test_cells_that_look_like_formulas_are_written_as_text_and_read_back_unchanged(lab):
+    """A spreadsheet opening labels.csv runs a cell starting with =, +, - or @ as a formula:
+    those text cells are written behind an apostrophe and read back without it; number cells
+    (a negative goal) are left as numbers. On the old tree the cells were written bare: failed
+    there."""
+    store = LabelStore(lab)
+    texts = {"notes": '=HYPERLINK("http://x","y")', "reason": "+1 frame off", "labelled_by": "@P-01"}
+    cur = store.get("0002")
+    store.apply([replace(cur, status="rejected", **texts)], "set", "P-01")
+    cur3 = store.get("0003")
+    store.apply([replace(cur3, notes="-2 cm", reason="'=already quoted")], "set", "P-01")
+    rows = {r["take"]: r for r in csv.DictReader(open(lab / "labels.csv", encoding="utf-8"))}
+    for name, value in texts.items():
+        assert rows["0002"][name] == "'" + value
+    assert rows["0003"]["notes"] == "'-2 cm" and rows["0003"]["reason"] == "''=already quoted"
+    negative = [r[c] for r in rows.values() for c in ("pick_x", "pick_y", "place_x", "place_y")
+                if r[c].startswith("-")]
+    assert negative and all(float(v) < 0 for v in negative)  # numbers stay numbers
+    again = LabelStore(lab).load()
+    assert {n: getattr(again["0002"], n) for n in texts} == texts
+    assert again["0003"].notes == "-2 cm" and again["0003"].reason == "'=already quoted"
+    assert again["0002"].pick == cur.pick
+    plain = LabelStore(lab).get("0004")
+    assert rows["0004"]["notes"] == plain.notes  # ordinary text untouched
+
+
+def test_a_cut_short_labels_csv_says_how_to_rebuild_it_from_the_log(lab):
+    """labels.csv truncated by something else: the one-line error says how to rebuild it from
+    the log, and following it gives back every label. On the old tree the error said only what
+    was wrong with the line: failed there."""
+    before = LabelStore(lab).load()
+    path = lab / "labels.csv"
+    data = path.read_bytes()
+    path.write_bytes(data[: data.index(b"\n0003") + 8])
+    proc = reach("label", "list", lab, check=False)
+    assert proc.returncode == 1 and proc.stderr.strip().count("\n") == 0, proc.stderr
+    assert "cut short" in proc.stderr and "mv labels.csv labels.csv.damaged" in proc.stderr
+    path.rename(lab / "labels.csv.damaged")
+    assert reach("label", "list", lab).returncode == 0
+    assert LabelStore(lab).load() == before
