@@ -400,6 +400,8 @@ class LabelStore:
             return
         quarantine = self.root / QUARANTINE_FILE
         try:
+            if self.log_path.is_symlink():  # appends refuse it too; never replace a link
+                raise ReachError(f"{self.log_path} is a symbolic link")
             with open_regular(self.log_path, "label log") as f:
                 lines = f.read().split(b"\n")
             at = now_iso()

@@ -286,3 +286,29 @@ def test_a_cut_short_labels_csv_says_how_to_rebuild_it_from_the_log(lab):
     path.rename(lab / "labels.csv.damaged")
     assert reach("label", "list", lab).returncode == 0
     assert LabelStore(lab).load() == before
+
+
+def test_a_session_an_older_reach_filled_with_unreadable_hands_recovers_without_losing_edits(lab):
+    """What the old studio left: "Left" in labels.csv and in the log. The error says how to
+    rebuild; following it brings back every other label, and the bad record is kept, whole, in
+    the quarantine file rather than lost. On the old tree the error named the line but not the
+    way back, and the bad log line was warned about on every command: failed there (on the
+    message)."""
+    log = lab / "labels.log.jsonl"
+    good = LabelStore(lab).load()
+    base = json.loads(log.read_text().splitlines()[-1])
+    old = good["0002"]
+    bad = json.dumps({**base, "take": "0002", "old": old.to_row(),
+                      "new": {**old.to_row(), "hands": "Left", "version": str(old.version + 1)}}, sort_keys=True)
+    log.write_text(log.read_text() + bad + "\n")
+    path = lab / "labels.csv"
+    path.write_text(path.read_text().replace(",left,", ",Left,", 1))
+    proc = reach("label", "list", lab, check=False)
+    assert proc.returncode == 1 and "mv labels.csv labels.csv.damaged" in proc.stderr, proc.stderr
+    path.rename(lab / "labels.csv.damaged")
+    proc = reach("label", "list", lab)
+    assert "labels.log.quarantine.jsonl" in proc.stderr
+    assert LabelStore(lab).load() == good
+    kept = json.loads((lab / "labels.log.quarantine.jsonl").read_text())
+    assert bytes.fromhex(kept["bytes_hex"]).decode() == bad
+    assert reach("label", "list", lab).stderr == ""
