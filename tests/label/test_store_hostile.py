@@ -122,6 +122,31 @@ def test_label_set_refuses_an_undecodable_byte_before_the_log_is_written(lab, ar
     assert files(lab) == untouched
 
 
+@pytest.mark.parametrize("field", ["notes", "reason"])
+def test_the_studio_refuses_a_note_with_a_lone_surrogate_before_the_log_is_written(lab, field):
+    """A page sending "\\ud800" (JSON's escape of a lone surrogate) in a note. On the old tree
+    the record was logged and labels.csv never written again: failed there."""
+    pytest.importorskip("starlette")
+    pytest.importorskip("httpx2", reason="Starlette's test client needs httpx2 (a test dependency)")
+    from starlette.testclient import TestClient
+
+    from reach.studio.server import build
+
+    untouched = files(lab)
+    app, _, _ = build([lab], by="tester", token="test-token-0123456789")
+    fields = {"version": LabelStore(lab).get("0002").version, field: "bad \ud800 text"}
+    if field == "reason":
+        fields["status"] = "rejected"
+    body = json.dumps(fields)
+    assert "\\ud800" in body
+    r = TestClient(app).post("/api/takes/lab1%2F0002/label", content=body.encode(),
+                             headers={"Authorization": "Bearer test-token-0123456789",
+                                      "Content-Type": "application/json"})
+    assert r.status_code == 400 and "not valid UTF-8" in r.json()["error"], r.text
+    assert files(lab) == untouched
+    readable_everywhere(lab)
+
+
 def test_the_store_refuses_a_lone_surrogate_handed_to_it_directly(lab):
     untouched = files(lab)
     current = LabelStore(lab).get("0002")
