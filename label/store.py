@@ -235,6 +235,10 @@ _LOAD_CACHE: dict[str, tuple] = {}
 _CACHE_GUARD = threading.Lock()
 
 
+class _NewerRecord(InputFormatError):
+    """A log record of a newer columns version than this reach reads."""
+
+
 class StaleLabel(ReachError):
     """A compare-and-set change was based on a label version that is no longer current:
     someone else changed the take meanwhile. Carries the current label; nothing was written."""
@@ -374,10 +378,18 @@ class LabelStore:
                 rec = parse_json_strict(text)
                 if not isinstance(rec, dict) or not isinstance(rec.get("new"), dict):
                     raise ValueError("not a label record")
+                newer = rec.get("columns_version")
+                if _whole(newer) and newer > COLUMNS_VERSION:
+                    # A newer reach's record: refused whole, never moved out of its log.
+                    raise _NewerRecord(self.log_path, f"line {n}", f"written with labels columns version "
+                                       f"{newer}, newer than this reach reads (up to {COLUMNS_VERSION}); "
+                                       "use a newer reach")
                 clean = _without_surrogates(rec) if _ESCAPED_SURROGATE.search(text) else rec
                 if clean != rec:
                     problem, rec = problem or "holds a lone surrogate (text that is not UTF-8)", clean
                 label = self._logged(rec, n)
+            except _NewerRecord:
+                raise
             except (ValueError, ReachError) as exc:
                 self._repairs.append((n, line, "skipped, not a whole label record (a torn or damaged "
                                                f"line: {str(exc)[:80]})", None))

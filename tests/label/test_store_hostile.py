@@ -337,3 +337,17 @@ def test_a_session_an_older_reach_filled_with_unreadable_hands_recovers_without_
     kept = json.loads((lab / "labels.log.quarantine.jsonl").read_text())
     assert bytes.fromhex(kept["bytes_hex"]).decode() == bad
     assert reach("label", "list", lab).stderr == ""
+
+
+def test_a_log_record_of_a_newer_reach_is_refused_not_moved_out_of_the_log(lab):
+    """The repair moves only lines no reach could read: a record a newer reach wrote (a newer
+    columns version) makes the load refuse, naming it, and the log stays as it is. (New with
+    the repair; the old tree skipped such a record with a warning.)"""
+    log = lab / "labels.log.jsonl"
+    rec = json.loads(log.read_text().splitlines()[-1])
+    log.write_text(log.read_text() + json.dumps({**rec, "columns_version": 2}) + "\n")
+    before = log.read_bytes()
+    proc = reach("label", "list", lab, check=False)
+    assert proc.returncode == 1 and "newer than this reach reads" in proc.stderr, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0
+    assert log.read_bytes() == before and not (lab / "labels.log.quarantine.jsonl").exists()
