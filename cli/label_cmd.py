@@ -9,18 +9,16 @@ import click
 from reach.capture.session import Session, normalise_take_id
 from reach.cli.exits import exit_code
 from reach.cli.progress import StderrProgress, collect_warnings
-from reach.core.box import session_object
 from reach.core.errors import ReachError, TakeDamagedError
 from reach.core.fileio import to_json
 from reach.core.outcome import Outcome
 from reach.core.skeleton import HANDS
 from reach.label.decide import BadChange, Change, decide
-from reach.label.marker_goals import NoColour, open_colour
 from reach.label.propose import propose_labels
 from reach.label.review import check_not_input, label_rows, review_queue, session_inputs
 from reach.label.store import LabelStore, StaleLabel, labeller_name
 from reach.label.truth import session_marker_truth_errors, session_truth_errors
-from reach.viz.preview import check_format, draw_take
+from reach.viz.preview import draw_take, show_take
 
 
 def _session(path):
@@ -308,20 +306,5 @@ def show(session, take, out):
     a picture of a take with colour gains the colour frames at the pick and place below, with
     the skeleton, the detected box and the goals drawn over them."""
 
-    s = _session(session)
-    tid = normalise_take_id(take)
-    check_not_input(out, session_inputs(s, tid), "--out file")
-    check_format(out)
-    store = LabelStore(s.root)
-    lab = store.get(tid)
-    take_ = s.read_take(tid)
-    colour, obj = None, None
-    if Path(out).suffix.lower() in (".png", ".jpg", ".jpeg"):
-        try:
-            colour, obj = open_colour(tid, take_.path), session_object(s)
-        except NoColour:
-            pass  # a take recorded without colour is drawn as the skeleton alone
-        except ReachError as exc:
-            click.echo(f"warning: {exc}; the skeleton alone is drawn", err=True)
-    path = draw_take(take_, lab, out, f"{s.name} take {tid}: {lab.status}", colour, obj)
-    click.echo(f"wrote {path}" + (" (with the colour frames at the pick and place)" if colour else ""))
+    path, with_colour = show_take(_session(session), take, out)
+    click.echo(f"wrote {path}" + (" (with the colour frames at the pick and place)" if with_colour else ""))

@@ -5,19 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-import numpy as np
 
-from reach.capture.session import Session, normalise_take_id
-from reach.cli.progress import Progress
+from reach.capture.session import Session
+from reach.cli.progress import StderrProgress
 from reach.core.box import ObjectDescription, session_object
 from reach.core.errors import ReachError
 from reach.core.fileio import atomic_write_bytes
-from reach.core.skeleton import KINECT_FPS
-from reach.label.marker_goals import open_colour
-from reach.label.review import check_not_input, session_inputs
-from reach.label.store import LabelStore
-from reach.viz.overlay import VIDEO_CODECS, take_overlay_frames, write_video
-from reach.viz.preview import take_positions
+from reach.label.review import check_not_input
+from reach.viz.preview import export_take_video
 from reach.viz.sheet import sheet_pdf, sheet_png
 
 
@@ -66,25 +61,5 @@ def export_video(session, take, out):
     """Write a take's colour video with the skeleton, the detected box and the goals drawn
     over it (pick magenta, place cyan; discs the hand goals, squares the markers')."""
 
-    if out.suffix.lower() not in VIDEO_CODECS:
-        raise ReachError(f"{out}: a video is {' or '.join(VIDEO_CODECS)}, not {out.suffix or 'no extension'!r}")
-    s = Session.open(session)
-    tid = normalise_take_id(take)
-    path = s.take_path(tid)
-    check_not_input(out, session_inputs(s, tid), "--out file")
-    stream = open_colour(tid, path)
-    check_not_input(out, [stream.path], "--out file")
-    take_ = s.read_take(tid)
-    positions, _ = take_positions(take_)
-    label = LabelStore(s.root).get(tid)
-    steps = np.diff(stream.times_s) if stream.n_frames > 1 else np.zeros(0)
-    fps = 1.0 / float(np.median(steps)) if len(steps) and np.median(steps) > 0 else KINECT_FPS
-    frames = take_overlay_frames(stream, positions, take_.timestamps, label, session_object(s),
-                                 f"take {tid} colour", warn=lambda line: click.echo(f"warning: {line}", err=True))
-    with Progress(stream.n_frames, "Exporting", "frames") as bar:
-        def counted():
-            for frame in frames:
-                yield frame
-                bar.update(1)
-        n = write_video(out, counted(), fps)
+    n, fps = export_take_video(Session.open(session), take, out, StderrProgress())
     click.echo(f"wrote {out}: {n} colour frames at {fps:.1f} fps")

@@ -3,16 +3,26 @@ over time (a strip picture) or as an animation, with the goals and the labelled 
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from reach.capture.clean import UnusableTake, clean_track, select_actor
+from reach.capture.session import Session, normalise_take_id
 from reach.core.bodyframe import floor_plane
+from reach.core.box import session_object
 from reach.core.errors import ReachError
-from reach.label.store import Label
-from reach.viz.overlay import take_overlay_frames
+from reach.core.progress import NULL_PROGRESS, Progress
+from reach.core.skeleton import KINECT_FPS
+from reach.label.marker_goals import NoColour, open_colour
+from reach.label.review import check_not_input, session_inputs
+from reach.label.store import Label, LabelStore
+from reach.viz.overlay import VIDEO_CODECS as OVERLAY_CODECS
+from reach.viz.overlay import take_overlay_frames, write_video
 from reach.viz.render import ANIMATED, STILL, VIDEO_CODECS, render_animation, render_strip, write_image
+
+log = logging.getLogger(__name__)
 
 FORMATS = STILL + ANIMATED + tuple(VIDEO_CODECS)
 
@@ -90,3 +100,57 @@ def draw_take(take, label: Label, out, title: str, colour=None, obj=None) -> Pat
         panel = colour_panel(take, label, positions, colour, obj, strip.shape[1])
         write_image(out, np.vstack([strip, panel]))
     return out
+
+
+def show_take(session: Session, take: str, out) -> tuple[Path, bool]:
+    """`reach label show`: the take drawn as the paper's figures are (front and side views,
+    goals, labelled frames) into `out`. A still picture of a take with colour gains the colour
+    frames at the pick and place below it; a take without colour, or whose colour cannot be
+    read (a warning says why), is drawn as the skeleton alone. Returns the file written and
+    whether the colour frames are in it."""
+    tid = normalise_take_id(take)
+    check_not_input(out, session_inputs(session, tid), "--out file")
+    check_format(out)
+    label = LabelStore(session.root).get(tid)
+    recorded = session.read_take(tid)
+    colour, obj = None, None
+    if Path(out).suffix.lower() in STILL:
+        try:
+            colour, obj = open_colour(tid, recorded.path), session_object(session)
+        except NoColour:
+            pass
+        except ReachError as exc:
+            log.warning(f"{exc}; the skeleton alone is drawn")
+    path = draw_take(recorded, label, out, f"{session.name} take {tid}: {label.status}", colour, obj)
+    return path, colour is not None
+
+
+def export_take_video(session: Session, take: str, out, progress: Progress = NULL_PROGRESS) -> tuple[int, float]:
+    """`reach export-video`: a take's colour video with the skeleton, the detected box and the
+    goals drawn over it (pick magenta, place cyan; discs the hand goals, squares the markers'),
+    at the colour stream's own measured rate (it drops to 15 fps in low light). Returns the
+    frames written and that rate."""
+    out = Path(out)
+    if out.suffix.lower() not in OVERLAY_CODECS:
+        raise ReachError(f"{out}: a video is {' or '.join(OVERLAY_CODECS)}, not {out.suffix or 'no extension'!r}")
+    tid = normalise_take_id(take)
+    check_not_input(out, session_inputs(session, tid), "--out file")
+    stream = open_colour(tid, session.take_path(tid))
+    check_not_input(out, [stream.path], "--out file")
+    recorded = session.read_take(tid)
+    positions, _ = take_positions(recorded)
+    label = LabelStore(session.root).get(tid)
+    steps = np.diff(stream.times_s) if stream.n_frames > 1 else np.zeros(0)
+    fps = 1.0 / float(np.median(steps)) if len(steps) and np.median(steps) > 0 else KINECT_FPS
+    frames = take_overlay_frames(stream, positions, recorded.timestamps, label, session_object(session),
+                                 f"take {tid} colour", warn=log.warning)
+    progress.start(stream.n_frames, "Exporting", "frames")
+    try:
+        def counted():
+            for frame in frames:
+                yield frame
+                progress.advance(1)
+        n = write_video(out, counted(), fps)
+    finally:
+        progress.done()
+    return n, fps
