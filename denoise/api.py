@@ -209,9 +209,23 @@ def denoise(run, session, out=None, takes=(), method: str = "model", params: dic
 def measure_truth(source: Session, obs: list[Observation], model, fit_params: FitParams,
                   progress: Progress = NULL_PROGRESS, mask=None) -> dict:
     """Every method and raw on the observations, against their truth (see truth.py)."""
-    truths = [read_truth(source.truth_path(o.take.path.stem)).positions.astype(np.float64) for o in obs]
-    keep = [i for i, (o, t) in enumerate(zip(obs, truths)) if t.shape == o.raw.shape]
-    obs, truths = [obs[i] for i in keep], [truths[i] for i in keep]
+    kept, truths = [], []
+    for o in obs:
+        path = source.truth_path(o.take.path.stem)
+        try:
+            truth = read_truth(path).positions.astype(np.float64)
+        except InputFormatError as exc:  # a damaged truth file is skipped, named, never read as nulls
+            log.warning(f"{exc}; take {o.take.path.stem} left out of --check-truth")
+            continue
+        if truth.shape != o.raw.shape:
+            log.warning(f"{path}: truth of shape {truth.shape} does not match the take's {o.raw.shape}; "
+                        f"take {o.take.path.stem} left out of --check-truth")
+            continue
+        kept.append(o)
+        truths.append(truth)
+    if not kept:
+        raise SessionError(f"{source.root}: --check-truth found no readable truth file matching its take")
+    obs = kept
     tallies = {m: Tally() for m in ("raw",) + METHODS}
     timing = {}
     importlib.import_module("scipy.signal")  # loaded before any clock starts: each rate is its method's work alone

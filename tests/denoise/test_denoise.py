@@ -235,3 +235,19 @@ def test_a_poor_fit_replaces_no_good_observation(labelled):
     # The observation keeps the say: the result is near the truth, not near the poor fit.
     good = obs.valid & (raw_error < 0.05)
     assert np.linalg.norm(out - truth, axis=-1)[good].mean() < 0.02
+
+
+def test_check_truth_skips_a_garbage_or_nan_truth_file_by_name(session, tiny_run):
+    """Issue 23: a damaged truth file is named and left out, never read as nulls with exit 0."""
+    (session / "takes" / "0001.truth.npz").write_bytes(b"not a zip file")
+    good = dict(np.load(session / "takes" / "0002.truth.npz"))
+    good["positions"] = good["positions"].copy()
+    good["positions"][3, 4, 1] = np.nan
+    np.savez(session / "takes" / "0002.truth.npz", **good)
+    proc = reach("denoise", tiny_run, session, "--check-truth", "--json", *QUICK_PARAMS, check=False)
+    summary = json.loads(proc.stdout)
+    assert summary["takes"] == 4  # 6 takes with truth, two of them damaged
+    for name in ("0001.truth.npz", "0002.truth.npz"):
+        [line] = [x for x in proc.stderr.splitlines() if name in x]
+        assert line.startswith("warning: ") and "left out of --check-truth" in line
+    assert all(np.isfinite(m["error_mean_cm"]) for m in summary["methods"].values())
