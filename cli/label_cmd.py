@@ -112,7 +112,10 @@ def auto(ctx, session, check_truth, redo, goals, as_json):
             raise ReachError(f"{s.root}: no takes with both a label and simulated truth "
                              "(takes/NNNN.truth.npz) to check against")
         result["check_truth"] = truth
-        markers = session_marker_truth_errors(s, store)
+        # Marker goals are checked only where some label holds them: a skeleton-only session has
+        # none to find, and "found in 0 %" would read as a failure of the markers.
+        measured = any(lab.marker_pick is not None for lab in store.load().values())
+        markers = session_marker_truth_errors(s, store) if measured else {}
         if markers.get("takes"):
             result["check_truth_markers"] = markers
     # A damaged take is left out, not fatal: the others are labelled, and the exit status

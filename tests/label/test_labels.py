@@ -5,6 +5,7 @@ Every test builds its own session: a copy of the recorded fixture session fixtur
 (7 takes, 0007 cut short by a crash), or a small fresh simulated capture."""
 
 import csv
+import json
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -305,3 +306,14 @@ def test_auto_accounts_for_every_take_and_logs_only_changes(tmp_path):
     reach("label", "auto", s, "--redo")
     assert (s / "labels.log.jsonl").read_text().splitlines() == lines
     assert LabelStore(s).load() == labels
+
+
+def test_check_truth_of_a_skeleton_only_session_reports_no_marker_figures(tmp_path):
+    """Without colour, label auto looks for no markers: --check-truth must not report the
+    markers as found in 0 % (a FAIL that would read as broken markers)."""
+    s = tmp_path / "lab1"
+    shutil.copytree(FIXTURES / "sim" / "lab1", s)
+    proc = reach("label", "auto", s, "--check-truth", "--json")
+    out = json.loads(proc.stdout)
+    assert out["goals"] == "hands" and "check_truth_markers" not in out
+    assert "markers against" not in proc.stderr
