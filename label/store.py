@@ -23,6 +23,7 @@ import logging
 import numbers
 import os
 import re
+import stat
 import threading
 import unicodedata
 from dataclasses import asdict, dataclass, replace
@@ -33,6 +34,7 @@ from reach.core.checks import MAX_POSITION_M, ValueRangeError, finite_number, po
 from reach.core.errors import InputFormatError, ReachError
 from reach.core.fileio import (
     append_line,
+    atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
     check_inside,
@@ -421,6 +423,7 @@ class LabelStore:
                                 "text": line.decode("utf-8", "replace")}, sort_keys=True)
                        for n, line, problem, _ in repairs]
             check_inside(quarantine, self.root)
+            self._own_file(quarantine, "quarantine file")
             append_line(quarantine, "\n".join(entries), root=self.root)
             fixed = {n: keep for n, _, _, keep in repairs}
             kept = []
@@ -578,6 +581,7 @@ class LabelStore:
             # and no later load applies it. After a torn line the new records start on a
             # line of their own.
             text = "\n".join(to_json(r, what=str(self.log_path), sort_keys=True) for r in records)
+            self._own_file(self.log_path, "label log")
             before = self._log_size()
             try:
                 append_line(self.log_path, ("\n" if self._log_ends_open else "") + text, root=self.root)
@@ -595,6 +599,31 @@ class LabelStore:
                 self._undo_append(before, why)
                 raise ReachError(f"{why}; the change was not stored (nothing changed)") from None
             return changed
+
+    def _own_file(self, path: Path, what: str) -> None:
+        """Give `path` a file of its own when it has other hard links: a session copied with
+        `cp -al` or `rsync --link-dest` shares its log's bytes with the original, and an append
+        would add this session's change to the other's log (whose next load would replay it
+        there). The file is rewritten whole (atomically) as a new file, leaving the other
+        link as it was; a ReachError, nothing changed, when it cannot be."""
+        try:
+            st = os.lstat(path)
+        except FileNotFoundError:
+            return
+        except OSError as exc:
+            raise ReachError(f"{path}: cannot read ({exc.strerror or exc}); the change was not stored "
+                             "(nothing changed)") from None
+        if st.st_nlink <= 1 or not stat.S_ISREG(st.st_mode):
+            return
+        try:
+            with open_regular(path, what) as f:
+                data = f.read()
+            check_inside(path, self.root)
+            atomic_write_bytes(path, data)
+        except OSError as exc:
+            raise ReachError(f"{path}: is shared with another folder (a hard link) and could not be "
+                             f"given a file of its own ({exc.strerror or exc}); the change was not "
+                             "stored (nothing changed)") from None
 
     def _log_size(self) -> int:
         try:
