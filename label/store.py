@@ -221,8 +221,9 @@ def upgrade_row(row: dict, version: int, path, where: str) -> dict[str, str]:
 
     Version 1 is the column set of COLUMNS. Files written before labels.json existed are
     version 1 too, and their rows may lack the columns added during it (version, the marker
-    goals, goal_source), which read as empty; columns this reach does not know are dropped.
-    A later version adds its step here, applied to the rows of every older one."""
+    goals, goal_source), which read as empty; columns this reach does not know are left out of
+    the label (and kept in labels.csv: `LabelStore._write` writes them back, see
+    `_added_columns`). A later version adds its step here, applied to the rows of every older one."""
     if not isinstance(version, int) or isinstance(version, bool) or version < 1:
         raise InputFormatError(path, where, f"columns version must be a whole number 1 or more, not {version!r}")
     if version > COLUMNS_VERSION:
@@ -664,15 +665,38 @@ class LabelStore:
             return False
         return all(now.get(lab.take) is not None and now[lab.take].version == lab.version for lab in changed)
 
+    def _added_columns(self) -> tuple[list[str], dict[str, dict[str, str]]]:
+        """The columns of the current labels.csv that are not label columns (one a person
+        added in a spreadsheet: "checked_by"), and each take's cells in them, as the file
+        holds them. They are no part of a label (nor of the log), but the file is theirs too:
+        every rewrite keeps them. Runs under the lock, on a file a load just read whole."""
+        if not self.path.exists() and not self.path.is_symlink():
+            return [], {}
+        check_inside(self.path, self.root)
+        with open_regular(self.path, "labels file") as f:
+            text = f.read().decode("utf-8").removeprefix("\ufeff")
+        reader = csv.DictReader(io.StringIO(text))
+        added = [c for c in reader.fieldnames or [] if c not in COLUMNS]
+        if not added:
+            return [], {}
+        cells: dict[str, dict[str, str]] = {}
+        for row in reader:
+            take = (row.get("take") or "").strip()
+            if take.isdigit():
+                cells[normalise_take_id(take)] = {c: row.get(c) or "" for c in added}
+        return added, cells
+
     def _write(self, labels: dict[str, Label]) -> None:
-        """labels.csv rewritten in the current columns, labels.json first saying so."""
+        """labels.csv rewritten in the current columns (and the columns a person added, with
+        their cells), labels.json first saying so."""
+        added, cells = self._added_columns()
         self._write_format()
         buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+        w = csv.DictWriter(buf, fieldnames=COLUMNS + added, lineterminator="\n")
         w.writeheader()
         for tid in sorted(labels, key=int):
             row = labels[tid].to_row()
-            w.writerow({**row, **{c: _shield(row[c]) for c in TEXT_COLUMNS}})
+            w.writerow({**row, **{c: _shield(row[c]) for c in TEXT_COLUMNS}, **cells.get(tid, {})})
         check_inside(self.path, self.root)
         atomic_write_text(self.path, buf.getvalue())
 

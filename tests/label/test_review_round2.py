@@ -6,6 +6,8 @@ hold something visible.
 
 Each test failed on the tree the review started from (4298b8a)."""
 
+import csv
+import io
 import json
 import os
 import shutil
@@ -64,3 +66,51 @@ def test_a_change_in_a_hard_linked_copy_of_a_session_stays_in_the_copy(lab, tmp_
     after = listed(lab)["0001"]
     assert after["status"] == before["status"] and after["reason"] == before["reason"]
     assert after["version"] == before["version"]
+
+
+def rewrite_csv(path: Path, edit) -> None:
+    rows = list(csv.DictReader(io.StringIO(path.read_text(encoding="utf-8"))))
+    fields = edit(rows) or list(rows[0])
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    path.write_text(buf.getvalue(), encoding="utf-8")
+
+
+def test_a_column_added_in_a_spreadsheet_is_not_dropped_by_the_next_change(lab):
+    def add_column(rows):
+        for row in rows:
+            row["checked_by"] = "Ann, 3 March"
+        return [*rows[0]]
+
+    rewrite_csv(lab / "labels.csv", add_column)
+    log_before = (lab / "labels.log.jsonl").read_bytes()
+
+    r = reach("label", "set", lab, "0002", "--note", "after the spreadsheet", "--by", "reviewer", check=False)
+
+    # Either the column survives the rewrite or the change is refused naming it, nothing written.
+    text = (lab / "labels.csv").read_text(encoding="utf-8")
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert all(row.get("checked_by") == "Ann, 3 March" for row in rows), text.splitlines()[0]
+    if r.returncode != 0:
+        assert "checked_by" in r.stderr and "\n" not in r.stderr.strip()
+        assert (lab / "labels.log.jsonl").read_bytes() == log_before
+    # Reading is unaffected either way.
+    assert len(listed(lab)) == 7
+
+
+def test_a_column_added_in_a_spreadsheet_survives_a_replay_from_the_log(lab):
+    reach("label", "set", lab, "0003", "--note", "logged", "--by", "reviewer")
+
+    def add_column_and_lose_the_change(rows):
+        for row in rows:
+            row["checked_by"] = "Ann"
+            if row["take"] == "0003":
+                row["notes"], row["version"] = "", str(int(row["version"]) - 1)
+        return [*rows[0]]
+
+    rewrite_csv(lab / "labels.csv", add_column_and_lose_the_change)
+    assert listed(lab)["0003"]["notes"] == "logged"  # replayed from the log, at least in memory
+    rows = list(csv.DictReader(io.StringIO((lab / "labels.csv").read_text(encoding="utf-8"))))
+    assert all(row.get("checked_by") == "Ann" for row in rows)
