@@ -310,7 +310,8 @@ class LabelStore:
         version = self.columns_version()
         try:
             with open_regular(self.path, "labels file") as f:
-                text = f.read().decode("utf-8")
+                # A spreadsheet saving "CSV UTF-8" starts the file with a byte-order mark.
+                text = f.read().decode("utf-8").removeprefix("\ufeff")
         except OSError as exc:
             raise InputFormatError(self.path, None, f"cannot read labels ({exc})") from None
         except UnicodeDecodeError:

@@ -114,3 +114,13 @@ def test_a_column_added_in_a_spreadsheet_survives_a_replay_from_the_log(lab):
     assert listed(lab)["0003"]["notes"] == "logged"  # replayed from the log, at least in memory
     rows = list(csv.DictReader(io.StringIO((lab / "labels.csv").read_text(encoding="utf-8"))))
     assert all(row.get("checked_by") == "Ann" for row in rows)
+
+
+def test_a_labels_csv_saved_with_a_byte_order_mark_still_reads(lab):
+    # Spreadsheets ("CSV UTF-8") start the file with U+FEFF; the columns are the same.
+    before = listed(lab)
+    path = lab / "labels.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    assert listed(lab) == before
+    reach("label", "set", lab, "0004", "--note", "after the spreadsheet", "--by", "reviewer")
+    assert listed(lab)["0004"]["notes"] == "after the spreadsheet"
