@@ -8,9 +8,9 @@ only parse what the person typed or sent, and show what comes back. The rules:
 - frames, goals, a segment or the hands given are a relabel: the rest is measured from the take
   (from frames the goals are the hands' positions there, from goals the frames are where the
   hands came nearest them), and the label becomes confirmed unless the change names a status;
-- a confirmed label needs pick and place frames; a rejection needs a one-line reason; a
-  confirmed or rejected label is no longer marked for review; any status but rejected clears
-  the reason;
+- a confirmed label needs pick and place frames; a rejection needs a one-line reason (one of
+  only spaces or invisible characters is none); a confirmed or rejected label is no longer
+  marked for review; any status but rejected clears the reason;
 - `notes` replaces the notes, `add_note` appends one ("; " between);
 - a change that changes nothing writes nothing; one that does is stamped with who and when,
   its frames checked against the take, and stored only if the label is still at the version
@@ -19,6 +19,7 @@ only parse what the person typed or sent, and show what comes back. The rules:
 
 from __future__ import annotations
 
+import unicodedata
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -85,6 +86,13 @@ class Decision:
     changed: bool
 
 
+def shows_something(text: str | None) -> bool:
+    """Whether `text` holds a character that shows: not only spaces and invisible format
+    characters (a zero-width space, a byte-order mark, a direction mark), which would make a
+    rejection's reason look given while saying nothing."""
+    return bool(text) and any(not c.isspace() and unicodedata.category(c) != "Cf" for c in text)
+
+
 def _kind(value) -> str:
     return "nothing" if value is None else type(value).__name__
 
@@ -136,7 +144,7 @@ def check_change(tid: str, change: Change) -> _Checked:
             raise bad(field, str(exc)) from None
 
     reason, notes, add_note = text("reason"), text("notes"), text("add_note")
-    if status == "rejected" and not reason:
+    if status == "rejected" and not shows_something(reason):
         raise bad("reason", "a rejection needs a reason")
 
     def frame(field):
@@ -263,7 +271,7 @@ def decide(store: LabelStore, take, change: Change, by: str, expected_version: i
         new = replace(new, status=status, reason=checked.reason if status == "rejected" else "",
                       review=False if status in HUMAN_STATUSES else new.review)
     elif checked.reason is not None:
-        if new.status == "rejected" and not checked.reason:
+        if new.status == "rejected" and not shows_something(checked.reason):
             raise BadChange(tid, "reason", "a rejection needs a reason")
         new = replace(new, reason=checked.reason)
     if checked.notes is not None:

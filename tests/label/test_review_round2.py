@@ -124,3 +124,11 @@ def test_a_labels_csv_saved_with_a_byte_order_mark_still_reads(lab):
     assert listed(lab) == before
     reach("label", "set", lab, "0004", "--note", "after the spreadsheet", "--by", "reviewer")
     assert listed(lab)["0004"]["notes"] == "after the spreadsheet"
+
+
+@pytest.mark.parametrize("reason", ["\u200b", "\ufeff", "\u2060 \u200b", "\u202e"])
+def test_a_rejection_whose_reason_shows_nothing_is_refused(lab, reason):
+    before = listed(lab)["0003"]
+    r = reach("label", "set", lab, "0003", "--reject", reason, "--by", "reviewer", check=False)
+    assert r.returncode != 0 and "reason" in r.stderr
+    assert listed(lab)["0003"] == before
