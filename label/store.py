@@ -315,7 +315,9 @@ class LabelStore:
         except OSError as exc:
             raise InputFormatError(self.path, None, f"cannot read labels ({exc})") from None
         except UnicodeDecodeError:
-            raise InputFormatError(self.path, None, self._rebuild_hint("not a UTF-8 text file")) from None
+            raise InputFormatError(self.path, None, self._rebuild_hint(
+                "not a UTF-8 text file (saved by a spreadsheet? save it again as \"CSV UTF-8\" "
+                "to keep the edits made there)")) from None
         try:
             return self._parse_csv(text, version)
         except InputFormatError as exc:

@@ -132,3 +132,13 @@ def test_a_rejection_whose_reason_shows_nothing_is_refused(lab, reason):
     r = reach("label", "set", lab, "0003", "--reject", reason, "--by", "reviewer", check=False)
     assert r.returncode != 0 and "reason" in r.stderr
     assert listed(lab)["0003"] == before
+
+
+def test_a_labels_csv_a_spreadsheet_saved_in_a_legacy_encoding_says_how_to_keep_its_edits(lab):
+    reach("label", "set", lab, "0002", "--note", "café", "--by", "reviewer")
+    path = lab / "labels.csv"
+    path.write_bytes(path.read_text(encoding="utf-8").encode("cp1252"))
+    r = reach("label", "list", lab, check=False)
+    assert r.returncode != 0 and "CSV UTF-8" in r.stderr and "\n" not in r.stderr.strip()
+    path.write_bytes(path.read_bytes().decode("cp1252").encode("utf-8"))  # saved again as asked
+    assert listed(lab)["0002"]["notes"] == "café"
