@@ -99,7 +99,7 @@ def test_the_studio_and_label_set_refuse_unreadable_hands_and_write_nothing(lab,
     untouched = files(lab)
     app, _, _ = build([lab], by="tester", token="test-token-0123456789")
     body = json.dumps({"version": LabelStore(lab).get("0002").version, "hands": value})
-    r = TestClient(app).post("/api/takes/lab1%2F0002/label", content=body.encode(),
+    r = TestClient(app, base_url="http://127.0.0.1").post("/api/takes/lab1%2F0002/label", content=body.encode(),
                              headers={"Authorization": "Bearer test-token-0123456789",
                                       "Content-Type": "application/json"})
     assert r.status_code == 400 and "hands must be" in r.json()["error"], r.text
@@ -139,7 +139,7 @@ def test_the_studio_refuses_a_note_with_a_lone_surrogate_before_the_log_is_writt
         fields["status"] = "rejected"
     body = json.dumps(fields)
     assert "\\ud800" in body
-    r = TestClient(app).post("/api/takes/lab1%2F0002/label", content=body.encode(),
+    r = TestClient(app, base_url="http://127.0.0.1").post("/api/takes/lab1%2F0002/label", content=body.encode(),
                              headers={"Authorization": "Bearer test-token-0123456789",
                                       "Content-Type": "application/json"})
     assert r.status_code == 400 and "not valid UTF-8" in r.json()["error"], r.text
