@@ -23,6 +23,7 @@ import logging
 import numbers
 import os
 import re
+import stat
 import threading
 import unicodedata
 from dataclasses import asdict, dataclass, replace
@@ -33,6 +34,7 @@ from reach.core.checks import MAX_POSITION_M, ValueRangeError, finite_number, po
 from reach.core.errors import InputFormatError, ReachError
 from reach.core.fileio import (
     append_line,
+    atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
     check_inside,
@@ -219,8 +221,9 @@ def upgrade_row(row: dict, version: int, path, where: str) -> dict[str, str]:
 
     Version 1 is the column set of COLUMNS. Files written before labels.json existed are
     version 1 too, and their rows may lack the columns added during it (version, the marker
-    goals, goal_source), which read as empty; columns this reach does not know are dropped.
-    A later version adds its step here, applied to the rows of every older one."""
+    goals, goal_source), which read as empty; columns this reach does not know are left out of
+    the label (and kept in labels.csv: `LabelStore._write` writes them back, see
+    `_added_columns`). A later version adds its step here, applied to the rows of every older one."""
     if not isinstance(version, int) or isinstance(version, bool) or version < 1:
         raise InputFormatError(path, where, f"columns version must be a whole number 1 or more, not {version!r}")
     if version > COLUMNS_VERSION:
@@ -307,11 +310,14 @@ class LabelStore:
         version = self.columns_version()
         try:
             with open_regular(self.path, "labels file") as f:
-                text = f.read().decode("utf-8")
+                # A spreadsheet saving "CSV UTF-8" starts the file with a byte-order mark.
+                text = f.read().decode("utf-8").removeprefix("\ufeff")
         except OSError as exc:
             raise InputFormatError(self.path, None, f"cannot read labels ({exc})") from None
         except UnicodeDecodeError:
-            raise InputFormatError(self.path, None, self._rebuild_hint("not a UTF-8 text file")) from None
+            raise InputFormatError(self.path, None, self._rebuild_hint(
+                "not a UTF-8 text file (saved by a spreadsheet? save it again as \"CSV UTF-8\" "
+                "to keep the edits made there)")) from None
         try:
             return self._parse_csv(text, version)
         except InputFormatError as exc:
@@ -421,6 +427,7 @@ class LabelStore:
                                 "text": line.decode("utf-8", "replace")}, sort_keys=True)
                        for n, line, problem, _ in repairs]
             check_inside(quarantine, self.root)
+            self._own_file(quarantine, "quarantine file")
             append_line(quarantine, "\n".join(entries), root=self.root)
             fixed = {n: keep for n, _, _, keep in repairs}
             kept = []
@@ -578,6 +585,7 @@ class LabelStore:
             # and no later load applies it. After a torn line the new records start on a
             # line of their own.
             text = "\n".join(to_json(r, what=str(self.log_path), sort_keys=True) for r in records)
+            self._own_file(self.log_path, "label log")
             before = self._log_size()
             try:
                 append_line(self.log_path, ("\n" if self._log_ends_open else "") + text, root=self.root)
@@ -595,6 +603,31 @@ class LabelStore:
                 self._undo_append(before, why)
                 raise ReachError(f"{why}; the change was not stored (nothing changed)") from None
             return changed
+
+    def _own_file(self, path: Path, what: str) -> None:
+        """Give `path` a file of its own when it has other hard links: a session copied with
+        `cp -al` or `rsync --link-dest` shares its log's bytes with the original, and an append
+        would add this session's change to the other's log (whose next load would replay it
+        there). The file is rewritten whole (atomically) as a new file, leaving the other
+        link as it was; a ReachError, nothing changed, when it cannot be."""
+        try:
+            st = os.lstat(path)
+        except FileNotFoundError:
+            return
+        except OSError as exc:
+            raise ReachError(f"{path}: cannot read ({exc.strerror or exc}); the change was not stored "
+                             "(nothing changed)") from None
+        if st.st_nlink <= 1 or not stat.S_ISREG(st.st_mode):
+            return
+        try:
+            with open_regular(path, what) as f:
+                data = f.read()
+            check_inside(path, self.root)
+            atomic_write_bytes(path, data)
+        except OSError as exc:
+            raise ReachError(f"{path}: is shared with another folder (a hard link) and could not be "
+                             f"given a file of its own ({exc.strerror or exc}); the change was not "
+                             "stored (nothing changed)") from None
 
     def _log_size(self) -> int:
         try:
@@ -635,15 +668,38 @@ class LabelStore:
             return False
         return all(now.get(lab.take) is not None and now[lab.take].version == lab.version for lab in changed)
 
+    def _added_columns(self) -> tuple[list[str], dict[str, dict[str, str]]]:
+        """The columns of the current labels.csv that are not label columns (one a person
+        added in a spreadsheet: "checked_by"), and each take's cells in them, as the file
+        holds them. They are no part of a label (nor of the log), but the file is theirs too:
+        every rewrite keeps them. Runs under the lock, on a file a load just read whole."""
+        if not self.path.exists() and not self.path.is_symlink():
+            return [], {}
+        check_inside(self.path, self.root)
+        with open_regular(self.path, "labels file") as f:
+            text = f.read().decode("utf-8").removeprefix("\ufeff")
+        reader = csv.DictReader(io.StringIO(text))
+        added = [c for c in reader.fieldnames or [] if c not in COLUMNS]
+        if not added:
+            return [], {}
+        cells: dict[str, dict[str, str]] = {}
+        for row in reader:
+            take = (row.get("take") or "").strip()
+            if take.isdigit():
+                cells[normalise_take_id(take)] = {c: row.get(c) or "" for c in added}
+        return added, cells
+
     def _write(self, labels: dict[str, Label]) -> None:
-        """labels.csv rewritten in the current columns, labels.json first saying so."""
+        """labels.csv rewritten in the current columns (and the columns a person added, with
+        their cells), labels.json first saying so."""
+        added, cells = self._added_columns()
         self._write_format()
         buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+        w = csv.DictWriter(buf, fieldnames=COLUMNS + added, lineterminator="\n")
         w.writeheader()
         for tid in sorted(labels, key=int):
             row = labels[tid].to_row()
-            w.writerow({**row, **{c: _shield(row[c]) for c in TEXT_COLUMNS}})
+            w.writerow({**row, **{c: _shield(row[c]) for c in TEXT_COLUMNS}, **cells.get(tid, {})})
         check_inside(self.path, self.root)
         atomic_write_text(self.path, buf.getvalue())
 
