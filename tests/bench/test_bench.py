@@ -81,7 +81,12 @@ def test_bench_ntu_import_imports_every_file(tmp_path):
     files = sorted((tmp_path / "ntu").glob("*.skeleton"))
     assert out["files"] == 4 == len(files)
     assert out["mb"] == round(sum(p.stat().st_size for p in files) / 1e6, 1)
-    assert out["ntu_import_mb_per_s"] == pytest.approx(out["mb"] / out["seconds"], rel=0.05, abs=0.2)
+    # The rate is the exact size over the exact time; the figures shown are rounded (MB to 0.1,
+    # seconds to 0.001), so the rate must lie within what those roundings allow, no more.
+    exact_mb = sum(p.stat().st_size for p in files) / 1e6
+    seconds = out["seconds"]
+    slowest, fastest = exact_mb / (seconds + 0.0005), exact_mb / max(seconds - 0.0005, 1e-9)
+    assert slowest - 0.05 <= out["ntu_import_mb_per_s"] <= fastest + 0.05
     assert out["baseline_mb_per_s"] > 0 and out["speedup"] > 0
     session = Session.open(tmp_path / "session-0")
     assert len(session.entries()) == 4
