@@ -30,6 +30,9 @@ from reach.core.lazy import lazy_module
 
 cv2 = lazy_module("cv2")
 
+# The layout of a stored detection (the dict detect_markers returns, kept per colour frame):
+# 2 since versions were recorded; older ones read through upgrade_detection.
+DETECTION_VERSION = 2
 REFINE = "apriltag"
 SMALL_MARKER_PX = 35.0
 SMALL_MARKER_BIAS_PX = 0.04
@@ -183,7 +186,7 @@ class Detector:
                     c = correct_bias(c)
                 out_ids.append(int(mid))
                 out_corners.append([[round(float(x), 3), round(float(y), 3)] for x, y in c])
-        return {"ids": out_ids, "corners": out_corners, "dictionary": DICTIONARY,
+        return {"version": DETECTION_VERSION, "ids": out_ids, "corners": out_corners, "dictionary": DICTIONARY,
                 "refine": REFINE, "bias_corrected": self.correct, "centre_corrected": True, "edges": self.edges,
                 "width": int(grey.shape[1]), "height": int(grey.shape[0])}
 
@@ -201,10 +204,37 @@ def detect_markers(image_bgr: np.ndarray) -> dict:
     return _shared(image_bgr)
 
 
-def check_detection(det, where: str) -> tuple[list[int], np.ndarray]:
-    """The ids and corners (N, 4, 2) of a stored detection, refusing what cannot be used."""
+def upgrade_detection(det: dict, where: str) -> dict:
+    """A stored detection in the current layout (DETECTION_VERSION): the one place older
+    layouts are read. Version 1 (no "version" key: every detection written before versions
+    were recorded) may hold AprilTag corners from before the half-pixel centre correction, marked
+    by a missing "centre_corrected"; they are corrected here. A detection from a newer reach is
+    refused rather than misread."""
     if not isinstance(det, dict):
         raise DetectionError(f"{where}: a detection must be an object, not {type(det).__name__}")
+    version = det.get("version", 1)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise DetectionError(f"{where}: version must be a whole number from 1, not {version!r}")
+    if version > DETECTION_VERSION:
+        raise DetectionError(f"{where}: a detection of version {version}, written by a newer reach; this "
+                             f"reach reads versions up to {DETECTION_VERSION} (update reach)")
+    if version == 1:
+        det = dict(det)
+        if det.get("refine") == "apriltag" and not det.get("centre_corrected"):
+            try:
+                corners = np.asarray(det.get("corners", []), float) - APRILTAG_CENTRE_PX
+            except (TypeError, ValueError):
+                raise DetectionError(f"{where}: corners must be four [x, y] per marker id") from None
+            det["corners"] = corners.tolist()
+            det["centre_corrected"] = True
+        det["version"] = 2
+    return det
+
+
+def check_detection(det, where: str) -> tuple[list[int], np.ndarray]:
+    """The ids and corners (N, 4, 2) of a stored detection (of any version, upgraded first),
+    refusing what cannot be used."""
+    det = upgrade_detection(det, where)
     dictionary = det.get("dictionary", DICTIONARY)
     if dictionary != DICTIONARY:
         raise DetectionError(f"{where}: markers of dictionary {dictionary!r}; only {DICTIONARY} "
@@ -217,6 +247,4 @@ def check_detection(det, where: str) -> tuple[list[int], np.ndarray]:
         raise DetectionError(f"{where}: corners must be four [x, y] per marker id") from None
     if not np.isfinite(arr).all():
         raise DetectionError(f"{where}: corners must be finite numbers")
-    if det.get("refine") == "apriltag" and not det.get("centre_corrected"):
-        arr = arr - APRILTAG_CENTRE_PX  # stored before the correction was made at detection
     return ids, arr
