@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from reach.core.checks import MAX_MEAN_DURATION_S, ValueRangeError, finite_number, position
+from reach.core.checks import MAX_MEAN_DURATION_S, finite_number
 from reach.core.errors import GoalError, InputFormatError
 from reach.core.goals import Goals
 from reach.model import checkpoint as ckpt
@@ -191,15 +191,8 @@ def select_by_goals(drawn, pick, place) -> np.ndarray:
 
 def check_goals(goals_m) -> np.ndarray:
     """(n, 6) goals in metres as float64, or GoalError when a coordinate is not finite or lies
-    beyond MAX_POSITION_M (naming the goal pair and the coordinate)."""
-    goals = np.asarray(goals_m, dtype=np.float64)
-    if goals.ndim != 2 or goals.shape[1] != 6:
-        raise GoalError(f"goals must have shape (n, 6), pick then place, got {goals.shape}")
-    try:
-        position(goals, "goal")
-    except ValueRangeError as exc:
-        raise GoalError(str(exc)) from None
-    return goals
+    beyond MAX_POSITION_M (naming the goal pair and the coordinate): Goals' own check."""
+    return Goals.from_array(goals_m, "body").as_array()
 
 
 def load_model(path, device="cpu") -> ReachModel:

@@ -89,3 +89,9 @@ def labelled_fixture_copy(folder):
     shutil.copytree(FIXTURES / "sim" / "lab1", session)
     reach("label", "auto", session)
     return session
+
+
+def label_files(root):
+    """A session's label files' bytes (None where absent): what a refused change must leave alone."""
+    return {name: (root / name).read_bytes() if (root / name).exists() else None
+            for name in ("labels.csv", "labels.log.jsonl", "labels.json")}

@@ -10,7 +10,7 @@ import shutil
 
 import numpy as np
 import pytest
-from cli_helpers import FIXTURES, reach, reach_json
+from cli_helpers import reach, reach_json
 
 from reach.capture.session import Session
 from reach.core.outcome import Outcome
@@ -23,15 +23,6 @@ QUICK = FitParams(steps=3, candidates=2)
 QUICK_PARAMS = ["--param", "steps=3", "--param", "candidates=2"]
 METHOD_KEYS = {"error_mean_cm", "error_p95_cm", "error_mean_cm_by_group", "gross_error_fraction",
                "jitter", "gap_error_median_cm"}
-
-
-@pytest.fixture(scope="session")
-def labelled(tmp_path_factory):
-    """fixtures/sim/lab1 labelled by `reach label auto` (take 0007, cut by a crash, gets no label)."""
-    root = tmp_path_factory.mktemp("denoise_src") / "lab1"
-    shutil.copytree(FIXTURES / "sim" / "lab1", root)
-    reach("label", "auto", root)
-    return root
 
 
 @pytest.fixture

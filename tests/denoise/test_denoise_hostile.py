@@ -15,14 +15,6 @@ from reach.denoise import filters
 from reach.denoise.api import denoise
 
 
-@pytest.fixture(scope="module")
-def labelled(tmp_path_factory):
-    root = tmp_path_factory.mktemp("denoise_hostile") / "lab1"
-    shutil.copytree(FIXTURES / "sim" / "lab1", root)
-    reach("label", "auto", root)
-    return root
-
-
 @pytest.fixture
 def session(tmp_path, labelled):
     s = tmp_path / "lab1"

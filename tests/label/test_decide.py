@@ -9,33 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_helpers import FIXTURES, reach
+from cli_helpers import label_files as files
+from cli_helpers import reach
 
 from reach.capture.session import Session
 from reach.core.errors import ReachError
 from reach.label.decide import MAX_TEXT, BadChange, Change, decide
-from reach.label.propose import label_session
 from reach.label.store import Label, LabelStore, StaleLabel
 from reach.label.truth import load_truth
-
-
-@pytest.fixture(scope="module")
-def labelled(tmp_path_factory):
-    """fixtures/sim/lab1 labelled once by the automatic pass (each test copies it)."""
-    root = Path(shutil.copytree(FIXTURES / "sim" / "lab1", tmp_path_factory.mktemp("decide") / "lab1"))
-    label_session(Session.open(root), LabelStore(root))
-    return root
-
-
-@pytest.fixture
-def lab(labelled, tmp_path):
-    return Path(shutil.copytree(labelled, tmp_path / "lab1"))
-
-
-def files(root):
-    """The label files' bytes (None where absent): what a refused change must leave alone."""
-    return {name: (root / name).read_bytes() if (root / name).exists() else None
-            for name in ("labels.csv", "labels.log.jsonl", "labels.json")}
 
 
 def truth(root, tid):

@@ -10,29 +10,12 @@ import csv
 import io
 import json
 import os
-import shutil
 from pathlib import Path
 
 import pytest
-from cli_helpers import FIXTURES, reach
+from cli_helpers import reach
 
 import reach.label.store as store_module
-from reach.capture.session import Session
-from reach.label.propose import label_session
-from reach.label.store import LabelStore
-
-
-@pytest.fixture(scope="module")
-def labelled(tmp_path_factory):
-    """fixtures/sim/lab1 labelled once by the automatic pass (each test copies it)."""
-    root = Path(shutil.copytree(FIXTURES / "sim" / "lab1", tmp_path_factory.mktemp("review2") / "lab1"))
-    label_session(Session.open(root), LabelStore(root))
-    return root
-
-
-@pytest.fixture
-def lab(labelled, tmp_path):
-    return Path(shutil.copytree(labelled, tmp_path / "lab1"))
 
 
 def listed(session) -> dict[str, dict]:
